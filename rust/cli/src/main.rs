@@ -1,0 +1,54 @@
+//! `facerig-usd`: face rigs from a single neutral scan, written as OpenUSD.
+
+mod commands;
+mod progress;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "facerig-usd",
+    version,
+    about = "Generate animation-ready face rigs from a single neutral scan, written as OpenUSD",
+    long_about = "Generate animation-ready face rigs from a single neutral scan, written as OpenUSD.\n\n\
+        The template is ICT-FaceKit's FaceXModel: pass --template (a FaceXModel folder or \
+        FaceXModel.tar.xz), or set FACERIG_TEMPLATE; otherwise shared/ict-facekit/FaceXModel.tar.xz \
+        beside the repository is used. A binary cache under the user's cache dir \
+        (FACERIG_CACHE_DIR overrides it) makes later loads fast."
+)]
+struct Cli {
+    #[command(flatten)]
+    template: commands::TemplateArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect the template: counts, parts, blendshapes, identity modes, cleaning.
+    #[command(subcommand)]
+    Template(commands::template::TemplateCommand),
+    /// Sample an identity from the template's PCA and write its neutral mesh.
+    Sample(commands::sample::SampleArgs),
+    /// Inspect mesh files.
+    #[command(subcommand)]
+    Mesh(commands::mesh::MeshCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Template(c) => commands::template::run(c, &cli.template),
+        Command::Sample(a) => commands::sample::run(a, &cli.template),
+        Command::Mesh(c) => commands::mesh::run(c, &cli.template),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+

@@ -1,0 +1,12 @@
+//! facerig-core: the plain data and stages the rest of facerig-usd builds on: mesh
+//! I/O, the ICT-FaceKit template, identity sampling and geometry images.
+
+pub mod fsutil;
+pub mod identity;
+pub mod mesh;
+pub mod progress;
+pub mod template;
+
+pub use mesh::{Mesh, MeshError};
+pub use progress::{Progress, Silent};
+pub use template::{LoadOptions, Template, TemplateError};
