@@ -2,9 +2,11 @@
 //! I/O, the ICT-FaceKit template, identity sampling and geometry images.
 
 pub mod fsutil;
+pub mod geometry_image;
 pub mod identity;
 pub mod mesh;
 pub mod progress;
+pub mod rig;
 pub mod template;
 
 pub use mesh::{Mesh, MeshError};

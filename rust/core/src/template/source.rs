@@ -40,6 +40,18 @@ pub fn locate(explicit: Option<&Path>) -> Result<Source, TemplateError> {
     Err(TemplateError::NotFound { tried })
 }
 
+impl Source {
+    /// The default source alone (ignoring `$FACERIG_TEMPLATE`): the archive in `shared/`.
+    pub fn locate_default() -> Result<Source, TemplateError> {
+        let candidates = default_candidates();
+        candidates.iter().find_map(|c| classify(c)).ok_or(TemplateError::NotFound { tried: candidates })
+    }
+
+    pub fn locate(explicit: Option<&Path>) -> Result<Source, TemplateError> {
+        locate(explicit)
+    }
+}
+
 fn default_candidates() -> Vec<PathBuf> {
     let rel = Path::new("shared/ict-facekit/FaceXModel.tar.xz");
     let mut roots: Vec<PathBuf> = Vec::new();
