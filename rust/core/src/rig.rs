@@ -157,7 +157,6 @@ pub struct Material {
     pub name: String,
     pub diffuse: Diffuse,
     pub roughness: f32,
-    pub specular: f32,
     pub opacity: f32,
     pub clearcoat: f32,
     pub ior: f32,
@@ -434,27 +433,26 @@ fn material_for_part(part: &str) -> &'static str {
 
 /// Generic materials (linear colours; the template's MTL where it has a sensible value).
 fn materials() -> Vec<Material> {
-    let m = |name: &str, diffuse: Diffuse, roughness: f32, specular: f32, opacity: f32, clearcoat: f32| Material {
+    let m = |name: &str, diffuse: Diffuse, roughness: f32, opacity: f32, clearcoat: f32| Material {
         name: name.to_owned(),
         diffuse,
         roughness,
-        specular,
         opacity,
         clearcoat,
         ior: 1.4,
     };
     let c = |r, g, b| Diffuse::Color(Vec3::new(r, g, b));
     vec![
-        m("Skin", Diffuse::Texture(SKIN_ALBEDO_TILES[0].into()), 0.5, 0.5, 1.0, 0.0),
-        m("SkinHead", Diffuse::Texture(SKIN_ALBEDO_TILES[1].into()), 0.5, 0.5, 1.0, 0.0),
-        m("GumsTongue", c(0.30, 0.03, 0.06), 0.35, 0.5, 1.0, 0.0),
-        m("Teeth", c(0.80, 0.80, 0.80), 0.3, 0.5, 1.0, 0.0),
-        m("Sclera", c(0.80, 0.78, 0.75), 0.25, 0.5, 1.0, 1.0),
-        m("Iris", c(0.20, 0.20, 0.20), 0.25, 0.5, 1.0, 1.0),
-        m("LacrimalFluid", c(0.50, 0.50, 0.50), 0.05, 1.0, 0.1, 0.0),
-        m("EyeBlend", c(0.50, 0.50, 0.50), 0.5, 0.5, 0.2, 0.0),
-        m("EyeOcclusion", c(0.0, 0.0, 0.0), 1.0, 0.0, 0.25, 0.0),
-        m("Lashes", c(0.01, 0.01, 0.01), 0.6, 0.3, 1.0, 0.0),
+        m("Skin", Diffuse::Texture(SKIN_ALBEDO_TILES[0].into()), 0.5, 1.0, 0.0),
+        m("SkinHead", Diffuse::Texture(SKIN_ALBEDO_TILES[1].into()), 0.5, 1.0, 0.0),
+        m("GumsTongue", c(0.30, 0.03, 0.06), 0.35, 1.0, 0.0),
+        m("Teeth", c(0.80, 0.80, 0.80), 0.3, 1.0, 0.0),
+        m("Sclera", c(0.80, 0.78, 0.75), 0.25, 1.0, 1.0),
+        m("Iris", c(0.20, 0.20, 0.20), 0.25, 1.0, 1.0),
+        m("LacrimalFluid", c(0.50, 0.50, 0.50), 0.05, 0.1, 0.0),
+        m("EyeBlend", c(0.50, 0.50, 0.50), 0.5, 0.2, 0.0),
+        m("EyeOcclusion", c(0.0, 0.0, 0.0), 1.0, 0.25, 0.0),
+        m("Lashes", c(0.01, 0.01, 0.01), 0.6, 1.0, 0.0),
     ]
 }
 

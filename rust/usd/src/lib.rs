@@ -1,0 +1,370 @@
+//! facerig-usd-writer: writes a [`Rig`] as OpenUSD (usda, usdc or usdz) with the
+//! `openusd` crate, in the layout of DESIGN.md's "Rig output layout":
+//!
+//! ```text
+//! /FaceRig                    SkelRoot, kind component, apiSchemas [FaceRigAPI]
+//!   /FaceRig/Skel             Skeleton (SkelBindingAPI: skel:animationSource)
+//!     /FaceRig/Skel/Anim      SkelAnimation: blendShapes, blendShapeWeights, eye rotations
+//!   /FaceRig/Looks            Scope of Materials (UsdPreviewSurface networks)
+//!   /FaceRig/<Part>           Mesh per template part (SkelBindingAPI, MaterialBindingAPI)
+//!     /FaceRig/<Part>/<shape> BlendShape: only the points the shape moves in the part
+//!     /FaceRig/<Part>/<Mat>   GeomSubset (materialBind) where a part has several materials
+//! ```
+//!
+//! `openusd`'s `define_prim` authors missing ancestors as `over`, which pxr's
+//! `Traverse()` skips, so every prim is defined top-down here.
+
+pub mod textures;
+
+use facerig_core::rig::{Diffuse, Material, Rig, RigMesh};
+use glam::{Mat4, Quat, Vec3};
+use openusd::usd::{self, SchemaBase};
+use openusd::{gf, sdf, sdf::Value};
+use openusd_schemas::geom::{self, BoundableSchema, GprimSchema, Interpolation, MeshSchema, PointBasedSchema, SubsetSchema};
+use openusd_schemas::shade::{self, Connectable};
+use openusd_schemas::skel::{self, AnimationSchema, BlendShapeSchema, SkeletonSchema};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// The root prim and default prim of every rig.
+pub const ROOT: &str = "/FaceRig";
+pub const SKELETON: &str = "/FaceRig/Skel";
+pub const ANIMATION: &str = "/FaceRig/Skel/Anim";
+pub const LOOKS: &str = "/FaceRig/Looks";
+/// The codeless applied API schema in `usd_schema/`.
+pub const FACE_RIG_API: &str = "FaceRigAPI";
+
+type BoxError = Box<dyn std::error::Error>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("{}: unsupported USD format (expected .usda, .usdc or .usdz)", path.display())]
+    UnknownFormat { path: PathBuf },
+    #[error("authoring {what}: {message}")]
+    Author { what: String, message: String },
+    #[error("{}: cannot write: {message}", path.display())]
+    Write { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Texture { path: PathBuf, message: String },
+}
+
+/// The three layer formats openusd writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Usda,
+    Usdc,
+    Usdz,
+}
+
+impl Format {
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Usda => "usda",
+            Format::Usdc => "usdc",
+            Format::Usdz => "usdz",
+        }
+    }
+
+    pub fn from_path(path: &Path) -> Result<Format, WriteError> {
+        match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
+            Some("usda") => Ok(Format::Usda),
+            Some("usdc") | Some("usd") => Ok(Format::Usdc),
+            Some("usdz") => Ok(Format::Usdz),
+            _ => Err(WriteError::UnknownFormat { path: path.to_owned() }),
+        }
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Format, String> {
+        match s {
+            "usda" => Ok(Format::Usda),
+            "usdc" => Ok(Format::Usdc),
+            "usdz" => Ok(Format::Usdz),
+            _ => Err(format!("unknown USD format {s:?} (expected usda, usdc or usdz)")),
+        }
+    }
+}
+
+/// Layer metadata: `customLayerData = {generator, version, inputs}`.
+#[derive(Clone, Debug, Default)]
+pub struct LayerInfo {
+    pub generator: String,
+    pub version: String,
+    /// What the rig was made from (digests, seeds, method), written as strings.
+    pub inputs: BTreeMap<String, String>,
+}
+
+/// Builds the rig's stage in memory.
+pub fn build_stage(rig: &Rig, info: &LayerInfo, identifier: &str) -> Result<usd::Stage, WriteError> {
+    author(rig, info, identifier).map_err(|e| WriteError::Author { what: "the rig stage".into(), message: e.to_string() })
+}
+
+/// Writes the rig to `path` (format from its extension). Texture paths in the rig are
+/// relative to `path`'s folder, which must hold them already for a usdz (they are
+/// packed into it). The file is written beside `path` and renamed into place.
+pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteError> {
+    let format = Format::from_path(path)?;
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("rig.usdc");
+    let write_err = |message: String| WriteError::Write { path: path.to_owned(), message };
+    match format {
+        Format::Usda | Format::Usdc => {
+            let stage = build_stage(rig, info, name)?;
+            let target = path.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?;
+            stage.root_layer().export(target).map_err(|e| write_err(e.to_string()))?;
+        }
+        Format::Usdz => {
+            // Package a crate layer written beside the textures, then drop it.
+            let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let tmp = tempfile::Builder::new()
+                .prefix(".facerig-package-")
+                .suffix(".usdc")
+                .tempfile_in(dir)
+                .map_err(|e| write_err(e.to_string()))?
+                .into_temp_path();
+            let tmp_str = tmp.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?.to_owned();
+            let stage = build_stage(rig, info, name)?;
+            stage.root_layer().export(&tmp_str).map_err(|e| write_err(e.to_string()))?;
+            let layer_name = Path::new(name).with_extension("usdc");
+            let layer_name = layer_name.to_str().unwrap_or("rig.usdc");
+            let opened = usd::Stage::open(&tmp_str).map_err(|e| write_err(e.to_string()))?;
+            let skipped = openusd::usd_utils::create_new_usdz_package(&opened, &tmp_str, path, Some(layer_name))
+                .map_err(|e| write_err(format!("packaging: {e}")))?;
+            if !skipped.is_empty() {
+                let _ = std::fs::remove_file(path);
+                return Err(write_err(format!("unresolved dependencies: {}", skipped.join(", "))));
+            }
+            drop(opened);
+            tmp.close().map_err(|e| write_err(e.to_string()))?;
+        }
+    }
+    Ok(())
+}
+
+fn author(rig: &Rig, info: &LayerInfo, identifier: &str) -> Result<usd::Stage, BoxError> {
+    let stage = usd::Stage::builder().schema_registry(openusd_schemas::schema_registry()).in_memory(identifier)?;
+
+    // Stage metadata.
+    stage.set_default_prim("FaceRig")?;
+    stage.set_start_time_code(rig.animation.start)?;
+    stage.set_end_time_code(rig.animation.end)?;
+    stage.set_time_codes_per_second(rig.animation.time_codes_per_second)?;
+    stage.set_frames_per_second(rig.animation.time_codes_per_second)?;
+    let id = stage.root_layer().identifier().to_owned();
+    stage.batch_edit(&[id.as_str()], |l| {
+        let mut r = l[0].pseudo_root_mut()?;
+        r.set("upAxis", Value::token("Y"));
+        r.set("metersPerUnit", Value::Double(0.01));
+        Ok(())
+    })?;
+    let inputs: HashMap<String, Value> = info.inputs.iter().map(|(k, v)| (k.clone(), Value::String(v.clone()))).collect();
+    stage.set_custom_layer_data(Value::Dictionary(HashMap::from([
+        ("generator".to_owned(), Value::String(info.generator.clone())),
+        ("version".to_owned(), Value::String(info.version.clone())),
+        ("inputs".to_owned(), Value::Dictionary(inputs)),
+    ])))?;
+
+    // /FaceRig: SkelRoot, a component model, FaceRigAPI.
+    let root = skel::Root::define(&stage, ROOT)?;
+    let root_prim = root.prim().clone().set_kind("component")?.add_applied_schema(FACE_RIG_API)?;
+    let string_attr = |name: &str, value: &str| -> Result<(), BoxError> {
+        root_prim.attribute_builder(name, "string").custom(false).build()?.set(Value::String(value.to_owned()))?;
+        Ok(())
+    };
+    string_attr("faceRig:templateId", &rig.template_id)?;
+    string_attr("faceRig:generator", &info.generator)?;
+    string_attr("faceRig:generatorVersion", &info.version)?;
+    string_attr("faceRig:blendshapeMethod", &rig.blendshape_method)?;
+    root_prim
+        .attribute_builder("faceRig:blendShapeOrder", "token[]")
+        .custom(false)
+        .build()?
+        .set(Value::token_vec(rig.blendshape_names.iter().map(String::as_str)))?;
+
+    author_skeleton(&stage, rig)?;
+    author_materials(&stage, rig)?;
+    for mesh in &rig.meshes {
+        author_mesh(&stage, rig, mesh)?;
+    }
+    Ok(stage)
+}
+
+fn author_skeleton(stage: &usd::Stage, rig: &Rig) -> Result<(), BoxError> {
+    let sk = &rig.skeleton;
+    let skeleton = skel::Skeleton::define(stage, SKELETON)?;
+    let joints: Vec<&str> = sk.joints.iter().map(|j| j.path.as_str()).collect();
+    skeleton.create_joints_attr()?.set(Value::token_vec(joints.iter().copied()))?;
+    skeleton.create_joint_names_attr()?.set(Value::token_vec(sk.joint_names()))?;
+    skeleton.create_bind_transforms_attr()?.set(Value::Matrix4dVec(sk.joints.iter().map(|j| m4(j.bind_world)).collect()))?;
+    skeleton.create_rest_transforms_attr()?.set(Value::Matrix4dVec(sk.joints.iter().map(|j| m4(j.rest_local)).collect()))?;
+    skel::BindingAPI::apply(skeleton.prim())?.animation_source_rel_builder().set_targets([ANIMATION]).build()?;
+
+    let a = &rig.animation;
+    let anim = skel::Animation::define(stage, ANIMATION)?;
+    anim.create_joints_attr()?.set(Value::token_vec(joints.iter().copied()))?;
+    anim.create_translations_attr()?.set(Value::Vec3fVec(a.translations.iter().map(|&t| v3(t)).collect()))?;
+    let one = gf::f16::from_f32(1.0);
+    anim.create_scales_attr()?.set(Value::Vec3hVec(vec![gf::vec3h(one, one, one); sk.joints.len()]))?;
+    anim.create_blend_shapes_attr()?.set(Value::token_vec(rig.blendshape_names.iter().map(String::as_str)))?;
+    let mut weights = anim.create_blend_shape_weights_attr()?;
+    let mut rotations = anim.create_rotations_attr()?;
+    for (k, &t) in a.times.iter().enumerate() {
+        let time = usd::TimeCode::new(t);
+        weights = weights.set_at(Value::FloatVec(a.weights[k].clone()), time)?;
+        rotations = rotations.set_at(Value::QuatfVec(a.rotations[k].iter().map(|&q| quat(q)).collect()), time)?;
+    }
+    Ok(())
+}
+
+fn author_materials(stage: &usd::Stage, rig: &Rig) -> Result<(), BoxError> {
+    geom::Scope::define(stage, LOOKS)?;
+    for m in &rig.materials {
+        author_material(stage, m)?;
+    }
+    Ok(())
+}
+
+fn author_material(stage: &usd::Stage, m: &Material) -> Result<(), BoxError> {
+    let path = format!("{LOOKS}/{}", m.name);
+    let material = shade::Material::define(stage, path.as_str())?;
+    let surface = shade::Shader::define(stage, format!("{path}/PreviewSurface").as_str())?;
+    surface.create_id_attr()?.set(Value::token("UsdPreviewSurface"))?;
+    match &m.diffuse {
+        Diffuse::Color(c) => {
+            surface.create_input("diffuseColor", "color3f")?.into_attribute().set(Value::Vec3f(v3(*c)))?;
+        }
+        Diffuse::Texture(file) => {
+            let reader = shade::Shader::define(stage, format!("{path}/TexCoordReader").as_str())?;
+            reader.create_id_attr()?.set(Value::token("UsdPrimvarReader_float2"))?;
+            reader.create_input("varname", "string")?.into_attribute().set(Value::String("st".into()))?;
+            let st = reader.create_output("result", "float2")?;
+            let tex = shade::Shader::define(stage, format!("{path}/Albedo").as_str())?;
+            tex.create_id_attr()?.set(Value::token("UsdUVTexture"))?;
+            tex.create_input("file", "asset")?
+                .into_attribute()
+                .set(Value::AssetPath(sdf::AssetPath::new(format!("./{file}"))))?;
+            tex.create_input("st", "float2")?.connect_to(&st)?;
+            tex.create_input("sourceColorSpace", "token")?.into_attribute().set(Value::token("sRGB"))?;
+            // Each skin tile is its own file: repeat maps u in [k, k+1] onto it.
+            tex.create_input("wrapS", "token")?.into_attribute().set(Value::token("repeat"))?;
+            tex.create_input("wrapT", "token")?.into_attribute().set(Value::token("repeat"))?;
+            let rgb = tex.create_output("rgb", "float3")?;
+            surface.create_input("diffuseColor", "color3f")?.connect_to(&rgb)?;
+        }
+    }
+    let float = |name: &str, v: f32| -> Result<(), BoxError> {
+        surface.create_input(name, "float")?.into_attribute().set(Value::Float(v))?;
+        Ok(())
+    };
+    float("roughness", m.roughness)?;
+    float("metallic", 0.0)?;
+    float("ior", m.ior)?;
+    if m.opacity < 1.0 {
+        float("opacity", m.opacity)?;
+    }
+    if m.clearcoat > 0.0 {
+        float("clearcoat", m.clearcoat)?;
+        float("clearcoatRoughness", 0.05)?;
+    }
+    let out = surface.create_output("surface", "token")?;
+    material.create_surface_output()?.connect_to(&out)?;
+    Ok(())
+}
+
+fn author_mesh(stage: &usd::Stage, rig: &Rig, m: &RigMesh) -> Result<(), BoxError> {
+    let path = format!("{ROOT}/{}", m.name);
+    let mesh = geom::Mesh::define(stage, path.as_str())?;
+    let points: Vec<gf::Vec3f> = m.points.iter().map(|&p| v3(p)).collect();
+    let (lo, hi) = bounds(&m.points);
+    mesh.create_points_attr()?.set(Value::Vec3fVec(points))?;
+    mesh.create_extent_attr()?.set(Value::Vec3fVec(vec![v3(lo), v3(hi)]))?;
+    mesh.create_face_vertex_counts_attr()?.set(Value::IntVec(ints(&m.face_vertex_counts)))?;
+    mesh.create_face_vertex_indices_attr()?.set(Value::IntVec(ints(&m.face_vertex_indices)))?;
+    // Deforming skin: no authored normals (they would go stale under blendshapes);
+    // renderers compute smooth normals from the deformed points.
+    mesh.create_subdivision_scheme_attr()?.set(Value::token("none"))?;
+    if m.double_sided {
+        mesh.create_double_sided_attr()?.set(Value::Bool(true))?;
+    }
+    let primvars = geom::PrimvarsAPI::from_prim_unchecked(mesh.prim().clone());
+    primvars
+        .primvar_builder("st", "texCoord2f[]")
+        .interpolation(Interpolation::FaceVarying)
+        .set(Value::Vec2fVec(m.uvs.iter().map(|u| gf::vec2f(u.x, u.y)).collect()))
+        .indices(ints(&m.uv_indices))
+        .build()?;
+
+    // Rigid binding to one joint, plus the mesh's blendshapes.
+    let binding = skel::BindingAPI::apply(mesh.prim())?;
+    binding.skeleton_rel_builder().set_targets([SKELETON]).build()?;
+    primvars
+        .primvar_builder("skel:jointIndices", "int[]")
+        .interpolation(Interpolation::Constant)
+        .element_size(1)
+        .set(Value::IntVec(vec![m.joint as i32]))
+        .build()?;
+    primvars
+        .primvar_builder("skel:jointWeights", "float[]")
+        .interpolation(Interpolation::Constant)
+        .element_size(1)
+        .set(Value::FloatVec(vec![1.0]))
+        .build()?;
+    binding.create_geom_bind_transform_attr()?.set(Value::Matrix4d(gf::Matrix4d::IDENTITY))?;
+    if !m.shapes.is_empty() {
+        let names: Vec<&str> = m.shapes.iter().map(|s| rig.blendshape_names[s.blendshape].as_str()).collect();
+        binding.create_blend_shapes_attr()?.set(Value::token_vec(names.iter().copied()))?;
+        let targets: Vec<String> = names.iter().map(|n| format!("{path}/{n}")).collect();
+        binding.blend_shape_targets_rel_builder().set_targets(targets.iter().map(String::as_str)).build()?;
+    }
+
+    // Materials: a direct binding, or materialBind subsets.
+    if let Some(material) = &m.material {
+        shade::MaterialBindingAPI::apply(mesh.prim())?.bind(format!("{LOOKS}/{material}").as_str())?;
+    }
+    if !m.subsets.is_empty() {
+        mesh.prim()
+            .attribute_builder("subsetFamily:materialBind:familyType", "token")
+            .custom(false)
+            .variability(sdf::Variability::Uniform)
+            .build()?
+            .set(Value::token("nonOverlapping"))?;
+    }
+
+    for s in &m.shapes {
+        let name = &rig.blendshape_names[s.blendshape];
+        let shape = skel::BlendShape::define(stage, format!("{path}/{name}").as_str())?;
+        shape.create_offsets_attr()?.set(Value::Vec3fVec(s.offsets.iter().map(|&d| v3(d)).collect()))?;
+        shape.create_point_indices_attr()?.set(Value::IntVec(ints(&s.point_indices)))?;
+    }
+    for sub in &m.subsets {
+        let subset = geom::Subset::define(stage, format!("{path}/{}", sub.name).as_str())?;
+        subset.create_element_type_attr()?.set(Value::token("face"))?;
+        subset.create_family_name_attr()?.set(Value::token("materialBind"))?;
+        subset.create_indices_attr()?.set(Value::IntVec(ints(&sub.faces)))?;
+        shade::MaterialBindingAPI::apply(subset.prim())?.bind(format!("{LOOKS}/{}", sub.material).as_str())?;
+    }
+    Ok(())
+}
+
+fn ints(v: &[u32]) -> Vec<i32> {
+    v.iter().map(|&i| i as i32).collect()
+}
+
+fn v3(v: Vec3) -> gf::Vec3f {
+    gf::vec3f(v.x, v.y, v.z)
+}
+
+fn quat(q: Quat) -> gf::Quatf {
+    gf::quatf(q.w, q.x, q.y, q.z)
+}
+
+/// glam is column-major with column vectors, USD row-major with row vectors: the
+/// same 16 numbers in the same order.
+fn m4(m: Mat4) -> gf::Matrix4d {
+    gf::Matrix4d(m.to_cols_array().map(|x| x as f64))
+}
+
+fn bounds(points: &[Vec3]) -> (Vec3, Vec3) {
+    points.iter().fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &p| (lo.min(p), hi.max(p)))
+}
