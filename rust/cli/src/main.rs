@@ -34,6 +34,11 @@ enum Command {
     /// Inspect mesh files.
     #[command(subcommand)]
     Mesh(commands::mesh::MeshCommand),
+    /// Generate a face rig (USD) from a neutral scan, or from a sampled identity.
+    Generate(commands::generate::GenerateArgs),
+    /// Rig tools for checking a generated rig (evaluate weights in Rust).
+    #[command(subcommand)]
+    Rig(commands::rig::RigCommand),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +47,8 @@ fn main() -> ExitCode {
         Command::Template(c) => commands::template::run(c, &cli.template),
         Command::Sample(a) => commands::sample::run(a, &cli.template),
         Command::Mesh(c) => commands::mesh::run(c, &cli.template),
+        Command::Generate(a) => commands::generate::run(a, &cli.template),
+        Command::Rig(c) => commands::rig::run(c, &cli.template),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

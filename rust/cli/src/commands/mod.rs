@@ -1,4 +1,6 @@
+pub mod generate;
 pub mod mesh;
+pub mod rig;
 pub mod sample;
 pub mod template;
 

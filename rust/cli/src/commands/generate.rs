@@ -1,0 +1,287 @@
+//! `facerig-usd generate`: a neutral scan (or a sampled identity) in, a USD face rig out.
+//!
+//! Everything is written into a temporary folder beside `--out` and renamed into place
+//! at the end, so a failure leaves no partial rig behind.
+
+use super::TemplateArgs;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use facerig_core::identity::sample_identity;
+use facerig_core::mesh::read_mesh;
+use facerig_core::rig::Rig;
+use facerig_core::template::Template;
+use facerig_usd_writer::{textures, write_rig, Format, LayerInfo};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub const GENERATOR: &str = "facerig-usd";
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+const REPORT: &str = "report.json";
+
+/// How the personalized blendshapes are made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// The template's deltas on the subject's neutral (delta transfer).
+    Template,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Template => "template",
+        }
+    }
+}
+
+/// Where the subject's neutral comes from.
+#[derive(Args, Clone, Debug)]
+pub struct SubjectArgs {
+    /// Neutral scan (.obj or .ply) in the template's topology. Without it, a sampled
+    /// identity of the template's PCA (see --seed) is the subject.
+    #[arg(long, value_name = "NEUTRAL")]
+    pub scan: Option<PathBuf>,
+    /// Seed of the sampled identity used when no --scan is given.
+    #[arg(long, default_value_t = 0, conflicts_with = "scan")]
+    pub seed: u64,
+    /// Spread of the sampled identity (1 = the model's own).
+    #[arg(long, default_value_t = 1.0, conflicts_with = "scan")]
+    pub sigma: f32,
+    /// How the blendshapes are made.
+    #[arg(long, value_enum, default_value_t = Method::Template)]
+    pub blendshapes: Method,
+}
+
+#[derive(Args)]
+pub struct GenerateArgs {
+    #[command(flatten)]
+    pub subject: SubjectArgs,
+    /// Skin albedo (PNG, sRGB) for the face UV tile, or a pattern with <UDIM> naming the
+    /// tiles 1001 (face) and 1002 (head and neck). Without it the skin is neutral grey.
+    #[arg(long, value_name = "ALBEDO.png")]
+    pub albedo: Option<PathBuf>,
+    /// Output folder: rig.<format>, textures/, report.json. An existing folder is
+    /// replaced only if it is empty or an earlier facerig-usd output.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// USD format of the rig file: usdc (binary, default), usda (text) or usdz (a
+    /// package with the textures inside).
+    #[arg(long, default_value = "usdc", value_parser = parse_format)]
+    pub format: Format,
+}
+
+fn parse_format(s: &str) -> Result<Format, String> {
+    s.parse()
+}
+
+/// The subject's rig, built in memory, and what it was made from.
+pub struct Subject {
+    pub rig: Rig,
+    /// Layer `inputs` (strings) and the report's view of them.
+    pub inputs: BTreeMap<String, String>,
+    pub inputs_json: serde_json::Value,
+    pub timings: BTreeMap<&'static str, f64>,
+}
+
+/// Loads the neutral (scan or sample), checks it, and builds the rig.
+pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject> {
+    let mut timings = BTreeMap::new();
+    let t0 = Instant::now();
+    let mut inputs = BTreeMap::new();
+    let subject_json;
+    let neutral = match &args.scan {
+        Some(path) => {
+            let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the scan", path.display()))?;
+            let mesh = read_mesh(path)?;
+            if let Some(why) = mesh.topology_mismatch(&template.neutral) {
+                bail!(
+                    "{}: the scan is not in the template's topology: {why} (generate takes scans in \
+                     ICT-FaceKit topology; registration of other scans comes later)",
+                    path.display()
+                );
+            }
+            let sha = hex(&Sha256::digest(&bytes));
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            inputs.insert("scan".into(), name.clone());
+            inputs.insert("scanSha256".into(), sha.clone());
+            subject_json = serde_json::json!({ "scan": { "file": path, "sha256": sha } });
+            mesh.positions
+        }
+        None => {
+            anyhow::ensure!(args.sigma.is_finite() && args.sigma >= 0.0, "--sigma must be a finite number ≥ 0");
+            let (_, mesh) = sample_identity(template, args.seed, args.sigma);
+            inputs.insert("scan".into(), format!("sampled identity (seed {}, sigma {})", args.seed, args.sigma));
+            subject_json = serde_json::json!({ "sampled_identity": { "seed": args.seed, "sigma": args.sigma } });
+            mesh.positions
+        }
+    };
+    timings.insert("neutral_s", t0.elapsed().as_secs_f64());
+
+    let t0 = Instant::now();
+    let shapes = match args.blendshapes {
+        Method::Template => &template.blendshapes,
+    };
+    let what = match &args.scan {
+        Some(p) => p.display().to_string(),
+        None => "the sampled identity".into(),
+    };
+    let rig = Rig::build(template, &neutral, shapes, args.blendshapes.name()).with_context(|| format!("{what}"))?;
+    timings.insert("rig_s", t0.elapsed().as_secs_f64());
+    inputs.insert("template".into(), rig.template_id.clone());
+    inputs.insert("blendshapes".into(), args.blendshapes.name().into());
+    let inputs_json = serde_json::json!({
+        "subject": subject_json,
+        "template": { "id": rig.template_id, "digest": template.digest },
+        "blendshapes": args.blendshapes.name(),
+    });
+    Ok(Subject { rig, inputs, inputs_json, timings })
+}
+
+pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
+    let started = Instant::now();
+    // Cheap checks first: nothing is loaded or written before they pass.
+    let albedo = textures::check_albedo(a.albedo.as_deref())?;
+    let out = Output::prepare(&a.out)?;
+
+    let t0 = Instant::now();
+    let template = t.load()?;
+    let template_s = t0.elapsed().as_secs_f64();
+    let mut subject = build_subject(&template, &a.subject)?;
+    subject.timings.insert("template_s", template_s);
+
+    let mut inputs = subject.inputs.clone();
+    let mut albedo_json = Vec::new();
+    for (tile, c) in ["1001", "1002"].iter().zip(&albedo) {
+        if let Some((path, _)) = c {
+            let sha = hex(&Sha256::digest(std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?));
+            inputs.insert(format!("albedo{tile}Sha256"), sha.clone());
+            albedo_json.push(serde_json::json!({ "tile": tile, "file": path, "sha256": sha }));
+        }
+    }
+    let digest = {
+        let mut h = Sha256::new();
+        for (k, v) in &inputs {
+            h.update(k.as_bytes());
+            h.update([0]);
+            h.update(v.as_bytes());
+            h.update([0]);
+        }
+        hex(&h.finalize())
+    };
+    inputs.insert("digest".into(), digest.clone());
+
+    let t0 = Instant::now();
+    let tiles = textures::write_skin_albedo(&albedo, out.tmp.path())?;
+    subject.timings.insert("textures_s", t0.elapsed().as_secs_f64());
+
+    let rig_name = format!("rig.{}", a.format.extension());
+    let t0 = Instant::now();
+    let info = LayerInfo { generator: GENERATOR.into(), version: VERSION.into(), inputs };
+    write_rig(&subject.rig, &info, &out.tmp.path().join(&rig_name))?;
+    subject.timings.insert("usd_s", t0.elapsed().as_secs_f64());
+    subject.timings.insert("total_s", started.elapsed().as_secs_f64());
+
+    let mut files = BTreeMap::new();
+    for f in std::iter::once(rig_name.clone()).chain(tiles.iter().map(|t| t.file.clone())) {
+        let len = std::fs::metadata(out.tmp.path().join(&f)).map(|m| m.len()).unwrap_or(0);
+        files.insert(f, len);
+    }
+    let mut inputs_json = subject.inputs_json;
+    inputs_json["digest"] = digest.into();
+    inputs_json["albedo"] = albedo_json.into();
+    let report = serde_json::json!({
+        "generator": GENERATOR,
+        "version": VERSION,
+        "rig": rig_name,
+        "format": a.format.extension(),
+        "inputs": inputs_json,
+        "counts": subject.rig.counts(),
+        "textures": tiles,
+        "files_bytes": files,
+        "timings": subject.timings,
+    });
+    let report_path = out.tmp.path().join(REPORT);
+    std::fs::write(&report_path, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("{}: cannot write", report_path.display()))?;
+
+    let dir = out.commit()?;
+    println!("{}", dir.join(&rig_name).display());
+    Ok(())
+}
+
+/// The output folder, built in a temporary sibling and renamed into place.
+struct Output {
+    dest: PathBuf,
+    tmp: tempfile::TempDir,
+}
+
+impl Output {
+    fn prepare(dest: &Path) -> Result<Output> {
+        if dest.exists() {
+            if !dest.is_dir() {
+                bail!("{}: --out exists and is not a folder", dest.display());
+            }
+            if !replaceable(dest) {
+                bail!(
+                    "{}: --out exists and is neither empty nor an earlier facerig-usd output; \
+                     choose another folder or remove it",
+                    dest.display()
+                );
+            }
+        }
+        let parent = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::create_dir_all(&parent)
+            .with_context(|| format!("{}: cannot create the output's parent folder {}", dest.display(), parent.display()))?;
+        let tmp = tempfile::Builder::new()
+            .prefix(".facerig-generate-")
+            .tempdir_in(&parent)
+            .with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
+        Ok(Output { dest: dest.to_owned(), tmp })
+    }
+
+    /// Moves the finished folder into place (replacing an earlier output).
+    fn commit(self) -> Result<PathBuf> {
+        let parent = self.tmp.path().parent().unwrap_or(Path::new(".")).to_owned();
+        let tmp = self.tmp.keep();
+        let result = (|| -> Result<()> {
+            if self.dest.exists() {
+                let old = tempfile::Builder::new().prefix(".facerig-old-").tempdir_in(&parent)?.keep();
+                std::fs::remove_dir(&old)?;
+                std::fs::rename(&self.dest, &old)?;
+                if let Err(e) = std::fs::rename(&tmp, &self.dest) {
+                    let _ = std::fs::rename(&old, &self.dest);
+                    return Err(e.into());
+                }
+                std::fs::remove_dir_all(&old)?;
+            } else {
+                std::fs::rename(&tmp, &self.dest)?;
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e.context(format!("{}: cannot move the finished rig into place", self.dest.display())));
+        }
+        Ok(self.dest)
+    }
+}
+
+/// An empty folder, or one holding an earlier facerig-usd report.
+fn replaceable(dir: &Path) -> bool {
+    let Ok(mut entries) = std::fs::read_dir(dir) else { return false };
+    if entries.next().is_none() {
+        return true;
+    }
+    std::fs::read(dir.join(REPORT))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|v| v["generator"] == GENERATOR)
+}
+
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}

@@ -1,0 +1,109 @@
+//! The `facerig-usd` binary end to end: the foundation's "Done when" checks.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_facerig-usd"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("run facerig-usd")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn template_info_reports_the_ict_facekit_counts() {
+    let o = run(&["template", "info", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["vertices"], 26_719);
+    assert_eq!(info["faces"], 26_384);
+    assert_eq!(info["blendshapes"].as_array().unwrap().len(), 55);
+    assert_eq!(info["parts"].as_array().unwrap().len(), 17);
+    assert_eq!(info["identity_modes"], 100);
+    assert!(info["cleaning"]["removed_below_threshold"].as_u64().unwrap() > 100_000);
+    assert!(info["cleaning"]["removed_outside_part"].as_u64().unwrap() > 0);
+    let text = stdout(&run(&["template", "info"]));
+    for needle in ["vertices      26719", "blendshapes   55", "parts         17", "identity modes 100", "cleaning"] {
+        assert!(text.contains(needle), "missing '{needle}' in:\n{text}");
+    }
+}
+
+#[test]
+fn sample_writes_a_valid_deterministic_face_that_differs_from_the_neutral() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.obj");
+    let b = dir.path().join("b.obj");
+    let c = dir.path().join("c.obj");
+    for (seed, path) in [("7", &a), ("7", &b), ("8", &c)] {
+        let o = run(&["sample", "--seed", seed, "--out", path.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(stdout(&o).trim(), path.to_str().unwrap(), "prints where the mesh is");
+    }
+    let (ba, bb, bc) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), std::fs::read(&c).unwrap());
+    assert_eq!(ba, bb, "same seed, same bytes");
+    assert_ne!(ba, bc);
+    let info = run(&["mesh", "info", "--json", a.to_str().unwrap()]);
+    assert!(info.status.success(), "{}", stderr(&info));
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(info["vertices"], 26_719);
+    assert_eq!(info["topology"]["template_topology"], true);
+    assert_eq!(info["units_guess"], "centimetres");
+    // It is not the neutral.
+    let sampled = facerig_core::mesh::read_mesh(&a).unwrap();
+    let t = facerig_core::Template::load(&Default::default(), &facerig_core::Silent).unwrap();
+    let moved = sampled.positions.iter().zip(&t.neutral.positions).filter(|(p, q)| (**p - **q).length() > 1e-3).count();
+    assert!(moved > 20_000, "{moved} vertices moved");
+}
+
+#[test]
+fn mesh_info_on_a_malformed_obj_names_the_line_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("broken.obj");
+    std::fs::write(&path, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n").unwrap();
+    let o = run(&["mesh", "info", path.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("broken.obj: line 4") && err.contains("bad vertex index 'x'"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn mesh_info_reports_the_first_topology_mismatch() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tri.ply");
+    let m = facerig_core::Mesh {
+        positions: vec![glam::Vec3::ZERO, glam::Vec3::X * 20.0, glam::Vec3::Y * 30.0],
+        faces: facerig_core::mesh::Polygons { offsets: vec![0, 3], vertices: vec![0, 1, 2], uvs: vec![], normals: vec![] },
+        ..Default::default()
+    };
+    facerig_core::mesh::write_mesh(&m, &path).unwrap();
+    let o = run(&["mesh", "info", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("not the template's: 3 vertices where the template has 26719"), "{text}");
+}
+
+#[test]
+fn every_subcommand_has_help_and_bad_input_exits_non_zero() {
+    for args in [&["--help"][..], &["template", "info", "--help"], &["sample", "--help"], &["mesh", "info", "--help"]] {
+        let o = run(args);
+        assert!(o.status.success() && stdout(&o).contains("Usage"), "{args:?}");
+    }
+    let o = run(&["sample", "--seed", "1", "--sigma=-1", "--out", "/tmp/x.obj"]);
+    assert!(!o.status.success() && stderr(&o).contains("--sigma"), "{}", stderr(&o));
+    let o = run(&["--template", "/no/such/dir", "template", "info"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("ICT-FaceKit template not found") && stderr(&o).contains("--template"), "{}", stderr(&o));
+    let o = run(&["sample", "--seed", "1", "--out", "/no/such/dir/x.obj"]);
+    assert!(!o.status.success() && stderr(&o).contains("x.obj"), "{}", stderr(&o));
+    assert!(!Path::new("/no/such/dir/x.obj").exists());
+}
