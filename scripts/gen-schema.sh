@@ -11,4 +11,10 @@ args=(--quiet)
 # usdGenSchema warns about the C++ build files a codeless schema does not have.
 "$PY" "$GEN" "${args[@]}" usd_schema/schema.usda usd_schema 2>&1 \
   | { grep -v -e 'is missing. Run usdInitSchema' -e '^#*$' -e 'USD_DISABLE_PRIM_DEFINITIONS_FOR_USDGENSCHEMA' || true; }
-exit "${PIPESTATUS[0]}"
+rc="${PIPESTATUS[0]}"
+# A codeless schema has no library: fill the build-time placeholders of a fresh plugInfo.json.
+if [[ "$rc" == 0 && "${1:-}" != "--check" ]]; then
+  sed -i -e 's/"@PLUG_INFO_LIBRARY_PATH@"/""/' -e 's/"@PLUG_INFO_RESOURCE_PATH@"/"."/' \
+    -e 's/"@PLUG_INFO_ROOT@"/"."/' usd_schema/plugInfo.json
+fi
+exit "$rc"

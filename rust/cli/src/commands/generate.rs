@@ -43,7 +43,7 @@ pub struct SubjectArgs {
     #[arg(long, value_name = "NEUTRAL")]
     pub scan: Option<PathBuf>,
     /// Seed of the sampled identity used when no --scan is given.
-    #[arg(long, default_value_t = 0, conflicts_with = "scan")]
+    #[arg(long, default_value_t = 7, conflicts_with = "scan")]
     pub seed: u64,
     /// Spread of the sampled identity (1 = the model's own).
     #[arg(long, default_value_t = 1.0, conflicts_with = "scan")]
@@ -69,6 +69,9 @@ pub struct GenerateArgs {
     /// package with the textures inside).
     #[arg(long, default_value = "usdc", value_parser = parse_format)]
     pub format: Format,
+    /// Replace --out even if it holds something other than an earlier facerig-usd output.
+    #[arg(long)]
+    pub force: bool,
 }
 
 fn parse_format(s: &str) -> Result<Format, String> {
@@ -142,7 +145,7 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
     // Cheap checks first: nothing is loaded or written before they pass.
     let albedo = textures::check_albedo(a.albedo.as_deref())?;
-    let out = Output::prepare(&a.out)?;
+    let out = Output::prepare(&a.out, a.force)?;
 
     let t0 = Instant::now();
     let template = t.load()?;
@@ -217,15 +220,15 @@ struct Output {
 }
 
 impl Output {
-    fn prepare(dest: &Path) -> Result<Output> {
+    fn prepare(dest: &Path, force: bool) -> Result<Output> {
         if dest.exists() {
             if !dest.is_dir() {
                 bail!("{}: --out exists and is not a folder", dest.display());
             }
-            if !replaceable(dest) {
+            if !force && !replaceable(dest) {
                 bail!(
                     "{}: --out exists and is neither empty nor an earlier facerig-usd output; \
-                     choose another folder or remove it",
+                     choose another folder, remove it, or pass --force",
                     dest.display()
                 );
             }
