@@ -237,6 +237,9 @@ impl Output {
             Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
             _ => PathBuf::from("."),
         };
+        if parent.exists() && !parent.is_dir() {
+            bail!("{}: cannot create it: {} is not a folder", dest.display(), parent.display());
+        }
         std::fs::create_dir_all(&parent)
             .with_context(|| format!("{}: cannot create the output's parent folder {}", dest.display(), parent.display()))?;
         let tmp = tempfile::Builder::new()

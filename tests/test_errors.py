@@ -1,0 +1,127 @@
+"""Damaged inputs give a clear error (the file and what is wrong), a non-zero exit, no
+panic, and no partial rig: --out is left as it was and no temporary folder remains."""
+
+import os
+from pathlib import Path
+
+import pytest
+
+from conftest import run
+
+
+@pytest.fixture(scope="module")
+def scan(binary, tmp_path_factory):
+    """A valid scan in template topology (a sampled identity's OBJ)."""
+    path = tmp_path_factory.mktemp("scan") / "neutral.obj"
+    run(binary, "sample", "--seed", "3", "--out", path)
+    return path
+
+
+def leftovers(parent):
+    if not Path(parent).is_dir():
+        return []
+    return sorted(p.name for p in Path(parent).iterdir() if p.name.startswith(".facerig-"))
+
+
+def fails(binary, out, *args, expect):
+    p = run(binary, "generate", *args, "--out", out, check=False)
+    assert p.returncode != 0
+    assert "panicked" not in p.stderr and "RUST_BACKTRACE" not in p.stderr, p.stderr
+    assert p.stderr.startswith("error: "), p.stderr
+    for e in expect:
+        assert e in p.stderr, p.stderr
+    assert leftovers(Path(out).parent) == []
+    return p.stderr
+
+
+def test_a_valid_scan_works(binary, scan, tmp_path):
+    run(binary, "generate", "--scan", scan, "--out", tmp_path / "rig")
+    assert sorted(p.name for p in (tmp_path / "rig").iterdir()) == ["report.json", "rig.usdc", "textures"]
+    assert leftovers(tmp_path) == []
+
+
+def test_wrong_vertex_count(binary, tmp_path):
+    bad = tmp_path / "triangle.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    fails(binary, tmp_path / "rig", "--scan", bad, expect=[str(bad), "3 vertices", "26719"])
+    assert not (tmp_path / "rig").exists()
+
+
+def test_wrong_faces(binary, scan, tmp_path):
+    lines = scan.read_text().splitlines()
+    k = next(i for i, l in enumerate(lines) if l.startswith("f "))
+    a, b, c, *rest = lines[k].split()[1:]
+    lines[k] = "f " + " ".join([b, a, c, *rest])  # flip one face
+    bad = tmp_path / "flipped.obj"
+    bad.write_text("\n".join(lines) + "\n")
+    fails(binary, tmp_path / "rig", "--scan", bad, expect=[str(bad), "topology", "face 1"])
+
+
+def test_nan_point(binary, scan, tmp_path):
+    lines = scan.read_text().splitlines()
+    k = next(i for i, l in enumerate(lines) if l.startswith("v "))
+    lines[k] = "v nan 0 0"
+    bad = tmp_path / "nan.obj"
+    bad.write_text("\n".join(lines) + "\n")
+    fails(binary, tmp_path / "rig", "--scan", bad, expect=[str(bad), f"line {k + 1}", "non-finite"])
+
+
+def test_missing_scan(binary, tmp_path):
+    fails(binary, tmp_path / "rig", "--scan", tmp_path / "nope.obj", expect=["nope.obj"])
+
+
+def test_missing_albedo(binary, tmp_path):
+    fails(binary, tmp_path / "rig", "--albedo", tmp_path / "missing.png", expect=["missing.png", "not found"])
+
+
+def test_damaged_albedo(binary, tmp_path):
+    bad = tmp_path / "albedo.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
+    fails(binary, tmp_path / "rig", "--albedo", bad, expect=[str(bad), "PNG"])
+
+
+def test_output_under_a_file(binary, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    fails(binary, blocker / "rig", expect=[str(blocker / "rig")])
+    assert blocker.read_text() == "not a folder"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_parent(binary, tmp_path):
+    parent = tmp_path / "ro"
+    parent.mkdir()
+    parent.chmod(0o555)
+    try:
+        fails(binary, parent / "rig", expect=[str(parent / "rig")])
+    finally:
+        parent.chmod(0o755)
+
+
+def test_output_where_nothing_can_be_written(binary):
+    """Even root cannot create folders under /proc: the error names --out."""
+    fails(binary, Path("/proc/self/facerig-rig"), expect=["/proc/self/facerig-rig"])
+
+
+def test_foreign_folder_is_not_replaced(binary, tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    fails(binary, out, expect=[str(out), "--force"])
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_earlier_output_is_replaced(binary, tmp_path):
+    out = tmp_path / "rig"
+    run(binary, "generate", "--out", out, "--format", "usda")
+    run(binary, "generate", "--out", out)
+    assert sorted(p.name for p in out.iterdir()) == ["report.json", "rig.usdc", "textures"]
+    assert leftovers(tmp_path) == []
+
+
+def test_a_failure_keeps_the_earlier_output(binary, tmp_path):
+    out = tmp_path / "rig"
+    run(binary, "generate", "--out", out)
+    before = (out / "rig.usdc").read_bytes()
+    fails(binary, out, "--albedo", tmp_path / "missing.png", expect=["missing.png"])
+    assert (out / "rig.usdc").read_bytes() == before
