@@ -129,7 +129,7 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
         Some(p) => p.display().to_string(),
         None => "the sampled identity".into(),
     };
-    let rig = Rig::build(template, &neutral, shapes, args.blendshapes.name()).with_context(|| format!("{what}"))?;
+    let rig = Rig::build(template, &neutral, shapes, args.blendshapes.name()).with_context(|| what.clone())?;
     timings.insert("rig_s", t0.elapsed().as_secs_f64());
     inputs.insert("template".into(), rig.template_id.clone());
     inputs.insert("blendshapes".into(), args.blendshapes.name().into());
