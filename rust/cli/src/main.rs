@@ -34,6 +34,11 @@ enum Command {
     /// Inspect mesh files.
     #[command(subcommand)]
     Mesh(commands::mesh::MeshCommand),
+    /// Generate the synthetic capture database (subjects, FACS and performance scans, truth).
+    Synth(commands::synth::SynthArgs),
+    /// Check or measure a capture database.
+    #[command(subcommand)]
+    Dataset(commands::dataset::DatasetCommand),
     /// Generate a face rig (USD) from a neutral scan, or from a sampled identity.
     Generate(commands::generate::GenerateArgs),
     /// Rig tools for checking a generated rig (evaluate weights in Rust).
@@ -42,11 +47,19 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Die quietly when stdout is closed early (`facerig-usd template info | head`), as
+    // Unix tools do, instead of panicking on the failed write.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Template(c) => commands::template::run(c, &cli.template),
         Command::Sample(a) => commands::sample::run(a, &cli.template),
         Command::Mesh(c) => commands::mesh::run(c, &cli.template),
+        Command::Synth(a) => commands::synth::run(a, &cli.template),
+        Command::Dataset(c) => commands::dataset::run(c, &cli.template),
         Command::Generate(a) => commands::generate::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),
     };

@@ -1,6 +1,7 @@
 //! facerig-core: the plain data and stages the rest of facerig-usd builds on: mesh
 //! I/O, the ICT-FaceKit template, identity sampling and geometry images.
 
+pub mod dataset;
 pub mod fsutil;
 pub mod geometry_image;
 pub mod identity;

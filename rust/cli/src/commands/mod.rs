@@ -1,7 +1,9 @@
+pub mod dataset;
 pub mod generate;
 pub mod mesh;
 pub mod rig;
 pub mod sample;
+pub mod synth;
 pub mod template;
 
 use anyhow::Result;

@@ -1,0 +1,228 @@
+//! The synthetic database: determinism, labels, the personalization's measured size and
+//! predictable share, noise and misalignment levels, and the reader's errors.
+
+use facerig_core::dataset::{check, Dataset, Split};
+use facerig_core::template::CachePolicy;
+use facerig_core::{LoadOptions, Silent, Template};
+use facerig_synth::generate::plan_subjects;
+use facerig_synth::perform::expression;
+use facerig_synth::subject::Subject;
+use facerig_synth::truth::Truth;
+use facerig_synth::{generate, Population, SynthOptions};
+use glam::{Quat, Vec3};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn template() -> &'static Template {
+    static T: OnceLock<Template> = OnceLock::new();
+    T.get_or_init(|| {
+        let cache = std::env::temp_dir().join(format!("facerig-synth-cache-{}", std::process::id()));
+        let t = Template::load(&LoadOptions { cache: CachePolicy::Use, cache_dir: Some(cache.clone()), ..Default::default() }, &Silent).unwrap();
+        std::fs::remove_dir_all(&cache).ok();
+        t
+    })
+}
+
+fn population() -> &'static Population {
+    static P: OnceLock<Population> = OnceLock::new();
+    P.get_or_init(|| Population::new(template()))
+}
+
+fn make(dir: &Path, subjects: usize, seed: u64, performances: usize) -> PathBuf {
+    let out = dir.join(format!("ds-{subjects}-{seed}-{performances}"));
+    generate(template(), &SynthOptions { subjects, seed, performances, force: false }, &out, &Silent).unwrap();
+    out
+}
+
+fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![root.to_owned()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.strip_prefix(root).unwrap().to_owned(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_other_subjects() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = files(&make(dir.path(), 4, 3, 2));
+    let b_dir = dir.path().join("again");
+    std::fs::create_dir(&b_dir).unwrap();
+    let b = files(&make(&b_dir, 4, 3, 2));
+    assert_eq!(a.len(), b.len());
+    for (k, v) in &a {
+        assert!(b.get(k) == Some(v), "{} differs between two runs with one seed", k.display());
+    }
+    let c_root = make(dir.path(), 4, 4, 2);
+    let c = files(&c_root);
+    assert_ne!(a.get(Path::new("subjects/S0001/neutral.ply")), c.get(Path::new("subjects/S0001/neutral.ply")));
+    // Disjoint subjects: no identity is shared between the two databases.
+    let ta = Truth::open(&dir.path().join("ds-4-3-2")).unwrap();
+    let tc = Truth::open(&c_root).unwrap();
+    for i in 1..=4 {
+        for j in 1..=4 {
+            let (x, y) = (ta.subject(&format!("S{i:04}")).unwrap(), tc.subject(&format!("S{j:04}")).unwrap());
+            assert_ne!(x.meta.identity, y.meta.identity);
+        }
+    }
+    // Nothing is left behind but the database itself.
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).filter(|n| n.to_string_lossy().starts_with(".synth")).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn labels_cover_every_shape_and_splits_follow_the_paper() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = make(dir.path(), 4, 1, 1);
+    let ds = Dataset::open(&root).unwrap();
+    let meta = &ds.meta;
+    assert_eq!(meta.blendshape_names.len(), 55);
+    assert_eq!(meta.expression_set("facs26").len(), 26);
+    assert_eq!(meta.expression_set("facs20").len(), 20);
+    assert!(meta.uncovered("facs26").is_empty(), "{:?}", meta.uncovered("facs26"));
+    assert!(meta.uncovered("facs20").is_empty(), "{:?}", meta.uncovered("facs20"));
+    let e = meta.expression("E04_AU6+AU12").expect("named by its AUs");
+    let on: Vec<&str> = e.labels.iter().enumerate().filter(|(_, &l)| l == 1).map(|(i, _)| meta.blendshape_names[i].as_str()).collect();
+    assert_eq!(on, ["cheekSquint_L", "cheekSquint_R", "mouthSmile_L", "mouthSmile_R"]);
+    // Little overlap: no shape is labelled in more than 3 of the 26.
+    for i in 0..55 {
+        let n = meta.expressions.iter().filter(|e| e.labels[i] == 1).count();
+        assert!((1..=3).contains(&n), "{} labelled {n} times", meta.blendshape_names[i]);
+    }
+    for split in [Split::Train, Split::Test] {
+        let sets: std::collections::BTreeSet<&str> = ds.subjects_in(split).map(|s| s.set.as_str()).collect();
+        assert_eq!(sets.len(), 2, "{split}: {sets:?}");
+    }
+    let full = plan_subjects(178, 1);
+    let count = |split: Split, set: &str| full.iter().filter(|s| s.split == split && s.set == set).count();
+    assert_eq!(count(Split::Train, "facs26") + count(Split::Train, "facs20"), 137);
+    assert_eq!(count(Split::Test, "facs26") + count(Split::Test, "facs20"), 41);
+    assert_eq!(count(Split::Train, "facs26") + count(Split::Test, "facs26"), 78);
+    assert!(count(Split::Test, "facs26") > 0 && count(Split::Test, "facs20") > 0);
+    assert_ne!(plan_subjects(178, 1), plan_subjects(178, 2), "the seed draws the split");
+}
+
+/// Measured on generated data read back from truth/: the personalization is 15–40 %
+/// of each shape's RMS, and 60–75 % of its variance is predictable from identity.
+#[test]
+fn personalization_size_and_predictable_share_are_within_spec() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = make(dir.path(), 60, 11, 0);
+    let ds = Dataset::open(&root).unwrap();
+    let truth = Truth::open(&root).unwrap();
+    let data: Vec<_> = ds.subjects().iter().map(|s| {
+        let t = truth.subject(&s.id).unwrap();
+        (t.meta.identity, t.blendshapes)
+    }).collect();
+    let stats = facerig_synth::stats::measure(population(), template(), &data, 8);
+    for s in &stats.shapes {
+        assert!((0.15..=0.40).contains(&s.relative_rms), "{}: {:.3}", s.name, s.relative_rms);
+    }
+    assert!((0.60..=0.75).contains(&stats.predictable), "predictable share {:.3}", stats.predictable);
+    // Not predictable at all for some shape would make the learned method pointless there.
+    assert!(stats.shapes.iter().all(|s| s.predictable > 0.3), "{:?}", stats.shapes.iter().map(|s| s.predictable).collect::<Vec<_>>());
+}
+
+#[test]
+fn scans_carry_the_documented_noise_misalignment_and_activations() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = make(dir.path(), 6, 5, 3);
+    let ds = Dataset::open(&root).unwrap();
+    let truth = Truth::open(&root).unwrap();
+    let (mut noise_sq, mut noise_n) = (0.0f64, 0usize);
+    let (mut unwanted, mut unlabelled) = (0usize, 0usize);
+    let face = template().part("Face").unwrap().vertices.clone();
+    for s in ds.subjects() {
+        let t = truth.subject(&s.id).unwrap();
+        let subject = Subject {
+            id: s.id.clone(),
+            identity: t.meta.identity.clone(),
+            idiosyncratic: vec![],
+            parameters: t.meta.parameters.clone(),
+            neutral: t.neutral.clone(),
+            blendshapes: t.blendshapes.clone(),
+        };
+        let mut scans: Vec<(Vec<Vec3>, &facerig_synth::perform::ScanTruth, Option<&[u8]>)> = Vec::new();
+        for e in ds.facs_expressions(s) {
+            scans.push((ds.facs_scan(s, &e.name).unwrap(), &t.meta.facs[&e.name], Some(&e.labels)));
+        }
+        for p in ds.performance_names(s) {
+            scans.push((ds.performance_scan(s, &p).unwrap(), &t.meta.performance[&p], None));
+        }
+        for (points, st, labels) in scans {
+            let r = Quat::from_array(st.rotation);
+            assert!(r.to_axis_angle().1.to_degrees() <= 0.2 + 1e-4, "rotation {}", r.to_axis_angle().1.to_degrees());
+            let clean = expression(population(), &subject, &st.weights);
+            let t3 = Vec3::from_array(st.translation);
+            for v in face.clone() {
+                let n = r.inverse() * (points[v as usize] - t3) - clean[v as usize];
+                noise_sq += n.length_squared() as f64;
+                noise_n += 1;
+            }
+            assert!(st.weights.iter().all(|w| (0.0..=1.0).contains(w)));
+            if let Some(labels) = labels {
+                for (w, l) in st.weights.iter().zip(labels) {
+                    if *l == 0 {
+                        unlabelled += 1;
+                        unwanted += (*w > 0.0) as usize;
+                    }
+                }
+            }
+        }
+        // The neutral scan is the true neutral plus noise, unmoved.
+        let neutral = ds.neutral(s).unwrap();
+        let d: f32 = face.clone().map(|v| (neutral[v as usize] - t.neutral[v as usize]).length_squared()).sum::<f32>() / face.len() as f32;
+        assert!((0.003..0.03).contains(&d.sqrt()), "neutral noise {} cm", d.sqrt());
+    }
+    let rms_mm = (noise_sq / noise_n as f64).sqrt() * 10.0;
+    assert!((0.05..0.2).contains(&rms_mm), "registration noise {rms_mm} mm");
+    let rate = unwanted as f64 / unlabelled as f64;
+    assert!((0.05..0.12).contains(&rate), "unwanted activation rate {rate}");
+}
+
+#[test]
+fn the_reader_reports_damage_by_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = make(dir.path(), 4, 2, 1);
+    let ds = Dataset::open(&root).unwrap();
+    assert!(check(&ds, &Silent).ok());
+    let s = ds.subjects()[0].clone();
+    let first = ds.facs_expressions(&s)[0].name.clone();
+    let second = ds.facs_expressions(&s)[1].name.clone();
+    // 1. a missing expression scan
+    std::fs::remove_file(ds.facs_path(&s, &first)).unwrap();
+    // 2. a scan with a vertex too few
+    let short = facerig_core::Mesh { positions: vec![Vec3::ZERO; 26_718], ..Default::default() };
+    facerig_core::mesh::write_mesh(&short, &ds.facs_path(&s, &second)).unwrap();
+    // 3. a NaN coordinate in the neutral
+    let neutral_path = ds.neutral_path(&s);
+    let mut bytes = std::fs::read(&neutral_path).unwrap();
+    let body = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    bytes[body + 12 * 5..body + 12 * 5 + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&neutral_path, bytes).unwrap();
+
+    let report = check(&ds, &Silent);
+    assert_eq!(report.problems.len(), 3, "{:#?}", report.problems);
+    let all = report.problems.join("\n");
+    assert!(all.contains(&format!("{first}.ply: missing")), "{all}");
+    assert!(all.contains(&format!("{second}.ply: 26718 vertices, the dataset's template has 26719")), "{all}");
+    assert!(all.contains("neutral.ply: byte") && all.contains("vertex 5 has a non-finite coordinate"), "{all}");
+    assert!(ds.facs_scan(&s, "E99_AU0").unwrap_err().to_string().contains("no FACS expression 'E99_AU0'"));
+
+    // A broken dataset.json is an error naming it.
+    std::fs::write(root.join("dataset.json"), "{").unwrap();
+    let err = Dataset::open(&root).unwrap_err().to_string();
+    assert!(err.contains("dataset.json") && err.contains("bad JSON"), "{err}");
+    // An existing destination is not overwritten without --force.
+    let again = generate(template(), &SynthOptions { subjects: 1, seed: 2, performances: 0, force: false }, &root, &Silent);
+    assert!(again.unwrap_err().to_string().contains("already exists"));
+}
