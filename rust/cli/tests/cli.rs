@@ -107,3 +107,21 @@ fn every_subcommand_has_help_and_bad_input_exits_non_zero() {
     assert!(!o.status.success() && stderr(&o).contains("x.obj"), "{}", stderr(&o));
     assert!(!Path::new("/no/such/dir/x.obj").exists());
 }
+
+#[test]
+fn synth_writes_a_database_that_dataset_check_accepts_and_damage_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("db");
+    let o = run(&["synth", "--subjects", "4", "--seed", "9", "--performances", "2", "--out", db.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["dataset", "check", db.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("4 subjects") && stdout(&o).contains("0 problems"), "{}", stdout(&o));
+    // The same destination is refused without --force.
+    let o = run(&["synth", "--subjects", "1", "--out", db.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("already exists"), "{}", stderr(&o));
+    std::fs::remove_file(db.join("subjects/S0002/performance/P02.ply")).unwrap();
+    let o = run(&["dataset", "check", db.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stdout(&o).contains("S0002/performance/P02.ply: missing"), "{}", stdout(&o));
+}
