@@ -1,0 +1,174 @@
+//! Texture images and their files.
+//!
+//! [`Texture`] is the one image type of the project's texture code: `width × height`
+//! texels of `channels` interleaved `f32` values, row-major, **row 0 at the top (v = 1)**,
+//! texel `(x, y)` centred at `u = (x + ½)/width, v = 1 − (y + ½)/height` — the convention
+//! of `facerig_core::geometry_image`, so a geometry image and a texture of the same UV
+//! tile line up texel for texel.
+//!
+//! Values are what the map means, never file codes: albedo is *linear* reflectance in
+//! [0, 1] (the PNG writer applies the sRGB transfer function and tags the file), specular
+//! intensity is a linear [0, 1] scalar, displacement is in millimetres.
+//!
+//! Files:
+//! - [`png`]: 8- and 16-bit PNG, grey, grey + alpha, RGB, RGBA. An [`ColorSpace::Srgb`]
+//!   file gets the `sRGB` chunk plus the fallback `gAMA` (1/2.2) and `cHRM`, which is what
+//!   OpenImageIO, Blender and browsers read as sRGB; a [`ColorSpace::Linear`] file gets
+//!   `gAMA` = 1.0. Reading honours those chunks (no chunk: sRGB, PNG's default).
+//! - [`exr`]: OpenEXR scan-line images, half or float, one channel (`Y`), `Y` + `A`, RGB or
+//!   RGBA, with ZIP (default), PIZ or no compression. Written single-threaded (callers
+//!   parallelize over files), so the bytes do not depend on the thread count.
+//!
+//! Round trips are exact: a float EXR returns every `f32` bit for bit, a half EXR every
+//! half-representable value, and a PNG every value that is the decoding of a code of its
+//! bit depth (see [`quantize_png`]); other values come back within half a code.
+//! Writers go through a temporary sibling file and a rename, so a failed write leaves
+//! nothing behind.
+
+pub mod exr;
+pub mod png;
+
+pub use self::exr::{quantize_exr, read_exr, write_exr, ExrCompression, ExrOptions, ExrPrecision};
+pub use self::png::{quantize_png, read_png, write_png, BitDepth, ColorSpace, PngCompression, PngInfo, PngOptions};
+
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TextureError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, #[source] source: std::io::Error },
+    #[error("{}: {message}", path.display())]
+    Decode { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Unsupported { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Invalid { path: PathBuf, message: String },
+}
+
+impl TextureError {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        TextureError::Io { path: path.to_owned(), source }
+    }
+}
+
+/// An image of `f32` texels (see the module docs for the layout).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    /// `width × height × channels` values, row-major from the top row, interleaved.
+    pub data: Vec<f32>,
+}
+
+impl Texture {
+    /// A texture with every value `value`.
+    pub fn filled(width: usize, height: usize, channels: usize, value: f32) -> Texture {
+        Texture { width, height, channels, data: vec![value; width * height * channels] }
+    }
+
+    /// A texture from `data`; panics if the length is not `width × height × channels`.
+    pub fn from_data(width: usize, height: usize, channels: usize, data: Vec<f32>) -> Texture {
+        assert_eq!(data.len(), width * height * channels, "texture data length");
+        Texture { width, height, channels, data }
+    }
+
+    /// A texture whose texel `(x, y)` is `f(x, y)` (`channels` values).
+    pub fn from_fn(width: usize, height: usize, channels: usize, mut f: impl FnMut(usize, usize, &mut [f32])) -> Texture {
+        let mut t = Texture::filled(width, height, channels, 0.0);
+        for y in 0..height {
+            for x in 0..width {
+                let i = (y * width + x) * channels;
+                f(x, y, &mut t.data[i..i + channels]);
+            }
+        }
+        t
+    }
+
+    pub fn texel(&self, x: usize, y: usize) -> &[f32] {
+        let i = (y * self.width + x) * self.channels;
+        &self.data[i..i + self.channels]
+    }
+
+    pub fn texel_mut(&mut self, x: usize, y: usize) -> &mut [f32] {
+        let i = (y * self.width + x) * self.channels;
+        &mut self.data[i..i + self.channels]
+    }
+
+    /// The UV (in the unit tile) of texel `(x, y)`'s centre.
+    pub fn texel_uv(&self, x: usize, y: usize) -> [f32; 2] {
+        [(x as f32 + 0.5) / self.width as f32, 1.0 - (y as f32 + 0.5) / self.height as f32]
+    }
+
+    /// One channel as a single-channel texture.
+    pub fn channel(&self, c: usize) -> Texture {
+        assert!(c < self.channels);
+        let data = self.data.iter().skip(c).step_by(self.channels).copied().collect();
+        Texture { width: self.width, height: self.height, channels: 1, data }
+    }
+
+    /// Smallest and largest value, and whether every value is finite.
+    pub fn summary(&self) -> (f32, f32, bool) {
+        let finite = self.data.iter().all(|v| v.is_finite());
+        let lo = self.data.iter().copied().filter(|v| v.is_finite()).fold(f32::INFINITY, f32::min);
+        let hi = self.data.iter().copied().filter(|v| v.is_finite()).fold(f32::NEG_INFINITY, f32::max);
+        (lo, hi, finite)
+    }
+}
+
+/// What a decoded file holds (for checks and reports).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FileSummary {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    pub min: f32,
+    pub max: f32,
+}
+
+/// Reads a `.png` or `.exr` file by its extension.
+pub fn read_texture(path: &Path) -> Result<Texture, TextureError> {
+    match extension(path).as_deref() {
+        Some("png") => read_png(path).map(|(t, _)| t),
+        Some("exr") => read_exr(path),
+        _ => Err(TextureError::Unsupported { path: path.to_owned(), message: "not a .png or .exr file".into() }),
+    }
+}
+
+/// Decodes a texture file completely and checks that every value is finite and, when
+/// `range` is given, inside it. What `dataset check` runs on every texture.
+pub fn check_texture_file(path: &Path, range: Option<(f32, f32)>) -> Result<FileSummary, TextureError> {
+    let t = read_texture(path)?;
+    let (min, max, finite) = t.summary();
+    let bad = |message: String| TextureError::Invalid { path: path.to_owned(), message };
+    if t.data.is_empty() {
+        return Err(bad("empty image".into()));
+    }
+    if !finite {
+        let n = t.data.iter().filter(|v| !v.is_finite()).count();
+        return Err(bad(format!("{n} non-finite values")));
+    }
+    if let Some((lo, hi)) = range {
+        if min < lo || max > hi {
+            return Err(bad(format!("values {min}…{max} outside {lo}…{hi}")));
+        }
+    }
+    Ok(FileSummary { width: t.width, height: t.height, channels: t.channels, min, max })
+}
+
+fn extension(path: &Path) -> Option<String> {
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase())
+}
+
+/// Writes `bytes` to `path` through a temporary sibling and a rename.
+pub(crate) fn write_file_atomically(path: &Path, bytes: &[u8]) -> Result<(), TextureError> {
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new().prefix(".facerig-tex-").suffix(".tmp").tempfile_in(dir).map_err(|e| TextureError::io(path, e))?;
+    tmp.write_all(bytes).map_err(|e| TextureError::io(path, e))?;
+    tmp.persist(path).map_err(|e| TextureError::io(path, e.error))?;
+    Ok(())
+}
