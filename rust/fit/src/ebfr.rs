@@ -46,7 +46,7 @@ pub struct EbfrParams {
 
 impl Default for EbfrParams {
     fn default() -> Self {
-        EbfrParams { betas: vec![0.5, 0.3, 0.2, 0.1], kappa: 0.1, theta: 2.0, gamma: 0.05, align: true }
+        EbfrParams { betas: vec![0.25, 0.15, 0.1, 0.05], kappa: 0.1, theta: 2.0, gamma: 0.1, align: true }
     }
 }
 
@@ -164,8 +164,15 @@ pub fn fit_with(
                 ata[c * na + r] = alpha.iter().map(|a| a[ir] * a[ic]).sum();
             }
         }
+        // α restricted to the active shapes, one row per scan.
+        let alpha_act: Vec<Vec<f64>> = alpha.iter().map(|a| active.iter().map(|&i| a[i]).collect()).collect();
+        // With fewer scans than active shapes the per-triangle system
+        // (W + αᵀα) Y = αᵀ E is solved through Woodbury's identity,
+        // Y = W⁻¹αᵀ (I + α W⁻¹ αᵀ)⁻¹ E, a J × J system instead of na × na.
+        let woodbury = j_count < na;
+        let dim = if woodbury { j_count } else { na };
         offsets.par_chunks_mut(n).enumerate().for_each_init(
-            || (DenseCholesky::with_capacity(na), vec![0.0f64; na * na], vec![0.0f64; na * 9]),
+            || (DenseCholesky::with_capacity(dim), vec![0.0f64; dim * dim], vec![0.0f64; dim * 9]),
             |(chol, m, rhs), (t, out)| {
                 let prior: Vec<DMat3> =
                     (0..n).map(|i| transfer.template_gradient_of_delta(&template_deltas[i], t) - DMat3::IDENTITY).collect();
@@ -175,33 +182,76 @@ pub fn fit_with(
                 if na == 0 {
                     return;
                 }
-                let residual: Vec<DMat3> =
-                    scans.iter().map(|s| transfer.subject_gradient_at(s, t) - DMat3::IDENTITY).collect();
-                m.copy_from_slice(&ata);
-                rhs.iter_mut().for_each(|x| *x = 0.0);
-                for (k, &i) in active.iter().enumerate() {
-                    let norm = prior[i].to_cols_array().iter().map(|x| x * x).sum::<f64>().sqrt();
-                    let w = beta * ((1.0 + norm) / (params.kappa + norm)).powf(params.theta);
-                    m[k * na + k] += w;
-                    let mut acc = (prior[i] * w).to_cols_array();
-                    for (a, r) in alpha.iter().zip(&residual) {
-                        if a[i] != 0.0 {
-                            for (x, y) in acc.iter_mut().zip(r.to_cols_array()) {
-                                *x += a[i] * y;
+                // Per active shape: prior offset (9 numbers) and prior weight β w_i,t.
+                let prior_act: Vec<[f64; 9]> = active.iter().map(|&i| prior[i].to_cols_array()).collect();
+                let weight: Vec<f64> = prior_act
+                    .iter()
+                    .map(|p| {
+                        let norm = p.iter().map(|x| x * x).sum::<f64>().sqrt();
+                        beta * ((1.0 + norm) / (params.kappa + norm)).powf(params.theta)
+                    })
+                    .collect();
+                // E_j = R_j − Σ_i α_ij D*_i: what the prior leaves unexplained in scan j.
+                let e: Vec<[f64; 9]> = scans
+                    .iter()
+                    .zip(&alpha_act)
+                    .map(|(s, a)| {
+                        let mut r = (transfer.subject_gradient_at(s, t) - DMat3::IDENTITY).to_cols_array();
+                        for (k, &ak) in a.iter().enumerate() {
+                            if ak != 0.0 {
+                                r.iter_mut().zip(&prior_act[k]).for_each(|(x, p)| *x -= ak * p);
                             }
                         }
+                        r
+                    })
+                    .collect();
+                // Y (na × 9): the correction of the prior, D = D* + Y.
+                let mut y = vec![[0.0f64; 9]; na];
+                if woodbury {
+                    for j1 in 0..j_count {
+                        for j2 in 0..=j1 {
+                            let mut v = if j1 == j2 { 1.0 } else { 0.0 };
+                            for k in 0..na {
+                                v += alpha_act[j1][k] * alpha_act[j2][k] / weight[k];
+                            }
+                            m[j2 * dim + j1] = v;
+                            m[j1 * dim + j2] = v;
+                        }
                     }
-                    for e in 0..9 {
-                        rhs[e * na + k] = acc[e];
+                    for (j, ej) in e.iter().enumerate() {
+                        for c in 0..9 {
+                            rhs[c * dim + j] = ej[c];
+                        }
+                    }
+                    chol.factor(m, dim).expect("I + αW⁻¹αᵀ is positive definite");
+                    chol.solve_many(rhs, 9);
+                    for (k, yk) in y.iter_mut().enumerate() {
+                        for c in 0..9 {
+                            let s: f64 = (0..j_count).map(|j| alpha_act[j][k] * rhs[c * dim + j]).sum();
+                            yk[c] = s / weight[k];
+                        }
+                    }
+                } else {
+                    m.copy_from_slice(&ata);
+                    for k in 0..na {
+                        m[k * na + k] += weight[k];
+                        for c in 0..9 {
+                            rhs[c * na + k] = (0..j_count).map(|j| alpha_act[j][k] * e[j][c]).sum();
+                        }
+                    }
+                    // SPD by construction (αᵀα ⪰ 0 plus a positive diagonal).
+                    chol.factor(m, na).expect("W + αᵀα is positive definite");
+                    chol.solve_many(rhs, 9);
+                    for (k, yk) in y.iter_mut().enumerate() {
+                        for c in 0..9 {
+                            yk[c] = rhs[c * na + k];
+                        }
                     }
                 }
-                // SPD by construction (αᵀα ⪰ 0 plus a positive diagonal).
-                chol.factor(m, na).expect("EBFR triangle system is positive definite");
-                chol.solve_many(rhs, 9);
                 for (k, &i) in active.iter().enumerate() {
                     let mut cols = [0.0f32; 9];
-                    for e in 0..9 {
-                        cols[e] = rhs[e * na + k] as f32;
+                    for c in 0..9 {
+                        cols[c] = (prior_act[k][c] + y[k][c]) as f32;
                     }
                     out[i] = Mat3::from_cols_array(&cols);
                 }

@@ -134,11 +134,11 @@ pub struct Regions {
     pub of_vertex: Vec<u8>,
 }
 
-/// The region names, in report order; `other` is what lies farther than
-/// [`REGION_RADIUS_CM`] from every seed (forehead top, temples, under the chin).
+/// The region names, in report order; `other` is what lies beyond every seed's radius
+/// (forehead top, temples, ears, under the chin).
 pub const REGION_NAMES: [&str; 7] = ["brows", "eyes", "nose", "mouth", "cheeks", "jaw", "other"];
-/// A face vertex belongs to the region of its nearest seed when that seed is this close.
-pub const REGION_RADIUS_CM: f32 = 2.5;
+/// Each region's seed radius (cm), in the order of [`REGION_NAMES`].
+pub const REGION_RADII_CM: [f32; 6] = [2.0, 1.5, 1.8, 1.5, 3.0, 2.0];
 
 impl Regions {
     /// Nearest-seed regions on the template neutral. Seeds are the 68 Multi-PIE
@@ -146,8 +146,9 @@ impl Regions {
     /// contour and chin); cheeks have no landmarks, so their seeds are midpoints of
     /// landmark pairs per side: (eye bottom 41, mouth corner 48), (outer eye 36, contour
     /// 2), (nose wing 31, contour 3), (41, contour 1), mirrored (46/54, 45/14, 35/13,
-    /// 46/15). Each face-region vertex takes its nearest seed's region, or `other`
-    /// beyond [`REGION_RADIUS_CM`].
+    /// 46/15). Each face-region vertex takes the region of the seed with the smallest
+    /// distance relative to its region's radius ([`REGION_RADII_CM`]), or `other` when
+    /// that exceeds 1.
     pub fn from_template(template: &Template, face: Range<u32>) -> Regions {
         let lm = template.landmarks();
         let p = &template.neutral.positions;
@@ -166,17 +167,18 @@ impl Regions {
         for (a, b) in [(41, 48), (36, 2), (31, 3), (41, 1), (46, 54), (45, 14), (35, 13), (46, 15)] {
             seeds.push(((at(a) + at(b)) * 0.5, 4));
         }
+        let other = (REGION_NAMES.len() - 1) as u8;
         let of_vertex = face
             .map(|i| {
                 let q = p[i as usize];
-                let (dist, region) = seeds
+                let (rel, region) = seeds
                     .iter()
-                    .map(|&(s, r)| (s.distance_squared(q), r))
-                    .fold((f32::MAX, 6), |best, c| if c.0 < best.0 { c } else { best });
-                if dist.sqrt() <= REGION_RADIUS_CM {
+                    .map(|&(s, r)| (s.distance(q) / REGION_RADII_CM[r as usize], r))
+                    .fold((f32::MAX, other), |best, c| if c.0 < best.0 { c } else { best });
+                if rel <= 1.0 {
                     region
                 } else {
-                    6
+                    other
                 }
             })
             .collect();
