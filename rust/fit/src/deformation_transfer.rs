@@ -53,13 +53,13 @@ impl DtSetup {
     /// triangulated; anchors are their vertices that none of the 55 cleaned template
     /// shapes moves (763 vertices of the head and neck, 3 of the eye sockets).
     pub fn from_template(template: &Template) -> DtSetup {
-        let mut faces = usize::MAX..0;
+        let (mut first, mut end) = (usize::MAX, 0);
         for name in DT_PARTS {
             let p = template.part(name).expect("template part");
-            faces.start = faces.start.min(p.faces.start as usize);
-            faces.end = faces.end.max(p.faces.end as usize);
+            first = first.min(p.faces.start as usize);
+            end = end.max(p.faces.end as usize);
         }
-        let triangles = crate::triangulate(&template.neutral.faces, faces);
+        let triangles = crate::triangulate(&template.neutral.faces, first..end);
         let v = template.vertex_count();
         let mut moved = vec![false; v];
         for b in &template.blendshapes {

@@ -125,7 +125,7 @@ pub fn fit_with(
     if scans.iter().flatten().any(|p| !p.is_finite()) {
         return Err(FitError::NotFinite("a scan"));
     }
-    if params.betas.is_empty() || params.betas.iter().any(|&b| !(b > 0.0)) || !(params.gamma >= 0.0) {
+    if params.betas.is_empty() || params.betas.iter().any(|&b| b.is_nan() || b <= 0.0) || params.gamma.is_nan() || params.gamma < 0.0 {
         return Err(FitError::Invalid(format!("EBFR parameters: betas {:?} must be positive, gamma {} ≥ 0", params.betas, params.gamma)));
     }
     let neutral = transfer.subject_neutral();

@@ -95,7 +95,7 @@ pub fn solve_box_qp(
             n * n
         )));
     }
-    if let Some(j) = (0..n).find(|&j| !(lo[j] <= hi[j])) {
+    if let Some(j) = (0..n).find(|&j| lo[j].is_nan() || hi[j].is_nan() || lo[j] > hi[j]) {
         return Err(FitError::Dimension(format!("box QP: bound {j} is empty ({} > {})", lo[j], hi[j])));
     }
     if h.iter().chain(g).any(|v| !v.is_finite()) {
@@ -298,7 +298,7 @@ impl DenseCholesky {
             for k in 0..j {
                 d -= l[k * n + j] * l[k * n + j];
             }
-            if !(d > 0.0) {
+            if d.is_nan() || d <= 0.0 {
                 return Err(FitError::NotPositiveDefinite(format!("dense Cholesky: pivot {j} is {d:e}")));
             }
             let d = d.sqrt();

@@ -28,11 +28,10 @@ fn solve_dense(mut m: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
         }
         m.swap(c, p);
         b.swap(c, p);
+        let pivot = m[c].clone();
         for r in c + 1..n {
-            let f = m[r][c] / m[c][c];
-            for k in c..n {
-                m[r][k] -= f * m[c][k];
-            }
+            let f = m[r][c] / pivot[c];
+            m[r].iter_mut().zip(&pivot).skip(c).for_each(|(x, p)| *x -= f * p);
             b[r] -= f * b[c];
         }
     }
@@ -155,4 +154,53 @@ fn bad_input_is_an_error() {
     assert!(solve_box_qp(&[1.0], &[1.0, 2.0], &[0.0], &[1.0], None, &BoxOptions::default()).is_err());
     assert!(solve_box_qp(&[1.0], &[1.0], &[1.0], &[0.0], None, &BoxOptions::default()).is_err());
     assert!(solve_box_qp(&[f64::NAN], &[1.0], &[0.0], &[1.0], None, &BoxOptions::default()).is_err());
+}
+
+/// The xorshift64 stream of tests/fixtures/make_lsq_reference.py.
+struct Stream(u64);
+
+impl Stream {
+    fn new(seed: u64) -> Stream {
+        Stream(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(1))
+    }
+    fn uniform(&mut self) -> f64 {
+        let mut s = self.0;
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        self.0 = s;
+        (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
+#[test]
+fn matches_scipy_lsq_linear() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/lsq_linear.json")).unwrap();
+    let fixture: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let problems = fixture["problems"].as_array().unwrap();
+    assert_eq!(problems.len(), 26);
+    for p in problems {
+        let (m, n, seed) = (p["m"].as_u64().unwrap() as usize, p["n"].as_u64().unwrap() as usize, p["seed"].as_u64().unwrap());
+        let correlated = p["correlated"].as_bool().unwrap();
+        let mut r = Stream::new(seed);
+        let common: Vec<f64> = if correlated { (0..m).map(|_| r.uniform()).collect() } else { vec![0.0; m] };
+        let scale = if correlated { 0.3 } else { 1.0 };
+        let mut a = vec![0.0; m * n];
+        for j in 0..n {
+            for i in 0..m {
+                a[j * m + i] = common[i] + scale * r.uniform();
+            }
+        }
+        let x: Vec<f64> = (0..n).map(|_| 0.5 + 1.2 * r.uniform()).collect();
+        let b: Vec<f64> = (0..m).map(|i| (0..n).map(|j| a[j * m + i] * x[j]).sum::<f64>() + 0.1 * r.uniform()).collect();
+        let w = bounded_least_squares(&a, m, n, &b, 0.0, 1.0).unwrap();
+        let want: Vec<f64> = p["x"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let cost = |w: &[f64]| 0.5 * (0..m).map(|i| ((0..n).map(|j| a[j * m + i] * w[j]).sum::<f64>() - b[i]).powi(2)).sum::<f64>();
+        let (ours, theirs) = (cost(&w), p["cost"].as_f64().unwrap());
+        assert!((cost(&want) - theirs).abs() < 1e-9 * theirs.max(1.0), "seed {seed}: fixture regenerated differently");
+        assert!(ours <= theirs * (1.0 + 1e-12) + 1e-12, "seed {seed}: cost {ours} vs SciPy {theirs}");
+        for (j, (x, y)) in w.iter().zip(&want).enumerate() {
+            assert!((x - y).abs() < 1e-6, "seed {seed} (m {m}, n {n}), weight {j}: {x} vs SciPy {y}");
+        }
+    }
 }
