@@ -20,6 +20,22 @@ pub use eval::{reconstruct_and_measure, EvalSetup, Evaluator, Reconstruction, Re
 pub use solver::{bounded_least_squares, solve_box_qp};
 pub use triangles::triangulate;
 
+/// Dense per-vertex deltas (as the baselines return them) to sparse blendshapes, keeping
+/// the vertices whose delta is longer than `threshold_cm` (the template's cleaning uses
+/// `facerig_core::template::DELTA_THRESHOLD_CM`, 1e-4 cm).
+pub fn sparse_shapes(names: &[&str], dense: &[Vec<glam::Vec3>], threshold_cm: f32) -> Vec<facerig_core::template::Blendshape> {
+    assert_eq!(names.len(), dense.len(), "one name per shape");
+    names
+        .iter()
+        .zip(dense)
+        .map(|(name, d)| {
+            let (indices, deltas) =
+                d.iter().enumerate().filter(|(_, v)| v.length() > threshold_cm).map(|(i, v)| (i as u32, *v)).unzip();
+            facerig_core::template::Blendshape { name: name.to_string(), indices, deltas }
+        })
+        .collect()
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum FitError {
     #[error("dimension mismatch: {0}")]

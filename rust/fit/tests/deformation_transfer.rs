@@ -112,6 +112,21 @@ fn all_shapes_on_a_sampled_subject_are_finite_and_anchored() {
 }
 
 #[test]
+fn sparse_shapes_round_trip_the_dense_deltas() {
+    let t = template();
+    let transfer = Transfer::for_template(t, &subject(2)).unwrap();
+    let dense = transfer.transfer_shapes(&t.blendshapes[..3]);
+    let names: Vec<&str> = t.blendshapes[..3].iter().map(|b| b.name.as_str()).collect();
+    let sparse = facerig_fit::sparse_shapes(&names, &dense, facerig_core::template::DELTA_THRESHOLD_CM);
+    for (s, d) in sparse.iter().zip(&dense) {
+        assert!(!s.indices.is_empty());
+        let back = s.dense(t.vertex_count());
+        assert!(back.iter().zip(d).all(|(a, b)| a.distance(*b) <= facerig_core::template::DELTA_THRESHOLD_CM));
+    }
+    assert_eq!(sparse[0].name, t.blendshapes[0].name);
+}
+
+#[test]
 fn mismatched_inputs_are_errors() {
     let t = template();
     let short = &t.neutral.positions[..100];
