@@ -44,6 +44,12 @@ enum Command {
     /// Rig tools for checking a generated rig (evaluate weights in Rust).
     #[command(subcommand)]
     Rig(commands::rig::RigCommand),
+    /// Export a capture database as the training pack of the blendshape networks (tensors
+    /// the PyTorch training package reads; subjects/ only, never truth/).
+    TrainData(commands::train::TrainDataArgs),
+    /// Train networks: runs `python -m facerig_train WHAT ARGS…` (scripts/facerig_train,
+    /// in .venv-train; see scripts/train-env.sh).
+    Train(commands::train::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -62,6 +68,8 @@ fn main() -> ExitCode {
         Command::Dataset(c) => commands::dataset::run(c, &cli.template),
         Command::Generate(a) => commands::generate::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),
+        Command::TrainData(a) => commands::train::run_data(a, &cli.template),
+        Command::Train(a) => commands::train::run_train(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,6 +5,7 @@ pub mod rig;
 pub mod sample;
 pub mod synth;
 pub mod template;
+pub mod train;
 
 use anyhow::Result;
 use clap::Args;

@@ -1,0 +1,197 @@
+//! The learned blendshapes of a subject from its neutral alone: geometry image of the
+//! identity offset → Estimation Stage generator → (Tuning Stage generator) → offset
+//! images → sampled at the face-region vertices → template shape + offset.
+//!
+//! Vertices outside the face region (part `Face`) keep the template delta: the secondary
+//! parts follow the face in the assembly stage (DESIGN.md, "Assembly"), not here.
+
+use crate::face::{personalize, FaceSpace};
+use crate::model::{Generator, NetworkFile, UpsampleImpl, WeightPredictor};
+use crate::NetsError;
+use candle_core::{Device, Tensor};
+use facerig_core::template::Blendshape;
+use facerig_core::Template;
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+
+/// Shipped file names under `models/` (scripts/facerig_train/train.py, `FILES`).
+pub const ESTIMATION_FILE: &str = "blendshape_estimation.safetensors";
+pub const TUNING_FILE: &str = "blendshape_tuning.safetensors";
+pub const WEIGHTS_FILE: &str = "blending_weights.safetensors";
+pub const SINGLE_FILE: &str = "blendshape_estimation_single.safetensors";
+/// Environment variable naming the models folder.
+pub const MODELS_ENV: &str = "FACERIG_MODELS";
+/// A face vertex the template shape does not move gets the predicted offset only where
+/// it is at least this long (cm): 0.05 mm, below what the evaluation resolves, keeps
+/// the shapes sparse.
+pub const OFF_SUPPORT_MIN_CM: f32 = 0.005;
+
+/// Which networks make the shapes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Estimation Stage, then Tuning Stage (the full model).
+    Full,
+    /// Estimation Stage only.
+    Estimation,
+    /// The single-branch ablation of the Estimation Stage (one decoder for all 55).
+    SingleBranch,
+}
+
+impl Stage {
+    pub fn method_name(self) -> &'static str {
+        match self {
+            Stage::Full => "learned",
+            Stage::Estimation => "learned-estimation",
+            Stage::SingleBranch => "learned-single-branch",
+        }
+    }
+}
+
+/// The models folder: `explicit`, else `$FACERIG_MODELS`, else `models/` of the repository
+/// this crate was built in, else `models/` beside an ancestor of the executable or of the
+/// working directory.
+pub fn models_dir(explicit: Option<&Path>) -> Result<PathBuf, NetsError> {
+    if let Some(p) = explicit.map(Path::to_owned).or_else(|| std::env::var_os(MODELS_ENV).map(PathBuf::from)) {
+        return Ok(p);
+    }
+    let mut tried = Vec::new();
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut roots: Vec<PathBuf> = manifest.ancestors().nth(2).map(|p| vec![p.to_owned()]).unwrap_or_default();
+    for start in [std::env::current_exe().ok(), std::env::current_dir().ok()].into_iter().flatten() {
+        roots.extend(start.ancestors().map(Path::to_owned));
+    }
+    for r in roots {
+        let c = r.join("models");
+        if c.join(ESTIMATION_FILE).is_file() {
+            return Ok(c);
+        }
+        if !tried.contains(&c) {
+            tried.push(c);
+        }
+    }
+    Err(NetsError::Invalid(format!(
+        "blendshape networks not found (no {ESTIMATION_FILE} in {}); pass --models DIR or set {MODELS_ENV}",
+        tried.iter().take(4).map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    )))
+}
+
+pub struct Predictor {
+    pub dir: PathBuf,
+    pub space: FaceSpace,
+    pub device: Device,
+    estimation: Generator,
+    tuning: Option<Generator>,
+    single: Option<Generator>,
+    weights: Option<WeightPredictor>,
+}
+
+impl Predictor {
+    /// Loads the networks of `dir` (the estimation generator is required; the tuning
+    /// generator, weight predictor and single-branch ablation when present).
+    pub fn load(template: &Template, dir: &Path) -> Result<Predictor, NetsError> {
+        Self::load_with(template, dir, UpsampleImpl::default())
+    }
+
+    pub fn load_with(template: &Template, dir: &Path, imp: UpsampleImpl) -> Result<Predictor, NetsError> {
+        let device = Device::Cpu;
+        let open = |name: &str| -> Result<Option<(PathBuf, NetworkFile)>, NetsError> {
+            let path = dir.join(name);
+            if !path.exists() {
+                return Ok(None);
+            }
+            Ok(Some((path.clone(), NetworkFile::read(&path)?)))
+        };
+        let (path, file) = open(ESTIMATION_FILE)?.ok_or_else(|| NetsError::Model {
+            path: dir.join(ESTIMATION_FILE),
+            message: "missing (train with `python -m facerig_train blendshapes`)".into(),
+        })?;
+        let estimation = file.generator(&path, &device, imp)?;
+        let c = &estimation.config;
+        if c.shapes != template.blendshapes.len() {
+            return Err(NetsError::Model { path, message: format!("{} shapes, the template has {}", c.shapes, template.blendshapes.len()) });
+        }
+        let space = FaceSpace::new(template, c.resolution);
+        let tuning = match open(TUNING_FILE)? {
+            Some((p, f)) => {
+                let g = f.generator(&p, &device, imp)?;
+                if !g.config.residual || g.config.resolution != c.resolution || g.config.shapes != c.shapes {
+                    return Err(NetsError::Model { path: p, message: "not a tuning generator for this estimation generator".into() });
+                }
+                Some(g)
+            }
+            None => None,
+        };
+        let single = match open(SINGLE_FILE)? {
+            Some((p, f)) => Some(f.generator(&p, &device, imp)?),
+            None => None,
+        };
+        let weights = match open(WEIGHTS_FILE)? {
+            Some((p, f)) => Some(f.weight_predictor(&p, &device)?),
+            None => None,
+        };
+        Ok(Predictor { dir: dir.to_owned(), space, device, estimation, tuning, single, weights })
+    }
+
+    pub fn has(&self, stage: Stage) -> bool {
+        match stage {
+            Stage::Estimation => true,
+            Stage::Full => self.tuning.is_some(),
+            Stage::SingleBranch => self.single.is_some(),
+        }
+    }
+
+    /// The network input of a neutral, `[1, 3, R, R]`.
+    pub fn input(&self, template: &Template, neutral: &[Vec3]) -> Result<Tensor, NetsError> {
+        let r = self.space.resolution;
+        Ok(Tensor::from_vec(self.space.identity_image(template, neutral), (1, 3, r, r), &self.device)?)
+    }
+
+    /// Offset images `[1, N, 3, R, R]` (cm) of a stage from its input.
+    pub fn offset_images(&self, input: &Tensor, stage: Stage) -> Result<Tensor, NetsError> {
+        match stage {
+            Stage::Estimation => self.estimation.forward(input, None),
+            Stage::Full => {
+                let tuning = self.tuning.as_ref().ok_or_else(|| missing(&self.dir, TUNING_FILE))?;
+                let initial = self.estimation.forward(input, None)?;
+                tuning.forward(input, Some(&initial))
+            }
+            Stage::SingleBranch => self.single.as_ref().ok_or_else(|| missing(&self.dir, SINGLE_FILE))?.forward(input, None),
+        }
+    }
+
+    /// The predicted face-region offsets `ΔS_i` of a neutral, `[N][V]` (cm).
+    pub fn offsets(&self, template: &Template, neutral: &[Vec3], stage: Stage) -> Result<Vec<Vec<Vec3>>, NetsError> {
+        if neutral.len() != template.vertex_count() {
+            return Err(NetsError::Invalid(format!("the neutral has {} vertices, the template {}", neutral.len(), template.vertex_count())));
+        }
+        if let Some(p) = neutral.iter().position(|p| !p.is_finite()) {
+            return Err(NetsError::Invalid(format!("the neutral's vertex {p} is not finite")));
+        }
+        let images = self.offset_images(&self.input(template, neutral)?, stage)?;
+        let flat: Vec<f32> = images.flatten_all()?.to_vec1()?;
+        let n = template.blendshapes.len();
+        Ok((0..n).map(|k| self.space.sample_chw(&flat, k)).collect())
+    }
+
+    /// The subject's 55 personalized blendshapes (sparse, cm), in project order.
+    pub fn predict(&self, template: &Template, neutral: &[Vec3], stage: Stage) -> Result<Vec<Blendshape>, NetsError> {
+        let offsets = self.offsets(template, neutral, stage)?;
+        let face = self.space.vertices.clone();
+        Ok(template.blendshapes.iter().zip(&offsets).map(|(b, o)| personalize(b, &face, o, OFF_SUPPORT_MIN_CM)).collect())
+    }
+
+    /// Blending weights of expression offsets (aligned scan − neutral, per template vertex),
+    /// from the Tuning Stage's weight predictor.
+    pub fn blending_weights(&self, offsets: &[Vec3]) -> Result<Vec<f32>, NetsError> {
+        let bwp = self.weights.as_ref().ok_or_else(|| missing(&self.dir, WEIGHTS_FILE))?;
+        let r = bwp.config.resolution;
+        let space = if r == self.space.resolution { None } else { Some(FaceSpace::new_like(&self.space, r)) };
+        let image = space.as_ref().unwrap_or(&self.space).rasterize_chw(offsets);
+        let x = Tensor::from_vec(image, (1, 3, r, r), &self.device)?;
+        Ok(bwp.forward(&x)?.flatten_all()?.to_vec1()?)
+    }
+}
+
+fn missing(dir: &Path, file: &str) -> NetsError {
+    NetsError::Model { path: dir.join(file), message: "missing".into() }
+}

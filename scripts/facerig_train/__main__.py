@@ -1,0 +1,117 @@
+"""`python -m facerig_train blendshapes --dataset DATASET --out models/` (see --help)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+
+def blendshapes(argv):
+    from . import export
+    from . import train as T
+    from .data import load_pack, make_pack
+
+    p = argparse.ArgumentParser(prog="python -m facerig_train blendshapes",
+                                description="Train the blendshape networks (Estimation, Tuning, single-branch ablation) "
+                                            "on a capture database and export them for candle.")
+    p.add_argument("--dataset", required=True, help="capture database (subjects/ is read, never truth/)")
+    p.add_argument("--out", default="models", help="where the safetensors and blendshapes.json go (default models/)")
+    p.add_argument("--work", default=None, help="checkpoints, logs, loss curves, the pack (default out/train/)")
+    p.add_argument("--pack", default=None, help="an existing training pack (else WORK/pack-R<res>.safetensors, made "
+                                                "with facerig-usd train-data when missing)")
+    p.add_argument("--res", type=int, default=64, help="geometry-image resolution (default 64)")
+    p.add_argument("--bwp-res", type=int, default=64, help="weight predictor input resolution (default 64)")
+    p.add_argument("--subjects", type=int, default=None, help="only the first N subjects (quick runs)")
+    p.add_argument("--stages", default="estimation,tuning,single",
+                   help="comma list of estimation, tuning, single (default all three)")
+    p.add_argument("--iterations", type=int, default=50000, help="Estimation Stage iterations (paper: 50k)")
+    p.add_argument("--tuning-iterations", type=int, default=60000, help="Tuning Stage iterations (paper: 60k)")
+    p.add_argument("--single-iterations", type=int, default=None, help="single-branch ablation (default = --iterations)")
+    p.add_argument("--bwp-warmup", type=int, default=None,
+                   help="tuning iterations that train the weight predictor alone (default 1/4 of the stage)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop each stage after this much training time")
+    p.add_argument("--lr", type=float, default=1e-4, help="RMSProp learning rate (default 1e-4)")
+    p.add_argument("--batch", type=int, default=4, help="subjects per batch, each with all its FACS scans (default 4)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--width", type=float, default=1.0, help="channel width multiplier")
+    p.add_argument("--val-every", type=int, default=100)
+    p.add_argument("--checkpoint-every", type=int, default=200)
+    p.add_argument("--fresh", action="store_true", help="ignore existing checkpoints (default: resume)")
+    p.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:1 …")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--dtype", default="float16", choices=["float16", "float32"], help="exported weight precision")
+    a = p.parse_args(argv)
+
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    device = T.pick_device(a.device)
+    out = Path(a.out)
+    work = Path(a.work) if a.work else Path("out/train")
+    work.mkdir(parents=True, exist_ok=True)
+    pack_path = Path(a.pack) if a.pack else make_pack(a.dataset, work / f"pack-R{a.res}.safetensors", a.res, a.bwp_res, a.subjects)
+    t0 = time.time()
+    pack = load_pack(pack_path).to(device)
+    if pack.resolution != a.res:
+        sys.exit(f"{pack_path}: resolution {pack.resolution}, --res {a.res}")
+    print(f"pack {pack_path}: {len(pack.meta['subjects'])} subjects ({len(pack.subjects(0))} train, {len(pack.subjects(1))} test), "
+          f"{pack.t['scan_subject'].shape[0]} FACS scans, R {pack.resolution}, device {device}, loaded in {time.time() - t0:.1f} s")
+    dtype = getattr(torch, a.dtype)
+    stages = [s.strip() for s in a.stages.split(",") if s.strip()]
+    command = "python -m facerig_train blendshapes " + " ".join(shlex.quote(x) for x in argv)
+    base = dict(lr=a.lr, batch=a.batch, seed=a.seed, val_every=a.val_every, checkpoint_every=a.checkpoint_every,
+                max_minutes=a.max_minutes, resume=not a.fresh)
+    summaries = {}
+    est = None
+    if "estimation" in stages or "tuning" in stages:
+        o = T.StageOptions(iterations=a.iterations, **base)
+        est, s = T.train_estimation(pack, work / "estimation", o, device, width=a.width)
+        summaries["estimation"] = s
+        export.save(est, out / T.FILES["estimation"], dtype, s)
+        print(json.dumps(s))
+    if "tuning" in stages:
+        warm = a.bwp_warmup if a.bwp_warmup is not None else a.tuning_iterations // 4
+        o = T.StageOptions(iterations=a.tuning_iterations, bwp_warmup=warm, **dict(base, seed=a.seed + 1))
+        gen, bwp, s = T.train_tuning(pack, est, work / "tuning", o, device, width=a.width)
+        summaries["tuning"] = s
+        export.save(gen, out / T.FILES["tuning"], dtype, s)
+        export.save(bwp, out / T.FILES["weights"], dtype, s)
+        print(json.dumps(s))
+    if "single" in stages:
+        o = T.StageOptions(iterations=a.single_iterations or a.iterations, **base)
+        net, s = T.train_estimation(pack, work / "single", o, device, single_branch=True, width=a.width)
+        summaries["single"] = s
+        export.save(net, out / T.FILES["single"], dtype, s)
+        print(json.dumps(s))
+    T.write_manifest(out, pack, summaries, command)
+    print(f"wrote {out}/ ({', '.join(summaries)}); logs and loss curves in {work}/")
+
+
+def fixture(argv):
+    from .fixture import main
+
+    main(argv)
+
+
+def bench(argv):
+    from .bench import main
+
+    main(argv)
+
+
+COMMANDS = {"blendshapes": blendshapes, "fixture": fixture, "bench": bench}
+
+
+def main():
+    if len(sys.argv) < 2 or sys.argv[1] not in COMMANDS:
+        sys.exit("usage: python -m facerig_train {blendshapes|fixture|bench} [--help]")
+    COMMANDS[sys.argv[1]](sys.argv[2:])
+
+
+if __name__ == "__main__":
+    main()
