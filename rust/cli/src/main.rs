@@ -39,8 +39,12 @@ enum Command {
     /// Check or measure a capture database.
     #[command(subcommand)]
     Dataset(commands::dataset::DatasetCommand),
+    /// Reconstruction benchmark (the paper's Table 2) of blendshape methods on a database.
+    Eval(commands::eval::EvalArgs),
     /// Generate a face rig (USD) from a neutral scan, or from a sampled identity.
     Generate(commands::generate::GenerateArgs),
+    /// Fit a rig to a subject's own expression scans (example-based facial rigging).
+    Fit(commands::fit::FitArgs),
     /// Rig tools for checking a generated rig (evaluate weights in Rust).
     #[command(subcommand)]
     Rig(commands::rig::RigCommand),
@@ -66,7 +70,9 @@ fn main() -> ExitCode {
         Command::Mesh(c) => commands::mesh::run(c, &cli.template),
         Command::Synth(a) => commands::synth::run(a, &cli.template),
         Command::Dataset(c) => commands::dataset::run(c, &cli.template),
+        Command::Eval(a) => commands::eval::run(a, &cli.template),
         Command::Generate(a) => commands::generate::run(a, &cli.template),
+        Command::Fit(a) => commands::fit::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),
         Command::TrainData(a) => commands::train::run_data(a, &cli.template),
         Command::Train(a) => commands::train::run_train(a),

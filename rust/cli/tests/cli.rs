@@ -125,3 +125,72 @@ fn synth_writes_a_database_that_dataset_check_accepts_and_damage_is_reported() {
     assert!(!o.status.success());
     assert!(stdout(&o).contains("S0002/performance/P02.ply: missing"), "{}", stdout(&o));
 }
+
+/// Table 2 on a 2-subject database (one per split): the JSON other tools read, and the
+/// ordering the issue expects on the performance expressions no method fitted.
+#[test]
+fn eval_writes_the_table_and_truth_beats_ebfr_beats_template() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("db");
+    let o = run(&["synth", "--subjects", "4", "--seed", "21", "--performances", "4", "--out", db.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("eval");
+    let o = run(&["eval", "--dataset", db.to_str().unwrap(), "--methods", "template,dt,ebfr,truth", "--subjects", "1", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("| ebfr |"), "{}", stdout(&o));
+    let table: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    for split in ["train", "test"] {
+        let row = |m: &str| table[split][m]["performance_mm"].as_f64().unwrap();
+        assert!(row("truth") < row("ebfr") && row("ebfr") < row("template"), "{split}: {}", table[split]);
+        let facs = |m: &str| table[split][m]["facs_mm"].as_f64().unwrap();
+        assert!(facs("ebfr") < facs("template"), "{split}");
+        assert!(table[split]["template"]["regions"]["mouth"].as_f64().unwrap() > 0.0);
+        assert_eq!(table[split]["dt"]["subjects"], 1);
+    }
+    assert!(std::fs::read_to_string(out.join("eval.md")).unwrap().contains("Paper (Table 2"));
+    let heatmaps: Vec<_> = std::fs::read_dir(out.join("heatmaps")).unwrap().collect();
+    assert_eq!(heatmaps.len(), 4, "one heatmap per method");
+    let o = run(&["eval", "--dataset", db.to_str().unwrap(), "--methods", "magic"]);
+    assert!(!o.status.success() && stderr(&o).contains("unknown method 'magic'"), "{}", stderr(&o));
+}
+
+/// `fit` from a subject's own scans, named after the FACS set, and `generate --blendshapes dt`.
+#[test]
+fn fit_and_dt_rigs_are_written_by_the_same_writer() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("db");
+    let o = run(&["synth", "--subjects", "1", "--seed", "5", "--performances", "0", "--out", db.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let subject = db.join("subjects/S0001");
+    let scans = dir.path().join("scans");
+    std::fs::create_dir(&scans).unwrap();
+    for e in ["E01_AU1+AU2", "E04_AU6+AU12", "E13_AU28", "E19_AU27+mouthClose", "E05_AU7+AU15", "E06_AU9+AU17"] {
+        std::fs::copy(subject.join(format!("facs/{e}.ply")), scans.join(format!("{e}.ply"))).unwrap();
+    }
+    let out = dir.path().join("rig");
+    let neutral = subject.join("neutral.ply");
+    let o = run(&["fit", "--neutral", neutral.to_str().unwrap(), "--scans", scans.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("EBFR: 6 scans"), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["inputs"]["blendshapes"], "ebfr");
+    let its = report["inputs"]["subject"]["ebfr"]["iterations"].as_array().unwrap();
+    assert!(its.last().unwrap()["error_after_weights_mm"].as_f64().unwrap() < report["inputs"]["subject"]["ebfr"]["initial_error_mm"].as_f64().unwrap());
+    assert!(out.join("rig.usdc").is_file());
+
+    // A scan that is not named after the FACS set needs --labels; bad labels are named.
+    std::fs::copy(subject.join("facs/E13_AU28.ply"), scans.join("mystery.ply")).unwrap();
+    let o = run(&["fit", "--neutral", neutral.to_str().unwrap(), "--scans", scans.to_str().unwrap(), "--out", dir.path().join("r2").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("mystery.ply: not named after a FACS expression (e.g. E04_AU6+AU12) and not in --labels"), "{}", stderr(&o));
+    let labels = dir.path().join("labels.json");
+    std::fs::write(&labels, r#"{"mystery": ["mouthRollLower", "notAShape"]}"#).unwrap();
+    let o = run(&["fit", "--neutral", neutral.to_str().unwrap(), "--scans", scans.to_str().unwrap(), "--labels", labels.to_str().unwrap(), "--out", dir.path().join("r2").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("'notAShape' is not one of the 55 blendshapes"), "{}", stderr(&o));
+    assert!(!dir.path().join("r2").exists(), "no partial output");
+
+    let dt = dir.path().join("dt");
+    let o = run(&["generate", "--scan", neutral.to_str().unwrap(), "--blendshapes", "dt", "--out", dt.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dt.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["inputs"]["blendshapes"], "dt");
+}

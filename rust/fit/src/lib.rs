@@ -13,6 +13,7 @@ pub mod deformation_transfer;
 pub mod ebfr;
 pub mod eval;
 pub mod solver;
+pub mod table;
 mod triangles;
 
 pub use deformation_transfer::{DtSetup, Transfer};

@@ -9,7 +9,9 @@ use clap::{Args, ValueEnum};
 use facerig_core::identity::sample_identity;
 use facerig_core::mesh::read_mesh;
 use facerig_core::rig::Rig;
-use facerig_core::template::Template;
+use facerig_core::template::{Blendshape, Template, DELTA_THRESHOLD_CM};
+use facerig_fit::{sparse_shapes, Transfer};
+use glam::Vec3;
 use facerig_usd_writer::{textures, write_rig, Format, LayerInfo};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -25,12 +27,16 @@ const REPORT: &str = "report.json";
 pub enum Method {
     /// The template's deltas on the subject's neutral (delta transfer).
     Template,
+    /// Deformation transfer (Sumner & Popović 2004) of the template's shapes to the
+    /// subject's face and head; the other parts take the template's deltas.
+    Dt,
 }
 
 impl Method {
     pub fn name(self) -> &'static str {
         match self {
             Method::Template => "template",
+            Method::Dt => "dt",
         }
     }
 }
@@ -95,21 +101,10 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
     let subject_json;
     let neutral = match &args.scan {
         Some(path) => {
-            let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the scan", path.display()))?;
-            let mesh = read_mesh(path)?;
-            if let Some(why) = mesh.topology_mismatch(&template.neutral) {
-                bail!(
-                    "{}: the scan is not in the template's topology: {why} (generate takes scans in \
-                     ICT-FaceKit topology; registration of other scans comes later)",
-                    path.display()
-                );
-            }
-            let sha = hex(&Sha256::digest(&bytes));
-            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            inputs.insert("scan".into(), name.clone());
-            inputs.insert("scanSha256".into(), sha.clone());
-            subject_json = serde_json::json!({ "scan": { "file": path, "sha256": sha } });
-            mesh.positions
+            let (points, scan_inputs, json) = read_neutral(template, path)?;
+            inputs.extend(scan_inputs);
+            subject_json = json;
+            points
         }
         None => {
             anyhow::ensure!(args.sigma.is_finite() && args.sigma >= 0.0, "--sigma must be a finite number ≥ 0");
@@ -121,22 +116,63 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
     };
     timings.insert("neutral_s", t0.elapsed().as_secs_f64());
 
-    let t0 = Instant::now();
-    let shapes = match args.blendshapes {
-        Method::Template => &template.blendshapes,
-    };
     let what = match &args.scan {
         Some(p) => p.display().to_string(),
         None => "the sampled identity".into(),
     };
-    let rig = Rig::build(template, &neutral, shapes, args.blendshapes.name()).with_context(|| what.clone())?;
+    let t0 = Instant::now();
+    let transferred;
+    let shapes = match args.blendshapes {
+        Method::Template => &template.blendshapes,
+        Method::Dt => {
+            let transfer = Transfer::for_template(template, &neutral).with_context(|| what.clone())?;
+            let names = template.blendshape_names();
+            transferred = sparse_shapes(&names, &transfer.transfer_shapes(&template.blendshapes), DELTA_THRESHOLD_CM);
+            &transferred
+        }
+    };
+    timings.insert("blendshapes_s", t0.elapsed().as_secs_f64());
+    finish_subject(template, &neutral, shapes, args.blendshapes.name(), &what, inputs, subject_json, timings)
+}
+
+/// Reads a neutral scan and checks it is in the template's topology.
+pub fn read_neutral(template: &Template, path: &Path) -> Result<(Vec<Vec3>, BTreeMap<String, String>, serde_json::Value)> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the scan", path.display()))?;
+    let mesh = read_mesh(path)?;
+    if let Some(why) = mesh.topology_mismatch(&template.neutral) {
+        bail!(
+            "{}: the scan is not in the template's topology: {why} (generate takes scans in \
+             ICT-FaceKit topology; registration of other scans comes later)",
+            path.display()
+        );
+    }
+    let sha = hex(&Sha256::digest(&bytes));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let inputs = BTreeMap::from([("scan".to_owned(), name), ("scanSha256".to_owned(), sha.clone())]);
+    Ok((mesh.positions, inputs, serde_json::json!({ "scan": { "file": path, "sha256": sha } })))
+}
+
+/// Builds the rig from a neutral and its blendshapes, with what the report says of it.
+#[allow(clippy::too_many_arguments)]
+pub fn finish_subject(
+    template: &Template,
+    neutral: &[Vec3],
+    shapes: &[Blendshape],
+    method: &str,
+    what: &str,
+    mut inputs: BTreeMap<String, String>,
+    subject_json: serde_json::Value,
+    mut timings: BTreeMap<&'static str, f64>,
+) -> Result<Subject> {
+    let t0 = Instant::now();
+    let rig = Rig::build(template, neutral, shapes, method).with_context(|| what.to_owned())?;
     timings.insert("rig_s", t0.elapsed().as_secs_f64());
     inputs.insert("template".into(), rig.template_id.clone());
-    inputs.insert("blendshapes".into(), args.blendshapes.name().into());
+    inputs.insert("blendshapes".into(), method.into());
     let inputs_json = serde_json::json!({
         "subject": subject_json,
         "template": { "id": rig.template_id, "digest": template.digest },
-        "blendshapes": args.blendshapes.name(),
+        "blendshapes": method,
     });
     Ok(Subject { rig, inputs, inputs_json, timings })
 }
@@ -152,10 +188,28 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
     let template_s = t0.elapsed().as_secs_f64();
     let mut subject = build_subject(&template, &a.subject)?;
     subject.timings.insert("template_s", template_s);
+    let path = write_output(subject, &albedo, out, a.format, started)?;
+    println!("{}", path.display());
+    Ok(())
+}
+
+/// The checked albedo tiles (1001, 1002), as `textures::check_albedo` returns them.
+pub type Albedo = [Option<(PathBuf, textures::PngSummary)>; 2];
+
+/// Writes rig, textures and report into the prepared output and moves it into place;
+/// returns the rig file's path.
+pub fn write_output(
+    mut subject: Subject,
+    albedo: &Albedo,
+    out: Output,
+    format: Format,
+    started: Instant,
+) -> Result<PathBuf> {
+    let a_format = format;
 
     let mut inputs = subject.inputs.clone();
     let mut albedo_json = Vec::new();
-    for (tile, c) in ["1001", "1002"].iter().zip(&albedo) {
+    for (tile, c) in ["1001", "1002"].iter().zip(albedo) {
         if let Some((path, _)) = c {
             let sha = hex(&Sha256::digest(std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?));
             inputs.insert(format!("albedo{tile}Sha256"), sha.clone());
@@ -175,10 +229,10 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
     inputs.insert("digest".into(), digest.clone());
 
     let t0 = Instant::now();
-    let tiles = textures::write_skin_albedo(&albedo, out.tmp.path())?;
+    let tiles = textures::write_skin_albedo(albedo, out.tmp.path())?;
     subject.timings.insert("textures_s", t0.elapsed().as_secs_f64());
 
-    let rig_name = format!("rig.{}", a.format.extension());
+    let rig_name = format!("rig.{}", a_format.extension());
     let t0 = Instant::now();
     let info = LayerInfo { generator: GENERATOR.into(), version: VERSION.into(), inputs };
     write_rig(&subject.rig, &info, &out.tmp.path().join(&rig_name))?;
@@ -197,7 +251,7 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
         "generator": GENERATOR,
         "version": VERSION,
         "rig": rig_name,
-        "format": a.format.extension(),
+        "format": a_format.extension(),
         "inputs": inputs_json,
         "counts": subject.rig.counts(),
         "textures": tiles,
@@ -209,18 +263,17 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
         .with_context(|| format!("{}: cannot write", report_path.display()))?;
 
     let dir = out.commit()?;
-    println!("{}", dir.join(&rig_name).display());
-    Ok(())
+    Ok(dir.join(&rig_name))
 }
 
 /// The output folder, built in a temporary sibling and renamed into place.
-struct Output {
+pub struct Output {
     dest: PathBuf,
     tmp: tempfile::TempDir,
 }
 
 impl Output {
-    fn prepare(dest: &Path, force: bool) -> Result<Output> {
+    pub fn prepare(dest: &Path, force: bool) -> Result<Output> {
         if dest.exists() {
             if !dest.is_dir() {
                 bail!("{}: --out exists and is not a folder", dest.display());

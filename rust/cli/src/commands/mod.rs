@@ -1,4 +1,6 @@
 pub mod dataset;
+pub mod eval;
+pub mod fit;
 pub mod generate;
 pub mod mesh;
 pub mod rig;

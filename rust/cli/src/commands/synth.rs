@@ -29,7 +29,7 @@ pub struct SynthArgs {
 
 pub fn run(a: SynthArgs, t: &TemplateArgs) -> Result<()> {
     let template = t.load()?;
-    let options = SynthOptions { subjects: a.subjects, seed: a.seed, performances: a.performances, force: a.force };
+    let options = SynthOptions { subjects: a.subjects, seed: a.seed, performances: a.performances, force: a.force, ..Default::default() };
     let t0 = Instant::now();
     let meta = generate(&template, &options, &a.out, &crate::progress::Bar::default())?;
     let scans: usize = meta.subjects.iter().map(|s| 1 + meta.expression_set(&s.set).len() + meta.performances_per_subject).sum();
