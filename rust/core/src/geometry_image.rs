@@ -21,6 +21,8 @@ pub const MARGIN_TEXELS: f32 = 2.0;
 struct UvTriangle {
     vertices: [u32; 3],
     uvs: [Vec2; 3],
+    /// The mesh face it came from (fan triangulation).
+    face: u32,
 }
 
 /// The UV layout of a region of the template (e.g. the face, UDIM tile 1001).
@@ -61,7 +63,7 @@ impl UvLayout {
             for k in c.start + 1..c.end - 1 {
                 let corners = [c.start, k, k + 1];
                 let uvs = corners.map(|i| mesh.uvs[f.uvs[i] as usize] - Vec2::new(tile_u, 0.0));
-                triangles.push(UvTriangle { vertices: corners.map(|i| f.vertices[i]), uvs });
+                triangles.push(UvTriangle { vertices: corners.map(|i| f.vertices[i]), uvs, face });
             }
         }
         let mut uv_lists: std::collections::BTreeMap<u32, Vec<Vec2>> = Default::default();
@@ -97,15 +99,33 @@ impl UvLayout {
         self.triangles.len()
     }
 
-    /// Rasterizes per-vertex `values` (indexed by template vertex id) at `resolution`.
-    pub fn rasterize(&self, values: &[Vec3], resolution: usize) -> GeometryImage {
-        let channels = 3;
+    /// Template vertex ids of layout triangle `t`.
+    pub fn triangle_vertices(&self, t: usize) -> [u32; 3] {
+        self.triangles[t].vertices
+    }
+
+    /// UVs (in the unit square) of layout triangle `t`'s corners.
+    pub fn triangle_uvs(&self, t: usize) -> [Vec2; 3] {
+        self.triangles[t].uvs
+    }
+
+    /// The mesh face layout triangle `t` belongs to.
+    pub fn triangle_face(&self, t: usize) -> u32 {
+        self.triangles[t].face
+    }
+
+    /// Which triangle's plane each texel takes its value from, and where in it: the
+    /// rasterization that [`UvLayout::rasterize`] uses, kept so that any number of
+    /// per-vertex or per-triangle attributes can be resampled without rasterizing again.
+    pub fn texel_map(&self, resolution: usize) -> TexelMap {
         let r = resolution as f32;
-        let mut data = vec![0.0f32; resolution * resolution * channels];
-        let mut coverage = vec![0u8; resolution * resolution];
+        let n = resolution * resolution;
+        let mut triangle = vec![TexelMap::EMPTY; n];
+        let mut weights = vec![[0.0f32; 3]; n];
+        let mut coverage = vec![0u8; n];
         // Distance (texels) of the triangle that wrote each texel: nearer writers win.
-        let mut distance = vec![f32::INFINITY; resolution * resolution];
-        for t in &self.triangles {
+        let mut distance = vec![f32::INFINITY; n];
+        for (ti, t) in self.triangles.iter().enumerate() {
             let p = t.uvs.map(|uv| Vec2::new(uv.x * r, (1.0 - uv.y) * r));
             let area = cross(p[1] - p[0], p[2] - p[0]);
             if area.abs() < 1e-12 {
@@ -117,7 +137,6 @@ impl UvLayout {
             let y0 = (lo.y - 0.5).floor().max(0.0) as usize;
             let x1 = ((hi.x - 0.5).ceil() as isize).clamp(0, resolution as isize - 1) as usize;
             let y1 = ((hi.y - 0.5).ceil() as isize).clamp(0, resolution as isize - 1) as usize;
-            let vals = t.vertices.map(|v| values[v as usize]);
             for y in y0..=y1 {
                 for x in x0..=x1 {
                     let q = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
@@ -130,12 +149,28 @@ impl UvLayout {
                     }
                     distance[i] = d;
                     coverage[i] = if inside { 1 } else { 2 };
-                    let v = vals[0] * b.x + vals[1] * b.y + vals[2] * b.z;
-                    data[i * channels..i * channels + 3].copy_from_slice(&v.to_array());
+                    triangle[i] = ti as u32;
+                    weights[i] = b.to_array();
                 }
             }
         }
-        GeometryImage { resolution, channels, data, coverage }
+        TexelMap { resolution, triangle, weights, coverage }
+    }
+
+    /// Rasterizes per-vertex `values` (indexed by template vertex id) at `resolution`.
+    pub fn rasterize(&self, values: &[Vec3], resolution: usize) -> GeometryImage {
+        let map = self.texel_map(resolution);
+        let channels = 3;
+        let mut data = vec![0.0f32; resolution * resolution * channels];
+        for (i, (&t, b)) in map.triangle.iter().zip(&map.weights).enumerate() {
+            if t == TexelMap::EMPTY {
+                continue;
+            }
+            let vals = self.triangles[t as usize].vertices.map(|v| values[v as usize]);
+            let v = vals[0] * b[0] + vals[1] * b[1] + vals[2] * b[2];
+            data[i * channels..i * channels + 3].copy_from_slice(&v.to_array());
+        }
+        GeometryImage { resolution, channels, data, coverage: map.coverage }
     }
 
     /// Bilinear samples of `image` at every region vertex (averaged over a seam vertex's
@@ -149,6 +184,52 @@ impl UvLayout {
                 (v, sum / uvs.len() as f32)
             })
             .collect()
+    }
+}
+
+/// The rasterization of a [`UvLayout`] at one resolution: per texel (row 0 at v = 1) the
+/// layout triangle whose plane gives its value and its barycentric coordinates there
+/// (outside the triangle, up to [`MARGIN_TEXELS`] away, they extrapolate linearly).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TexelMap {
+    pub resolution: usize,
+    /// Layout triangle per texel, [`TexelMap::EMPTY`] where none reaches.
+    pub triangle: Vec<u32>,
+    pub weights: Vec<[f32; 3]>,
+    /// 1 where a chart covers the texel centre, 2 where extrapolated, 0 where empty.
+    pub coverage: Vec<u8>,
+}
+
+impl TexelMap {
+    pub const EMPTY: u32 = u32::MAX;
+
+    /// Interpolates per-vertex values with `channels` interleaved values per template
+    /// vertex (`values[v * channels + c]`) at every texel; empty texels get `fill`.
+    pub fn interpolate(&self, layout: &UvLayout, values: &[f32], channels: usize, fill: f32) -> Vec<f32> {
+        let mut out = vec![fill; self.triangle.len() * channels];
+        for (i, (&t, b)) in self.triangle.iter().zip(&self.weights).enumerate() {
+            if t == Self::EMPTY {
+                continue;
+            }
+            let [v0, v1, v2] = layout.triangles[t as usize].vertices.map(|v| v as usize * channels);
+            for c in 0..channels {
+                out[i * channels + c] = values[v0 + c] * b[0] + values[v1 + c] * b[1] + values[v2 + c] * b[2];
+            }
+        }
+        out
+    }
+
+    /// Per-triangle values (`values[t * channels + c]`, layout triangle order), constant
+    /// over each triangle and its margin; empty texels get `fill`.
+    pub fn per_triangle(&self, values: &[f32], channels: usize, fill: f32) -> Vec<f32> {
+        let mut out = vec![fill; self.triangle.len() * channels];
+        for (i, &t) in self.triangle.iter().enumerate() {
+            if t != Self::EMPTY {
+                let t = t as usize * channels;
+                out[i * channels..(i + 1) * channels].copy_from_slice(&values[t..t + channels]);
+            }
+        }
+        out
     }
 }
 

@@ -77,3 +77,27 @@ fn round_trip_bounds() {
     assert!(n256 < 0.25 && n512 < 0.11, "neutral: {n256} / {n512} mm");
     assert!(n128 > n256 && n256 > n512, "error must fall with resolution");
 }
+
+/// A texel map resamples any per-vertex attribute exactly as `rasterize` does, for any
+/// channel count, and per-triangle values stay constant per triangle.
+#[test]
+fn texel_map_matches_rasterize() {
+    use facerig_core::geometry_image::TexelMap;
+    let t = template();
+    let layout = UvLayout::face_region(t);
+    let map = layout.texel_map(96);
+    let image = layout.rasterize(&t.neutral.positions, 96);
+    let flat: Vec<f32> = t.neutral.positions.iter().flat_map(|p| p.to_array()).collect();
+    assert_eq!(map.interpolate(&layout, &flat, 3, 0.0), image.data);
+    assert_eq!(map.coverage, image.coverage);
+    let ids: Vec<f32> = (0..layout.triangle_count()).map(|k| k as f32).collect();
+    let per = map.per_triangle(&ids, 1, -1.0);
+    for (i, &tri) in map.triangle.iter().enumerate() {
+        assert_eq!(per[i], if tri == TexelMap::EMPTY { -1.0 } else { tri as f32 });
+    }
+    // Every texel a chart covers has barycentric weights summing to one.
+    assert!(map.weights.iter().zip(&map.coverage).filter(|(_, &c)| c > 0).all(|(w, _)| (w[0] + w[1] + w[2] - 1.0).abs() < 1e-4));
+    // Layout triangles know their face: the Face part's faces.
+    let faces = t.part("Face").unwrap().faces.clone();
+    assert!((0..layout.triangle_count()).all(|k| faces.contains(&layout.triangle_face(k))));
+}

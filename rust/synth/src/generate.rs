@@ -4,6 +4,7 @@
 use crate::facs::{self, SET_20, SET_26};
 use crate::perform::{facs_weights, neutral_scan, performance_weights, scan, ScanTruth};
 use crate::population::{Population, POPULATION_VERSION};
+use crate::skin::{self, SkinAtlas, SkinPopulation, TextureOptions};
 use crate::subject::make_subject;
 use crate::{truth, SynthError};
 use facerig_core::dataset::{DatasetMeta, Split, SubjectMeta, DATASET_FORMAT_VERSION};
@@ -26,11 +27,13 @@ pub struct SynthOptions {
     pub performances: usize,
     /// Replace an existing database at the destination.
     pub force: bool,
+    /// Skin textures per subject (docs/textures-synth.md); `None`: geometry only.
+    pub textures: Option<TextureOptions>,
 }
 
 impl Default for SynthOptions {
     fn default() -> Self {
-        SynthOptions { subjects: 178, seed: 1, performances: 20, force: false }
+        SynthOptions { subjects: 178, seed: 1, performances: 20, force: false, textures: None }
     }
 }
 
@@ -87,6 +90,7 @@ pub fn dataset_meta(template: &Template, options: &SynthOptions) -> DatasetMeta 
         expression_sets: BTreeMap::from([(SET_26.to_owned(), set26), (SET_20.to_owned(), set20)]),
         performances_per_subject: options.performances,
         subjects: plan_subjects(options.subjects, options.seed),
+        textures: options.textures.as_ref().map(skin::write::texture_meta),
     }
 }
 
@@ -103,12 +107,20 @@ fn rigid_centre(template: &Template, neutral: &[Vec3]) -> Vec3 {
     idx.iter().map(|&i| neutral[i as usize]).sum::<Vec3>() / idx.len().max(1) as f32
 }
 
+/// What texture generation shares across subjects.
+struct TextureContext<'a> {
+    atlas: SkinAtlas,
+    population: SkinPopulation,
+    options: &'a TextureOptions,
+}
+
 fn write_subject(
     pop: &Population,
     template: &Template,
     meta: &DatasetMeta,
     index: usize,
     root: &Path,
+    textures: Option<&TextureContext>,
 ) -> Result<(), SynthError> {
     let s = &meta.subjects[index];
     let mut rng = subject_rng(meta.seed.unwrap_or(0), index);
@@ -134,6 +146,18 @@ fn write_subject(
         write_points(&dir.join("performance").join(format!("{name}.ply")), points)?;
         perf_truth.insert(name, t);
     }
+    if let Some(tx) = textures {
+        // Own stream: the geometry above is byte-identical with or without textures.
+        let mut trng = skin::texture_rng(meta.seed.unwrap_or(0), index);
+        let (skin, skin_truth) = skin::subject_skin(&tx.atlas, &tx.population, pop, &names, &subject, &mut trng);
+        // Strain from the subject's true, noiseless expression of each scan.
+        let expressions: Vec<(String, Vec<Vec3>)> = meta
+            .expression_set(&s.set)
+            .iter()
+            .map(|name| (name.clone(), crate::perform::expression(pop, &subject, &facs_truth[name].weights)))
+            .collect();
+        skin::write::write_subject_textures(root, &skin, &skin_truth, &expressions, tx.options)?;
+    }
     truth::write_subject(&root.join("truth").join(&s.id), &subject, facs_truth, perf_truth)
 }
 
@@ -142,6 +166,14 @@ fn write_subject(
 pub fn generate(template: &Template, options: &SynthOptions, out: &Path, progress: &dyn Progress) -> Result<DatasetMeta, SynthError> {
     if options.subjects == 0 {
         return Err(SynthError::Invalid { path: out.to_owned(), message: "--subjects must be at least 1".into() });
+    }
+    if let Some(t) = &options.textures {
+        if !(skin::MIN_RESOLUTION..=skin::MAX_RESOLUTION).contains(&t.resolution) {
+            return Err(SynthError::Invalid {
+                path: out.to_owned(),
+                message: format!("--texture-res {} is outside {}–{}", t.resolution, skin::MIN_RESOLUTION, skin::MAX_RESOLUTION),
+            });
+        }
     }
     if out.exists() && !options.force {
         return Err(SynthError::Invalid { path: out.to_owned(), message: "already exists (pass --force to replace it)".into() });
@@ -155,11 +187,16 @@ pub fn generate(template: &Template, options: &SynthOptions, out: &Path, progres
 
     let pop = Population::new(template);
     let meta = dataset_meta(template, options);
+    let textures = options.textures.as_ref().map(|o| TextureContext {
+        atlas: SkinAtlas::new(template, o.resolution),
+        population: SkinPopulation::new(template.identity_count),
+        options: o,
+    });
     progress.start("generating subjects", meta.subjects.len() as u64);
     (0..meta.subjects.len())
         .into_par_iter()
         .try_for_each(|i| {
-            let r = write_subject(&pop, template, &meta, i, tmp.path());
+            let r = write_subject(&pop, template, &meta, i, tmp.path(), textures.as_ref());
             progress.advance(1);
             r
         })?;

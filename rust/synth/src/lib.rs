@@ -5,6 +5,7 @@ pub mod facs;
 pub mod generate;
 pub mod perform;
 pub mod population;
+pub mod skin;
 pub mod stats;
 pub mod subject;
 pub mod truth;

@@ -48,7 +48,7 @@ pub const SKIN_VERTICES: u32 = 11248;
 
 /// A fixed two-layer perceptron `c → tanh(W1 c + b1) → W2 h + b2`, outputs
 /// standardized to zero mean and unit variance over the identity distribution.
-struct Mlp {
+pub(crate) struct Mlp {
     inputs: usize,
     w1: Vec<f32>,
     b1: Vec<f32>,
@@ -59,7 +59,7 @@ struct Mlp {
 }
 
 impl Mlp {
-    fn new(rng: &mut ChaCha8Rng, inputs: usize, outputs: usize) -> Mlp {
+    pub(crate) fn new(rng: &mut ChaCha8Rng, inputs: usize, outputs: usize) -> Mlp {
         let mut normal = |n: usize, scale: f32| -> Vec<f32> {
             (0..n).map(|_| scale * <StandardNormal as Distribution<f32>>::sample(&StandardNormal, rng)).collect()
         };
@@ -99,7 +99,7 @@ impl Mlp {
             .collect()
     }
 
-    fn eval(&self, c: &[f32]) -> Vec<f32> {
+    pub(crate) fn eval(&self, c: &[f32]) -> Vec<f32> {
         self.raw(c).iter().enumerate().map(|(k, y)| (y - self.mean[k]) / self.sd[k]).collect()
     }
 }

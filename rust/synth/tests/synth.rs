@@ -31,7 +31,7 @@ fn population() -> &'static Population {
 
 fn make(dir: &Path, subjects: usize, seed: u64, performances: usize) -> PathBuf {
     let out = dir.join(format!("ds-{subjects}-{seed}-{performances}"));
-    generate(template(), &SynthOptions { subjects, seed, performances, force: false }, &out, &Silent).unwrap();
+    generate(template(), &SynthOptions { subjects, seed, performances, force: false, textures: None }, &out, &Silent).unwrap();
     out
 }
 
@@ -223,6 +223,6 @@ fn the_reader_reports_damage_by_file() {
     let err = Dataset::open(&root).unwrap_err().to_string();
     assert!(err.contains("dataset.json") && err.contains("bad JSON"), "{err}");
     // An existing destination is not overwritten without --force.
-    let again = generate(template(), &SynthOptions { subjects: 1, seed: 2, performances: 0, force: false }, &root, &Silent);
+    let again = generate(template(), &SynthOptions { subjects: 1, seed: 2, performances: 0, force: false, textures: None }, &root, &Silent);
     assert!(again.unwrap_err().to_string().contains("already exists"));
 }

@@ -3,13 +3,15 @@
 use super::TemplateArgs;
 use anyhow::{bail, Result};
 use clap::Subcommand;
-use facerig_core::dataset::{check, Dataset};
+use facerig_core::dataset::{check_with, Dataset};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
 pub enum DatasetCommand {
     /// Check a capture database: every scan present, in template topology, finite;
-    /// labels and expression sets consistent. Lists every problem; exits non-zero if any.
+    /// labels and expression sets consistent; when it declares textures, every map
+    /// present, decodable, finite and in its range. Lists every problem; exits non-zero
+    /// if any.
     Check {
         dataset: PathBuf,
         #[arg(long)]
@@ -34,9 +36,21 @@ pub fn run(cmd: DatasetCommand, t: &TemplateArgs) -> Result<()> {
     match cmd {
         DatasetCommand::Check { dataset, json } => {
             let ds = Dataset::open(&dataset)?;
-            let report = check(&ds, &crate::progress::Bar::default());
+            let validate = |path: &std::path::Path, range: [f32; 2]| {
+                facerig_textures::io::check_texture_file(path, Some((range[0], range[1]))).map(|_| ()).map_err(|e| e.to_string())
+            };
+            let report = check_with(&ds, &crate::progress::Bar::default(), Some(&validate));
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
+            } else if ds.textures().is_some() {
+                println!(
+                    "{}: {} subjects, {} scans, {} textures, {} problems",
+                    dataset.display(),
+                    report.subjects,
+                    report.scans,
+                    report.textures,
+                    report.problems.len()
+                );
             } else {
                 println!("{}: {} subjects, {} scans, {} problems", dataset.display(), report.subjects, report.scans, report.problems.len());
                 for p in &report.problems {

@@ -3,6 +3,7 @@
 use super::TemplateArgs;
 use anyhow::Result;
 use clap::Args;
+use facerig_synth::skin::TextureOptions;
 use facerig_synth::{generate, SynthOptions};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -25,15 +26,37 @@ pub struct SynthArgs {
     /// Replace an existing folder at --out.
     #[arg(long)]
     force: bool,
+    /// Also make skin textures per subject (neutral albedo, specular, displacement on
+    /// tiles 1001 and 1002; per FACS expression on 1001) at --texture-res. Off by
+    /// default: 178 subjects take ~30 s without textures, minutes with them.
+    #[arg(long)]
+    textures: bool,
+    /// Texels per side of each texture tile (implies --textures) [default: 1024; 512 for
+    /// quick sets].
+    #[arg(long, value_name = "N")]
+    texture_res: Option<usize>,
+    /// With textures, skip the per-subject contact sheet (textures/contact_sheet.png).
+    #[arg(long)]
+    no_contact_sheet: bool,
 }
 
 pub fn run(a: SynthArgs, t: &TemplateArgs) -> Result<()> {
     let template = t.load()?;
-    let options = SynthOptions { subjects: a.subjects, seed: a.seed, performances: a.performances, force: a.force, ..Default::default() };
+    let textures = (a.textures || a.texture_res.is_some()).then(|| TextureOptions {
+        resolution: a.texture_res.unwrap_or(TextureOptions::default().resolution),
+        contact_sheet: !a.no_contact_sheet,
+    });
+    let options = SynthOptions { subjects: a.subjects, seed: a.seed, performances: a.performances, force: a.force, textures };
     let t0 = Instant::now();
     let meta = generate(&template, &options, &a.out, &crate::progress::Bar::default())?;
     let scans: usize = meta.subjects.iter().map(|s| 1 + meta.expression_set(&s.set).len() + meta.performances_per_subject).sum();
-    eprintln!("{} subjects, {scans} scans in {:.1} s", meta.subjects.len(), t0.elapsed().as_secs_f64());
+    match &meta.textures {
+        Some(t) => {
+            let maps: usize = meta.subjects.iter().map(|s| t.maps.len() * (t.neutral_tiles.len() + t.expression_tiles.len() * meta.expression_set(&s.set).len())).sum();
+            eprintln!("{} subjects, {scans} scans, {maps} texture maps at {} in {:.1} s", meta.subjects.len(), t.resolution, t0.elapsed().as_secs_f64());
+        }
+        None => eprintln!("{} subjects, {scans} scans in {:.1} s", meta.subjects.len(), t0.elapsed().as_secs_f64()),
+    }
     println!("{}", a.out.display());
     Ok(())
 }

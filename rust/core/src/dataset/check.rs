@@ -9,8 +9,16 @@ use rayon::prelude::*;
 pub struct CheckReport {
     pub subjects: usize,
     pub scans: usize,
+    /// Texture files checked (0 when the dataset declares none).
+    pub textures: usize,
     pub problems: Vec<String>,
 }
+
+/// Decodes a texture file and checks it against its declared value range: returns a
+/// message when it is damaged, non-finite or out of range. Decoders live in
+/// `facerig-textures`, which the CLI passes in; without one, [`check`] only checks that
+/// each texture exists and is not empty.
+pub type TextureValidator = dyn Fn(&std::path::Path, [f32; 2]) -> Result<(), String> + Sync;
 
 impl CheckReport {
     pub fn ok(&self) -> bool {
@@ -19,6 +27,11 @@ impl CheckReport {
 }
 
 pub fn check(dataset: &Dataset, progress: &dyn Progress) -> CheckReport {
+    check_with(dataset, progress, None)
+}
+
+/// [`check`], decoding every texture with `validate`.
+pub fn check_with(dataset: &Dataset, progress: &dyn Progress, validate: Option<&TextureValidator>) -> CheckReport {
     let meta = &dataset.meta;
     let mut problems = Vec::new();
     for set in meta.expression_sets.keys() {
@@ -28,7 +41,7 @@ pub fn check(dataset: &Dataset, progress: &dyn Progress) -> CheckReport {
         }
     }
     progress.start("checking scans", meta.subjects.len() as u64);
-    let per_subject: Vec<(usize, Vec<String>)> = meta
+    let per_subject: Vec<(usize, usize, Vec<String>)> = meta
         .subjects
         .par_iter()
         .map(|s| {
@@ -46,12 +59,33 @@ pub fn check(dataset: &Dataset, progress: &dyn Progress) -> CheckReport {
                     Err(e) => found.push(e.to_string()),
                 }
             }
+            let textures = dataset.texture_files(s);
+            for (path, map) in &textures {
+                match std::fs::metadata(path) {
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => found.push(format!("{}: missing", path.display())),
+                    Err(e) => found.push(format!("{}: {e}", path.display())),
+                    Ok(m) if m.len() == 0 => found.push(format!("{}: empty file", path.display())),
+                    Ok(_) => {
+                        if let Some(v) = validate {
+                            if let Err(message) = v(path, map.range) {
+                                found.push(message);
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some(sheet) = dataset.contact_sheet_path(s) {
+                if !sheet.is_file() {
+                    found.push(format!("{}: missing", sheet.display()));
+                }
+            }
             progress.advance(1);
-            (files.len(), found)
+            (files.len(), textures.len(), found)
         })
         .collect();
     progress.finish();
-    let scans = per_subject.iter().map(|(n, _)| n).sum();
-    problems.extend(per_subject.into_iter().flat_map(|(_, p)| p));
-    CheckReport { subjects: meta.subjects.len(), scans, problems }
+    let scans = per_subject.iter().map(|(n, _, _)| n).sum();
+    let textures = per_subject.iter().map(|(_, t, _)| t).sum();
+    problems.extend(per_subject.into_iter().flat_map(|(_, _, p)| p));
+    CheckReport { subjects: meta.subjects.len(), scans, textures, problems }
 }

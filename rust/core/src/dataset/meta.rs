@@ -62,6 +62,75 @@ pub struct DatasetMeta {
     pub expression_sets: BTreeMap<String, Vec<String>>,
     pub performances_per_subject: usize,
     pub subjects: Vec<SubjectMeta>,
+    /// Skin texture maps per subject, when the database has them (older databases and
+    /// `synth` without textures have none: the field is then absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub textures: Option<TextureMeta>,
+}
+
+/// One kind of texture map in a database.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TextureMapMeta {
+    /// `albedo`, `specular`, `displacement`: the file name's stem.
+    pub name: String,
+    /// File extension: `png` or `exr`.
+    pub format: String,
+    /// How values are stored: `srgb8` (8-bit sRGB PNG of linear reflectance), `half`
+    /// (EXR half), `float` (EXR float).
+    pub encoding: String,
+    pub channels: usize,
+    /// `reflectance`, `intensity`, `mm`.
+    pub units: String,
+    /// Values a valid map stays within.
+    pub range: [f32; 2],
+}
+
+/// The texture layout of a database (docs/textures-synth.md):
+/// `subjects/<id>/textures/neutral/<map>.<tile>.<ext>` for every neutral tile and
+/// `subjects/<id>/textures/facs/<expression>/<map>.<tile>.<ext>` for every expression
+/// tile, plus `subjects/<id>/textures/contact_sheet.png` when `contact_sheet`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TextureMeta {
+    /// Texels per side of every map.
+    pub resolution: usize,
+    /// UDIM tiles of the neutral maps (1001 face, 1002 head and neck).
+    pub neutral_tiles: Vec<u32>,
+    /// UDIM tiles of the expression maps.
+    pub expression_tiles: Vec<u32>,
+    pub maps: Vec<TextureMapMeta>,
+    pub contact_sheet: bool,
+    /// Version of the model that generated the maps (synthetic databases).
+    #[serde(default)]
+    pub skin_model_version: Option<u32>,
+}
+
+impl TextureMeta {
+    pub fn map(&self, name: &str) -> Option<&TextureMapMeta> {
+        self.maps.iter().find(|m| m.name == name)
+    }
+}
+
+/// Which state of the face a texture shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TextureKey<'a> {
+    Neutral,
+    /// A FACS expression, by name (`E04_AU6+AU12`).
+    Facs(&'a str),
+}
+
+/// Path of a texture below the dataset root:
+/// `subjects/<id>/textures/{neutral | facs/<expression>}/<map>.<tile>.<ext>`.
+pub fn texture_relative_path(subject: &str, key: TextureKey, map: &str, tile: u32, ext: &str) -> std::path::PathBuf {
+    let mut p = std::path::PathBuf::from("subjects").join(subject).join("textures");
+    match key {
+        TextureKey::Neutral => p.push("neutral"),
+        TextureKey::Facs(e) => {
+            p.push("facs");
+            p.push(e);
+        }
+    }
+    p.push(format!("{map}.{tile}.{ext}"));
+    p
 }
 
 impl DatasetMeta {
@@ -94,6 +163,19 @@ impl DatasetMeta {
             for name in names {
                 if self.expression(name).is_none() {
                     return Err(format!("expression set {set} names unknown expression {name}"));
+                }
+            }
+        }
+        if let Some(t) = &self.textures {
+            if t.resolution == 0 || t.maps.is_empty() || t.neutral_tiles.is_empty() {
+                return Err("textures: resolution, maps and neutral tiles must not be empty".into());
+            }
+            for m in &t.maps {
+                if m.format != "png" && m.format != "exr" {
+                    return Err(format!("textures: map {} has format {} (png or exr)", m.name, m.format));
+                }
+                if m.name.is_empty() || m.name.contains(['/', '\\', '.']) {
+                    return Err(format!("textures: map name '{}' is not a plain file stem", m.name));
                 }
             }
         }

@@ -8,8 +8,11 @@
 mod check;
 mod meta;
 
-pub use check::{check, CheckReport};
-pub use meta::{DatasetMeta, ExpressionDef, Split, SubjectMeta, DATASET_FORMAT_VERSION};
+pub use check::{check, check_with, CheckReport, TextureValidator};
+pub use meta::{
+    texture_relative_path, DatasetMeta, ExpressionDef, Split, SubjectMeta, TextureKey, TextureMapMeta, TextureMeta,
+    DATASET_FORMAT_VERSION,
+};
 
 use crate::mesh::{read_mesh, MeshError};
 use glam::Vec3;
@@ -88,6 +91,59 @@ impl Dataset {
     /// Performance scan names of a subject (`P01` …).
     pub fn performance_names(&self, _subject: &SubjectMeta) -> Vec<String> {
         (1..=self.meta.performances_per_subject).map(|k| format!("P{k:02}")).collect()
+    }
+
+    /// The texture layout, if the database has textures.
+    pub fn textures(&self) -> Option<&TextureMeta> {
+        self.meta.textures.as_ref()
+    }
+
+    /// Path of one texture map: `key` the neutral or a FACS expression of the subject's
+    /// set, `map` a declared map (`albedo`, `specular`, `displacement`), `tile` a UDIM tile
+    /// the dataset declares for that key.
+    pub fn texture_path(&self, subject: &SubjectMeta, key: TextureKey, map: &str, tile: u32) -> Result<PathBuf, DatasetError> {
+        let unknown = |what: &'static str, name: String| DatasetError::Unknown {
+            path: self.root.join("dataset.json"),
+            subject: subject.id.clone(),
+            what,
+            name,
+        };
+        let t = self.textures().ok_or_else(|| unknown("texture map", format!("{map} (the dataset declares no textures)")))?;
+        let m = t.map(map).ok_or_else(|| unknown("texture map", map.to_owned()))?;
+        let tiles = match key {
+            TextureKey::Neutral => &t.neutral_tiles,
+            TextureKey::Facs(e) => {
+                if !self.meta.expression_set(&subject.set).iter().any(|n| n == e) {
+                    return Err(unknown("FACS expression", e.to_owned()));
+                }
+                &t.expression_tiles
+            }
+        };
+        if !tiles.contains(&tile) {
+            return Err(unknown("texture tile", format!("{map}.{tile}")));
+        }
+        Ok(self.root.join(texture_relative_path(&subject.id, key, map, tile, &m.format)))
+    }
+
+    /// Every texture file the dataset declares for a subject, with its map.
+    pub fn texture_files(&self, subject: &SubjectMeta) -> Vec<(PathBuf, &TextureMapMeta)> {
+        let Some(t) = self.textures() else { return Vec::new() };
+        let mut out = Vec::new();
+        let facs: Vec<&str> = self.meta.expression_set(&subject.set).iter().map(String::as_str).collect();
+        let keys = std::iter::once((TextureKey::Neutral, &t.neutral_tiles)).chain(facs.iter().map(|e| (TextureKey::Facs(e), &t.expression_tiles)));
+        for (key, tiles) in keys {
+            for &tile in tiles {
+                for m in &t.maps {
+                    out.push((self.root.join(texture_relative_path(&subject.id, key, &m.name, tile, &m.format)), m));
+                }
+            }
+        }
+        out
+    }
+
+    /// The subject's contact sheet (for people), when the dataset has them.
+    pub fn contact_sheet_path(&self, subject: &SubjectMeta) -> Option<PathBuf> {
+        self.textures().filter(|t| t.contact_sheet).map(|_| self.subject_dir(subject).join("textures").join("contact_sheet.png"))
     }
 
     fn read_points(&self, path: &Path) -> Result<Points, DatasetError> {

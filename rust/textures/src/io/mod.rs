@@ -169,6 +169,12 @@ pub(crate) fn write_file_atomically(path: &Path, bytes: &[u8]) -> Result<(), Tex
     };
     let mut tmp = tempfile::Builder::new().prefix(".facerig-tex-").suffix(".tmp").tempfile_in(dir).map_err(|e| TextureError::io(path, e))?;
     tmp.write_all(bytes).map_err(|e| TextureError::io(path, e))?;
+    // tempfile creates 0600 files; a texture is as readable as any other output.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644)).map_err(|e| TextureError::io(path, e))?;
+    }
     tmp.persist(path).map_err(|e| TextureError::io(path, e.error))?;
     Ok(())
 }
