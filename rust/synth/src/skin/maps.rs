@@ -530,6 +530,18 @@ impl<'a> SubjectSkin<'a> {
         ExpressionMaps { maps: Maps { albedo, specular, displacement }, strain, wrinkle }
     }
 
+    /// The subject's noise keys.
+    pub fn keys(&self) -> Keys {
+        self.keys
+    }
+
+    /// Per face texel, the compression past which wrinkles form (the subject's threshold
+    /// plus the regional one), and where the UV grid can draw them (1 = fully).
+    pub fn wrinkle_gate(&self) -> (Vec<f32>, &[f32]) {
+        let t = self.atlas.face.regions.iter().map(|r| local_threshold(self.params.wrinkle_threshold, r)).collect();
+        (t, &self.drawable)
+    }
+
     /// Blood fraction per face texel in the neutral (for tests and figures).
     pub fn neutral_blood(&self) -> &[f32] {
         &self.face.ch

@@ -71,11 +71,13 @@ pub fn principal(gn: [f32; 3], ge: [f32; 3]) -> Strain {
     let [a, b, c] = gn.map(|x| x as f64);
     let [d, e, f] = ge.map(|x| x as f64);
     let det_n = a * c - b * b;
-    if !(det_n > 1e-18) || !(d * f - e * e > 0.0) {
+    let det_e = d * f - e * e;
+    // Degenerate or non-finite metrics (NaN fails both tests) count as unstrained.
+    if det_n.is_nan() || det_e.is_nan() || det_n <= 1e-18 || det_e <= 0.0 {
         return Strain::NONE;
     }
     let bb = a * f + c * d - 2.0 * b * e;
-    let cc = d * f - e * e;
+    let cc = det_e;
     let disc = (bb * bb - 4.0 * det_n * cc).max(0.0).sqrt();
     let mu = [(bb + disc) / (2.0 * det_n), (bb - disc) / (2.0 * det_n)];
     let dir = |m: f64| -> Vec2 {
