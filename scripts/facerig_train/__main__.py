@@ -28,15 +28,23 @@ def blendshapes(argv):
     p.add_argument("--res", type=int, default=64, help="geometry-image resolution (default 64)")
     p.add_argument("--bwp-res", type=int, default=64, help="weight predictor input resolution (default 64)")
     p.add_argument("--subjects", type=int, default=None, help="only the first N subjects (quick runs)")
-    p.add_argument("--stages", default="estimation,tuning,single",
-                   help="comma list of estimation, tuning, single (default all three)")
+    p.add_argument("--stages", default="estimation,tuning,single,compact",
+                   help="comma list of estimation, tuning, single, compact (default all)")
     p.add_argument("--iterations", type=int, default=50000, help="Estimation Stage iterations (paper: 50k)")
     p.add_argument("--tuning-iterations", type=int, default=60000, help="Tuning Stage iterations (paper: 60k)")
     p.add_argument("--single-iterations", type=int, default=None, help="single-branch ablation (default = --iterations)")
+    p.add_argument("--compact-iterations", type=int, default=1500, help="compact variant iterations")
+    p.add_argument("--compact-rank", type=int, default=4, help="compact variant: components per shape")
+    p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
+    p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
+    p.add_argument("--compact-batch", type=int, default=16, help="compact variant: subjects per batch")
     p.add_argument("--bwp-warmup", type=int, default=None,
                    help="tuning iterations that train the weight predictor alone (default 1/4 of the stage)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop each stage after this much training time")
+    p.add_argument("--tuning-max-minutes", type=float, default=None, help="the Tuning Stage's limit (default --max-minutes)")
     p.add_argument("--lr", type=float, default=1e-4, help="RMSProp learning rate (default 1e-4)")
+    p.add_argument("--optimizer", default="rmsprop", choices=["rmsprop", "adam"], help="default rmsprop (the paper's)")
+    p.add_argument("--momentum", type=float, default=0.0, help="RMSProp momentum (default 0)")
     p.add_argument("--batch", type=int, default=4, help="subjects per batch, each with all its FACS scans (default 4)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--width", type=float, default=1.0, help="channel width multiplier")
@@ -64,7 +72,7 @@ def blendshapes(argv):
     dtype = getattr(torch, a.dtype)
     stages = [s.strip() for s in a.stages.split(",") if s.strip()]
     command = "python -m facerig_train blendshapes " + " ".join(shlex.quote(x) for x in argv)
-    base = dict(lr=a.lr, batch=a.batch, seed=a.seed, val_every=a.val_every, checkpoint_every=a.checkpoint_every,
+    base = dict(lr=a.lr, optimizer=a.optimizer, momentum=a.momentum, batch=a.batch, seed=a.seed, val_every=a.val_every, checkpoint_every=a.checkpoint_every,
                 max_minutes=a.max_minutes, resume=not a.fresh)
     summaries = {}
     est = None
@@ -76,7 +84,8 @@ def blendshapes(argv):
         print(json.dumps(s))
     if "tuning" in stages:
         warm = a.bwp_warmup if a.bwp_warmup is not None else a.tuning_iterations // 4
-        o = T.StageOptions(iterations=a.tuning_iterations, bwp_warmup=warm, **dict(base, seed=a.seed + 1))
+        o = T.StageOptions(iterations=a.tuning_iterations, bwp_warmup=warm,
+                           **dict(base, seed=a.seed + 1, max_minutes=a.tuning_max_minutes or a.max_minutes))
         gen, bwp, s = T.train_tuning(pack, est, work / "tuning", o, device, width=a.width)
         summaries["tuning"] = s
         export.save(gen, out / T.FILES["tuning"], dtype, s)
@@ -87,6 +96,15 @@ def blendshapes(argv):
         net, s = T.train_estimation(pack, work / "single", o, device, single_branch=True, width=a.width)
         summaries["single"] = s
         export.save(net, out / T.FILES["single"], dtype, s)
+        print(json.dumps(s))
+    if "compact" in stages:
+        if "identity_coeffs" not in pack.t:
+            sys.exit(f"{pack_path}: no identity_coeffs (an older pack: make it again with facerig-usd train-data)")
+        o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
+                                                                    weight_decay=a.compact_weight_decay))
+        net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank)
+        summaries["compact"] = s
+        export.save_tensors(net.export_tensors(), net.config, out / T.FILES["compact"], dtype, s)
         print(json.dumps(s))
     T.write_manifest(out, pack, summaries, command)
     print(f"wrote {out}/ ({', '.join(summaries)}); logs and loss curves in {work}/")

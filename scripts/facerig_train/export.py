@@ -24,6 +24,20 @@ def save(net: torch.nn.Module, path: str | Path, dtype: torch.dtype = torch.floa
     tmp = path.with_suffix(path.suffix + ".tmp")
     save_file(tensors, str(tmp), metadata=meta)
     tmp.replace(path)
+    path.chmod(0o644)
+    return path
+
+
+def save_tensors(tensors: dict, config: dict, path: str | Path, dtype: torch.dtype = torch.float16, extra: dict | None = None) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"facerig_config": M.config_json(config)}
+    if extra:
+        meta["facerig_training"] = json.dumps(extra, sort_keys=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    save_file({k: v.detach().to("cpu", dtype).contiguous() for k, v in tensors.items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
+    path.chmod(0o644)
     return path
 
 

@@ -167,6 +167,7 @@ class Generator(nn.Module):
             inverse[i] = pos
         self.register_buffer("inverse", torch.tensor(inverse, dtype=torch.long), persistent=False)
         self.register_buffer("active", torch.tensor(config["active"], dtype=torch.float32).view(1, n, 1, 1, 1), persistent=False)
+        init_weights(self)
 
     def forward(self, x, initial=None):
         c = self.config
@@ -200,10 +201,29 @@ class WeightPredictor(nn.Module):
         self.encoder = Encoder(3, config["enc_channels"], 0, config["hidden"], r)
         self.hidden = nn.Linear(config["hidden"], config["hidden"])
         self.out = nn.Linear(config["hidden"], config["shapes"])
+        init_weights(self)
 
     def forward(self, x):
         h = self.encoder(x * self.config["in_scale"])
         return torch.sigmoid(self.out(torch.relu(self.hidden(h))))
+
+
+def init_weights(net: nn.Module):
+    """He (Kaiming) initialization for ReLU networks, biases 0. For a transposed 4x4
+    stride-2 convolution each output sums in_channels x 2 x 2 terms, which is its fan-in.
+    (PyTorch's default, kaiming_uniform with a = sqrt(5), shrinks activations ~2.4x per
+    ReLU layer: through this many layers the offsets would start ~1e-4 of their scale.)"""
+    for m in net.modules():
+        if isinstance(m, nn.Conv2d):
+            fan_in = m.in_channels * m.kernel_size[0] * m.kernel_size[1]
+        elif isinstance(m, nn.ConvTranspose2d):
+            fan_in = m.in_channels * (m.kernel_size[0] // m.stride[0]) * (m.kernel_size[1] // m.stride[1])
+        elif isinstance(m, nn.Linear):
+            fan_in = m.in_features
+        else:
+            continue
+        nn.init.normal_(m.weight, 0.0, math.sqrt(2.0 / fan_in))
+        nn.init.zeros_(m.bias)
 
 
 def build(config: dict) -> nn.Module:

@@ -28,6 +28,7 @@ FILES = {
     "tuning": "blendshape_tuning.safetensors",
     "weights": "blending_weights.safetensors",
     "single": "blendshape_estimation_single.safetensors",
+    "compact": "blendshape_compact.safetensors",
 }
 
 
@@ -42,6 +43,9 @@ class StageOptions:
     max_minutes: float | None = None
     resume: bool = True
     bwp_warmup: int = 0  # tuning: iterations training the weight predictor alone
+    optimizer: str = "rmsprop"
+    momentum: float = 0.0
+    weight_decay: float = 0.0
     log: list = field(default_factory=list)
 
 
@@ -188,7 +192,14 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
     work.mkdir(parents=True, exist_ok=True)
     ckpt = work / "checkpoint.pt"
     torch.manual_seed(o.seed)
-    optim = torch.optim.RMSprop(opt_params, lr=o.lr)
+    if o.optimizer == "rmsprop":
+        optim = torch.optim.RMSprop(opt_params, lr=o.lr, momentum=o.momentum)
+    elif o.optimizer == "adam":
+        optim = torch.optim.Adam(opt_params, lr=o.lr)
+    elif o.optimizer == "adamw":
+        optim = torch.optim.AdamW(opt_params, lr=o.lr, weight_decay=o.weight_decay)
+    else:
+        raise ValueError(f"unknown optimizer {o.optimizer}")
     batches = Batches(pack.subjects(TRAIN), o.batch, o.seed)
     start, elapsed, running = 0, 0.0, None
     if o.resume and ckpt.exists():
@@ -209,6 +220,13 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
                     "batches": batches.state(), "torch_rng": torch.get_rng_state()}, tmp)
         tmp.replace(ckpt)
 
+    # SIGTERM (and SIGINT, which background jobs ignore) stop the loop with a checkpoint.
+    import signal
+
+    def _stop(signum, frame):
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, _stop)
     it = start
     stopped = "iterations"
     t_last = time.time()
@@ -254,11 +272,12 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
         stopped = "interrupted"
         bar.write(f"{name}: interrupted at iteration {it}; checkpoint saved, rerun to resume")
     finally:
+        signal.signal(signal.SIGTERM, old_term)
         bar.close()
         save_ckpt(it)
     plot(work / "log.csv", work / "loss.png", f"{name}")
     summary = {"stage": name, "iterations": it, "train_seconds": round(elapsed, 1), "stopped": stopped,
-               "lr": o.lr, "batch": o.batch, "seed": o.seed, "optimizer": "RMSprop",
+               "lr": o.lr, "batch": o.batch, "seed": o.seed, "optimizer": o.optimizer, "momentum": o.momentum,
                "final_running_loss": running}
     if val:
         summary["val_loss"] = val[0]
@@ -275,6 +294,7 @@ def train_estimation(pack: Pack, work: Path, o: StageOptions, device, single_bra
     config = M.default_generator_config(pack.shapes, branches, pack.active(), pack.resolution, width=width)
     torch.manual_seed(o.seed)
     net = M.Generator(config).to(device)
+    net.zero_output()  # start from the template shapes (offsets 0), not from noise
     test = pack.subjects(TEST)
 
     def step(subjects, it):
@@ -366,3 +386,26 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
     manifest.setdefault("stages", {}).update(summaries)
     manifest["command"] = command
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+
+
+def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4):
+    from . import compact as C
+
+    config = C.default_config(pack, rank)
+    torch.manual_seed(o.seed)
+    net = C.Compact(config, C.support_of(pack)).to(device)
+    test = pack.subjects(TEST)
+
+    def step(subjects, it):
+        return C.compact_loss(net, pack, subjects)
+
+    def val():
+        return evaluate(lambda part: C.compact_loss(net, pack, part), test, pack, chunk=16)
+
+    # Weight decay on the identity map only (A): the bases and the mean are data-rich.
+    params = [{"params": [net.A], "weight_decay": o.weight_decay}, {"params": [net.a, net.U, net.b], "weight_decay": 0.0}]
+    summary = run_loop("compact", work, {"net": net}, params, step, val, pack, o)
+    summary["parameters"] = sum(p.numel() for p in net.export_tensors().values())
+    summary["rank"] = rank
+    summary["weight_decay"] = o.weight_decay
+    return net.eval(), summary

@@ -259,3 +259,68 @@ pub fn personalize(template_shape: &Blendshape, face: &Range<u32>, offset: &[Vec
     let (indices, deltas) = dense.into_iter().unzip();
     Blendshape { name: template_shape.name.clone(), indices, deltas }
 }
+
+/// Least-squares identity coefficients of a neutral: `c = argmin Σ_x ‖S_0 + Σ_k c_k M_k(x)
+/// − neutral(x)‖²` over the face region, with the template's identity modes `M_k`. The
+/// compact variant's input (DESIGN.md, "Blendshape model").
+#[derive(Clone, Debug)]
+pub struct IdentityProjector {
+    face: Range<u32>,
+    modes: usize,
+    /// Cholesky factor (lower, row-major `K × K`) of `MᵀM`.
+    chol: Vec<f64>,
+}
+
+impl IdentityProjector {
+    pub fn new(template: &Template, face: Range<u32>) -> IdentityProjector {
+        let k = template.identity_count;
+        let rows: Vec<&[Vec3]> = (0..k).map(|i| &template.identity_mode(i)[face.start as usize..face.end as usize]).collect();
+        let mut gram = vec![0.0f64; k * k];
+        for a in 0..k {
+            for b in 0..=a {
+                let s: f64 = rows[a].iter().zip(rows[b]).map(|(p, q)| p.dot(*q) as f64).sum();
+                gram[a * k + b] = s;
+                gram[b * k + a] = s;
+            }
+        }
+        // Cholesky (the modes are linearly independent on the face region).
+        let mut l = vec![0.0f64; k * k];
+        for i in 0..k {
+            for j in 0..=i {
+                let mut s = gram[i * k + j];
+                for p in 0..j {
+                    s -= l[i * k + p] * l[j * k + p];
+                }
+                l[i * k + j] = if i == j { s.max(1e-12).sqrt() } else { s / l[j * k + j] };
+            }
+        }
+        IdentityProjector { face, modes: k, chol: l }
+    }
+
+    pub fn modes(&self) -> usize {
+        self.modes
+    }
+
+    pub fn coefficients(&self, template: &Template, neutral: &[Vec3]) -> Vec<f32> {
+        let k = self.modes;
+        let f = self.face.start as usize..self.face.end as usize;
+        let offset: Vec<Vec3> = neutral[f.clone()].iter().zip(&template.neutral.positions[f.clone()]).map(|(p, q)| *p - *q).collect();
+        let mut rhs: Vec<f64> = (0..k).map(|i| template.identity_mode(i)[f.clone()].iter().zip(&offset).map(|(m, d)| m.dot(*d) as f64).sum()).collect();
+        let l = &self.chol;
+        for i in 0..k {
+            let mut s = rhs[i];
+            for p in 0..i {
+                s -= l[i * k + p] * rhs[p];
+            }
+            rhs[i] = s / l[i * k + i];
+        }
+        for i in (0..k).rev() {
+            let mut s = rhs[i];
+            for p in i + 1..k {
+                s -= l[p * k + i] * rhs[p];
+            }
+            rhs[i] = s / l[i * k + i];
+        }
+        rhs.into_iter().map(|x| x as f32).collect()
+    }
+}

@@ -7,10 +7,12 @@
 //! - [`model`]: the networks (candle), built from the config in each weight file.
 //! - [`predictor`]: a subject's learned blendshapes from its neutral.
 
+pub mod compact;
 pub mod face;
 pub mod model;
 pub mod pack;
 pub mod predictor;
+pub mod eval;
 
 pub use model::{Generator, UpsampleImpl, WeightPredictor};
 pub use predictor::{models_dir, Predictor, Stage};

@@ -9,6 +9,7 @@
 //! | name | dtype, shape | what |
 //! |---|---|---|
 //! | `neutral_image` | f32 `[S, 3, R, R]` | identity offset `S_0^j − S_0` (cm), [`FaceSpace::identity_image`] |
+//! | `identity_coeffs` | f32 `[S, 100]` | least-squares identity coefficients of the neutral ([`face::IdentityProjector`]) |
 //! | `subject_split` | u8 `[S]` | 0 train, 1 test |
 //! | `scan_subject` | i64 `[K]` | subject of each scan |
 //! | `scan_expression` | i64 `[K]` | index into the metadata's expressions |
@@ -71,6 +72,7 @@ impl Default for PackOptions {
 
 struct SubjectData {
     image: Vec<f32>,
+    coeffs: Vec<f32>,
     split: u8,
     scans: Vec<(usize, Vec<f32>, Vec<Vec3>, Vec<f32>)>, // (expression, labels, offset, image)
 }
@@ -81,6 +83,7 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     let bwp_space = FaceSpace::new(template, options.bwp_resolution);
     let setup = EvalSetup::from_template(template);
     let face = space.vertices.clone();
+    let projector = face::IdentityProjector::new(template, face.clone());
     let v = face.len();
     let deltas = face::face_deltas(template, &face);
     let (branch_a, branch_b) = face::branches(&deltas);
@@ -97,6 +100,7 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
         .map(|s| -> Result<SubjectData, NetsError> {
             let neutral = dataset.neutral(s)?;
             let image = space.identity_image(template, &neutral);
+            let coeffs = projector.coefficients(template, &neutral);
             let mut scans = Vec::new();
             for e in dataset.facs_expressions(s) {
                 let scan = dataset.facs_scan(s, &e.name)?;
@@ -110,7 +114,7 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
                 scans.push((index, e.labels.iter().map(|&l| l as f32).collect(), offset, img));
             }
             progress.advance(1);
-            Ok(SubjectData { image, split: (s.split == Split::Test) as u8, scans })
+            Ok(SubjectData { image, coeffs, split: (s.split == Split::Test) as u8, scans })
         })
         .collect::<Result<_, _>>()?;
     progress.finish();
@@ -122,6 +126,7 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     let rb = options.bwp_resolution;
     let mut neutral_image = Vec::with_capacity(s_count * 3 * r * r);
     let mut split = Vec::with_capacity(s_count);
+    let mut coeffs = Vec::with_capacity(s_count * projector.modes());
     let mut scan_subject = Vec::with_capacity(k_count);
     let mut scan_expression = Vec::with_capacity(k_count);
     let mut scan_labels = Vec::with_capacity(k_count * n);
@@ -129,6 +134,7 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     let mut scan_image: Vec<u16> = Vec::with_capacity(k_count * 3 * rb * rb);
     for (j, d) in data.iter().enumerate() {
         neutral_image.extend_from_slice(&d.image);
+        coeffs.extend_from_slice(&d.coeffs);
         split.push(d.split);
         for (e, labels, offset, img) in &d.scans {
             scan_subject.push(j as i64);
@@ -163,6 +169,7 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     };
     let mut tensors = Tensors::default();
     tensors.f32("neutral_image", &[s_count, 3, r, r], &neutral_image);
+    tensors.f32("identity_coeffs", &[s_count, projector.modes()], &coeffs);
     tensors.u8("subject_split", &[s_count], &split);
     tensors.i64("scan_subject", &[k_count], &scan_subject);
     tensors.i64("scan_expression", &[k_count], &scan_expression);

@@ -19,6 +19,7 @@ pub const ESTIMATION_FILE: &str = "blendshape_estimation.safetensors";
 pub const TUNING_FILE: &str = "blendshape_tuning.safetensors";
 pub const WEIGHTS_FILE: &str = "blending_weights.safetensors";
 pub const SINGLE_FILE: &str = "blendshape_estimation_single.safetensors";
+pub const COMPACT_FILE: &str = "blendshape_compact.safetensors";
 /// Environment variable naming the models folder.
 pub const MODELS_ENV: &str = "FACERIG_MODELS";
 /// A face vertex the template shape does not move gets the predicted offset only where
@@ -35,6 +36,8 @@ pub enum Stage {
     Estimation,
     /// The single-branch ablation of the Estimation Stage (one decoder for all 55).
     SingleBranch,
+    /// The compact variant: identity coefficients → reduced-rank linear offsets.
+    Compact,
 }
 
 impl Stage {
@@ -43,6 +46,7 @@ impl Stage {
             Stage::Full => "learned",
             Stage::Estimation => "learned-estimation",
             Stage::SingleBranch => "learned-single-branch",
+            Stage::Compact => "learned-compact",
         }
     }
 }
@@ -83,6 +87,7 @@ pub struct Predictor {
     tuning: Option<Generator>,
     single: Option<Generator>,
     weights: Option<WeightPredictor>,
+    compact: Option<crate::compact::Compact>,
 }
 
 impl Predictor {
@@ -129,7 +134,8 @@ impl Predictor {
             Some((p, f)) => Some(f.weight_predictor(&p, &device)?),
             None => None,
         };
-        Ok(Predictor { dir: dir.to_owned(), space, device, estimation, tuning, single, weights })
+        let compact = if dir.join(COMPACT_FILE).exists() { Some(crate::compact::Compact::load(&dir.join(COMPACT_FILE), template)?) } else { None };
+        Ok(Predictor { dir: dir.to_owned(), space, device, estimation, tuning, single, weights, compact })
     }
 
     pub fn has(&self, stage: Stage) -> bool {
@@ -137,6 +143,7 @@ impl Predictor {
             Stage::Estimation => true,
             Stage::Full => self.tuning.is_some(),
             Stage::SingleBranch => self.single.is_some(),
+            Stage::Compact => self.compact.is_some(),
         }
     }
 
@@ -156,6 +163,7 @@ impl Predictor {
                 tuning.forward(input, Some(&initial))
             }
             Stage::SingleBranch => self.single.as_ref().ok_or_else(|| missing(&self.dir, SINGLE_FILE))?.forward(input, None),
+            Stage::Compact => Err(NetsError::Invalid("the compact variant makes no offset images".into())),
         }
     }
 
@@ -166,6 +174,9 @@ impl Predictor {
         }
         if let Some(p) = neutral.iter().position(|p| !p.is_finite()) {
             return Err(NetsError::Invalid(format!("the neutral's vertex {p} is not finite")));
+        }
+        if stage == Stage::Compact {
+            return Ok(self.compact.as_ref().ok_or_else(|| missing(&self.dir, COMPACT_FILE))?.offsets(template, neutral));
         }
         let images = self.offset_images(&self.input(template, neutral)?, stage)?;
         let flat: Vec<f32> = images.flatten_all()?.to_vec1()?;

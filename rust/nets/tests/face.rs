@@ -94,3 +94,14 @@ fn personalized_shapes_keep_the_template_support_and_only_large_offsets_elsewher
     assert_eq!(p.indices, vec![1, 2, 3, 7]);
     assert_eq!(p.deltas, vec![Vec3::new(1.5, 0.0, 0.0), Vec3::Y, Vec3::new(0.0, 0.0, 0.02), Vec3::Z]);
 }
+
+#[test]
+fn identity_coefficients_recover_a_sampled_identity() {
+    let t = template();
+    let face = t.part("Face").unwrap().vertices.clone();
+    let p = facerig_nets::face::IdentityProjector::new(t, face);
+    let (c, mesh) = facerig_core::identity::sample_identity(t, 11, 1.0);
+    let got = p.coefficients(t, &mesh.positions);
+    let worst = c.iter().zip(&got).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-2, "max coefficient error {worst}");
+}

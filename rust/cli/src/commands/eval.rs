@@ -20,9 +20,14 @@ pub struct EvalArgs {
     /// The capture database (facerig-usd synth, or real scans in the same layout).
     #[arg(long, value_name = "DATASET")]
     dataset: PathBuf,
-    /// Comma-separated methods: template, dt, ebfr, truth (synthetic databases only).
+    /// Comma-separated methods: template, dt, ebfr, truth (synthetic databases only),
+    /// learned (Estimation + Tuning networks), learned-estimation, learned-single-branch,
+    /// learned-compact (identity coefficients → linear offsets).
     #[arg(long, default_value = "template,dt,ebfr,truth", value_delimiter = ',')]
     methods: Vec<String>,
+    /// Folder of the blendshape networks [default: $FACERIG_MODELS, then models/ of the repository].
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
     /// Comma-separated splits.
     #[arg(long, default_value = "train,test", value_delimiter = ',')]
     split: Vec<Split>,
@@ -60,13 +65,27 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let template = t.load()?;
     let dataset = Dataset::open(&a.dataset)?;
     let mut owned: Vec<Box<dyn Method>> = Vec::new();
+    let mut predictor: Option<std::sync::Arc<facerig_nets::Predictor>> = None;
     for m in &a.methods {
+        if m.starts_with("learned") {
+            if predictor.is_none() {
+                let dir = facerig_nets::models_dir(a.models.as_deref())?;
+                predictor = Some(std::sync::Arc::new(facerig_nets::Predictor::load(&template, &dir)?));
+            }
+            let p = predictor.clone().expect("loaded");
+            match facerig_nets::eval::LearnedMethod::named(p.clone(), m) {
+                Some(l) if p.has(l.stage) => owned.push(Box::new(l)),
+                Some(_) => bail!("method '{m}': its network is not in {}", p.dir.display()),
+                None => bail!("unknown method '{m}' (learned, learned-estimation, learned-single-branch, learned-compact)"),
+            }
+            continue;
+        }
         owned.push(match m.as_str() {
             "template" => Box::new(TemplateMethod),
             "dt" => Box::new(DtMethod),
             "ebfr" => Box::new(EbfrMethod(EbfrParams::default())),
             "truth" => Box::new(TruthMethod { truth: facerig_synth::truth::Truth::open(&a.dataset)? }),
-            other => bail!("unknown method '{other}' (template, dt, ebfr, truth)"),
+            other => bail!("unknown method '{other}' (template, dt, ebfr, truth, learned, learned-estimation, learned-single-branch, learned-compact)"),
         });
     }
     let methods: Vec<&dyn Method> = owned.iter().map(|m| m.as_ref()).collect();

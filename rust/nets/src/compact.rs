@@ -1,0 +1,104 @@
+//! The compact variant (scripts/facerig_train/compact.py): identity coefficients of the
+//! neutral → per shape a reduced-rank linear map to its offsets on the template shape's
+//! face-region support, `ΔS_i = b_i + Σ_k (A_i c + a_i)_k U_ik`.
+
+use crate::face::{face_deltas, IdentityProjector};
+use crate::NetsError;
+use facerig_core::Template;
+use glam::Vec3;
+use std::path::Path;
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CompactConfig {
+    pub kind: String,
+    pub shapes: usize,
+    pub rank: usize,
+    pub identity: usize,
+    pub face_vertices: [u32; 2],
+    pub active: Vec<bool>,
+}
+
+pub struct Compact {
+    pub config: CompactConfig,
+    a_mat: Vec<f32>,
+    a_vec: Vec<f32>,
+    u: Vec<f32>,
+    b: Vec<f32>,
+    /// (shape, face vertex) of each support entry, shape-major, vertices ascending.
+    entries: Vec<(usize, usize)>,
+    projector: IdentityProjector,
+}
+
+fn tensor_f32(st: &safetensors::SafeTensors, name: &str, shape: &[usize], path: &Path) -> Result<Vec<f32>, NetsError> {
+    let bad = |message: String| NetsError::Model { path: path.to_owned(), message };
+    let t = st.tensor(name).map_err(|e| bad(format!("{name}: {e}")))?;
+    if t.shape() != shape {
+        return Err(bad(format!("{name}: shape {:?}, expected {shape:?}", t.shape())));
+    }
+    let d = t.data();
+    Ok(match t.dtype() {
+        safetensors::Dtype::F32 => d.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+        safetensors::Dtype::F16 => d.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+        other => return Err(bad(format!("{name}: dtype {other:?}"))),
+    })
+}
+
+impl Compact {
+    pub fn load(path: &Path, template: &Template) -> Result<Compact, NetsError> {
+        let bytes = std::fs::read(path).map_err(|source| NetsError::Io { path: path.to_owned(), source })?;
+        let file = crate::model::NetworkFile::from_bytes(bytes.clone(), path)?;
+        let bad = |message: String| NetsError::Model { path: path.to_owned(), message };
+        let config: CompactConfig = serde_json::from_value(file.config.clone()).map_err(|e| bad(format!("compact config: {e}")))?;
+        if config.kind != "compact" {
+            return Err(bad(format!("a {} network, not the compact variant", config.kind)));
+        }
+        let face = config.face_vertices[0]..config.face_vertices[1];
+        let deltas = face_deltas(template, &face);
+        if deltas.len() != config.shapes || template.identity_count != config.identity {
+            return Err(bad(format!("{} shapes and {} identity modes; the template has {} and {}", config.shapes, config.identity, deltas.len(), template.identity_count)));
+        }
+        let entries: Vec<(usize, usize)> =
+            deltas.iter().enumerate().flat_map(|(i, d)| d.iter().enumerate().filter(|(_, v)| **v != Vec3::ZERO).map(move |(x, _)| (i, x))).collect();
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
+        let (n, k, d, nnz) = (config.shapes, config.rank, config.identity, entries.len());
+        Ok(Compact {
+            a_mat: tensor_f32(&st, "A", &[n, k, d], path)?,
+            a_vec: tensor_f32(&st, "a", &[n, k], path)?,
+            u: tensor_f32(&st, "U", &[k, 3, nnz], path)?,
+            b: tensor_f32(&st, "b", &[3, nnz], path)?,
+            projector: IdentityProjector::new(template, face),
+            config,
+            entries,
+        })
+    }
+
+    /// The identity coefficients the variant sees.
+    pub fn coefficients(&self, template: &Template, neutral: &[Vec3]) -> Vec<f32> {
+        self.projector.coefficients(template, neutral)
+    }
+
+    /// Face-region offsets `[N][V]` (cm).
+    pub fn offsets(&self, template: &Template, neutral: &[Vec3]) -> Vec<Vec<Vec3>> {
+        let c = self.coefficients(template, neutral);
+        let (n, k, d) = (self.config.shapes, self.config.rank, self.config.identity);
+        let h: Vec<f32> = (0..n * k).map(|r| self.a_vec[r] + (0..d).map(|j| self.a_mat[r * d + j] * c[j]).sum::<f32>()).collect();
+        let v = (self.config.face_vertices[1] - self.config.face_vertices[0]) as usize;
+        let mut out = vec![vec![Vec3::ZERO; v]; n];
+        let nnz = self.entries.len();
+        for (e, &(i, x)) in self.entries.iter().enumerate() {
+            if !self.config.active[i] {
+                continue;
+            }
+            let mut p = [0.0f32; 3];
+            for (c, pc) in p.iter_mut().enumerate() {
+                let mut s = self.b[c * nnz + e];
+                for q in 0..k {
+                    s += h[i * k + q] * self.u[(q * 3 + c) * nnz + e];
+                }
+                *pc = s;
+            }
+            out[i][x] = Vec3::from_array(p);
+        }
+        out
+    }
+}

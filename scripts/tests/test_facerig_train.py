@@ -1,0 +1,167 @@
+"""Tests of the training package (scripts/facerig_train). They need torch (.venv-train, see
+scripts/train-env.sh) and skip cleanly without it; the main suite (tests/) does not collect
+them.   .venv-train/bin/python -m pytest scripts/tests -q
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("safetensors")
+
+from facerig_train import compact as C  # noqa: E402
+from facerig_train import export, losses  # noqa: E402
+from facerig_train import model as M  # noqa: E402
+from facerig_train import train as T  # noqa: E402
+from facerig_train.data import Pack  # noqa: E402
+
+N, R, V, S, D = 5, 16, 40, 8, 6
+
+
+def tiny_pack(seed=0) -> Pack:
+    """A hand-made database: 8 subjects whose true offsets are a fixed linear function of
+    their neutral image, 6 scans each with 0/1 labels."""
+    g = torch.Generator().manual_seed(seed)
+    template = 0.5 * torch.randn(N, V, 3, generator=g)
+    template[4] = 0  # a shape that does not move the region (like the pupils)
+    template[0, :10] = 0  # static vertices of shape 0
+    neutral = 0.3 * torch.randn(S, 3, R, R, generator=g)
+    coeffs = torch.randn(S, D, generator=g)
+    index = torch.randint(0, R * R, (V, 4), generator=g)
+    weight = torch.rand(V, 4, generator=g)
+    weight = weight / weight.sum(1, keepdim=True)
+    proj = 0.2 * torch.randn(N, V, 3, 3 * R * R, generator=g) / math.sqrt(3 * R * R)
+    true = torch.einsum("nvcq,sq->snvc", proj, neutral.reshape(S, -1)) * (template.abs().sum(-1, keepdim=True) > 0)
+    labels, offsets, subj = [], [], []
+    for j in range(S):
+        for k in range(6):
+            lab = (torch.rand(N, generator=g) < 0.4).float()
+            lab[k % 4] = 1
+            labels.append(lab)
+            offsets.append(torch.einsum("n,nvc->vc", lab, template + true[j]))
+            subj.append(j)
+    motion = template.norm(dim=-1)
+    tot = motion.sum(1)
+    gw = torch.where(tot > 0, tot[tot > 0].min() / tot.clamp_min(1e-12), torch.zeros_like(tot))
+    lam = torch.stack([m[m > 0].min() if (m > 0).any() else torch.tensor(0.0) for m in motion])
+    mw = torch.where(motion > 0, lam[:, None] / motion.clamp_min(1e-12), torch.full_like(motion, 4.0))
+    mw[tot == 0] = 0
+    t = {
+        "neutral_image": neutral, "identity_coeffs": coeffs,
+        "subject_split": torch.tensor([0] * 6 + [1] * 2, dtype=torch.uint8),
+        "scan_subject": torch.tensor(subj), "scan_expression": torch.zeros(len(subj), dtype=torch.long),
+        "scan_labels": torch.stack(labels), "scan_offset": torch.stack(offsets),
+        "scan_image": 0.1 * torch.randn(len(subj), 3, R, R, generator=g),
+        "template_delta": template, "reg_g": gw, "reg_m": mw,
+        "shape_active": (tot > 0).to(torch.uint8), "branch_a": torch.tensor([0, 2]), "branch_b": torch.tensor([1, 3, 4]),
+        "sample_index": index, "sample_weight": weight,
+    }
+    meta = {"version": 1, "resolution": R, "bwp_resolution": R, "shape_names": [f"s{i}" for i in range(N)],
+            "face_vertices": [0, V], "subjects": [f"S{j}" for j in range(S)]}
+    return Pack(meta, t)
+
+
+def test_losses_by_hand():
+    template = torch.tensor([[[1.0, 0, 0], [0, 0, 0]], [[0, 2.0, 0], [0, 0, 1.0]]])  # [N=2, V=2, 3]
+    delta = torch.zeros(2, 3, 2)
+    delta[0, 0, 0] = 0.5  # shape 0, x, vertex 0
+    tcf = template.transpose(1, 2).reshape(2, 6)
+    w = torch.tensor([[1.0, 0.0]])
+    target = torch.zeros(1, 6)
+    # pred for vertex 0: x = 1 + 0.5 = 1.5; everything else 0 -> L1 1.5 over V = 2.
+    assert torch.allclose(losses.rec_per_scan(delta, tcf, w, target), torch.tensor([0.75]))
+    assert torch.allclose(losses.rec_mm_per_scan(delta, tcf, w, target), torch.tensor([7.5]))
+    gm = torch.tensor([[2.0, 4.0], [1.0, 1.0]])
+    assert torch.allclose(losses.reg(delta, gm), torch.tensor(2.0 * 0.5 / 2))
+    assert torch.allclose(losses.tuning_anchor(delta, torch.zeros_like(delta)), torch.tensor(0.25))
+
+
+def test_sampling_matrix_matches_the_taps():
+    p = tiny_pack()
+    imgs = torch.randn(2, N, 3, R, R)
+    got = losses.sample(imgs, p.sampling_matrix())
+    idx, w = p.t["sample_index"], p.t["sample_weight"]
+    flat = imgs.reshape(2, N, 3, R * R)
+    want = (flat[..., idx] * w).sum(-1)
+    assert got.shape == (2, N, 3, V)
+    assert torch.allclose(got, want, atol=1e-6)
+
+
+def test_network_output_shapes_and_inactive_shapes():
+    cfg = M.default_generator_config(N, [[0, 2], [1, 3, 4]], [True, True, True, True, False], R, width=0.25)
+    g = M.Generator(cfg)
+    x = torch.randn(3, 3, R, R)
+    y = g(x)
+    assert y.shape == (3, N, 3, R, R)
+    assert torch.all(y[:, 4] == 0)
+    ft = T.tuning_from_estimation(g)
+    assert torch.allclose(ft(x, y), y), "the tuning generator starts at the estimation offsets"
+    bwp = M.WeightPredictor(M.default_bwp_config(N, R, width=0.25))
+    w = bwp(torch.randn(7, 3, R, R))
+    assert w.shape == (7, N) and torch.all((w > 0) & (w < 1))
+    with pytest.raises(ValueError):
+        M.Generator(dict(cfg, branches=[[0, 1], [1, 2, 3, 4]]))
+
+
+def test_a_few_training_steps_lower_the_loss(tmp_path):
+    p = tiny_pack()
+    o = T.StageOptions(iterations=40, lr=1e-3, batch=4, seed=0, val_every=20, checkpoint_every=20)
+    torch.manual_seed(0)
+    cfg = M.default_generator_config(N, [[0, 2], [1, 3, 4]], p.active(), R, width=0.25)
+    net = M.Generator(cfg)
+    net.zero_output()
+    before = T.estimation_loss(net, p, p.subjects(0))[0].detach()
+    net, summary = T.train_estimation(p, tmp_path / "est", o, "cpu", width=0.25)
+    after = T.estimation_loss(net, p, p.subjects(0))[0].detach()
+    assert summary["iterations"] == 40
+    assert float(after) < 0.97 * float(before), (float(before), float(after))
+    assert (tmp_path / "est" / "log.csv").exists() and (tmp_path / "est" / "loss.png").exists()
+    # Resuming a finished stage runs nothing more and gives the same network.
+    again, s2 = T.train_estimation(p, tmp_path / "est", o, "cpu", width=0.25)
+    assert s2["iterations"] == 40
+    x = p.t["neutral_image"][:2]
+    assert torch.allclose(again(x), net(x))
+
+
+def test_tuning_stage_steps_lower_its_loss(tmp_path):
+    p = tiny_pack()
+    est_cfg = M.default_generator_config(N, [[0, 2], [1, 3, 4]], p.active(), R, width=0.25)
+    torch.manual_seed(0)
+    est = M.Generator(est_cfg).eval()
+    o = T.StageOptions(iterations=30, lr=1e-3, batch=4, seed=1, val_every=30, checkpoint_every=30, bwp_warmup=10)
+    gen, bwp, s = T.train_tuning(p, est, tmp_path / "ft", o, "cpu", width=0.25)
+    log = (tmp_path / "ft" / "log.csv").read_text().splitlines()
+    first = float(log[1].split(",")[2])
+    assert s["final_running_loss"] < first
+
+
+def test_weights_save_and_load_to_the_same_outputs(tmp_path):
+    cfg = M.default_generator_config(N, [[0, 2], [1, 3, 4]], [True] * N, R, width=0.25)
+    torch.manual_seed(3)
+    g = M.Generator(cfg).eval()
+    x = torch.randn(2, 3, R, R)
+    export.save(g, tmp_path / "g32.safetensors", torch.float32)
+    assert torch.equal(export.load(tmp_path / "g32.safetensors")(x), g(x))
+    export.save(g, tmp_path / "g16.safetensors", torch.float16)
+    rounded = export.round_weights(g)
+    assert torch.allclose(export.load(tmp_path / "g16.safetensors")(x), rounded(x), atol=1e-6)
+
+
+def test_compact_variant_trains_and_exports_support_entries(tmp_path):
+    p = tiny_pack()
+    o = T.StageOptions(iterations=60, lr=1e-2, batch=4, seed=0, val_every=30, checkpoint_every=60, weight_decay=0.1)
+    net, s = T.train_compact(p, tmp_path / "c", o, "cpu", rank=2)
+    assert s["iterations"] == 60
+    e = net.export_tensors()
+    nnz = int(C.support_of(p).sum())
+    assert e["U"].shape == (2, 3, nnz) and e["b"].shape == (3, nnz)
+    d = net(p.t["identity_coeffs"][:1])[0]  # [N, 3, V]
+    sup = C.support_of(p)
+    flat = d.permute(1, 0, 2).reshape(3, -1)[:, sup.reshape(-1)]
+    h = torch.einsum("nkd,d->nk", e["A"], p.t["identity_coeffs"][0]) + e["a"]
+    shape_of = sup.nonzero()[:, 0]
+    rebuilt = e["b"] + torch.einsum("ke,kce->ce", h[shape_of].t(), e["U"])
+    assert torch.allclose(flat, rebuilt, atol=1e-5)
