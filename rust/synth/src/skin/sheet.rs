@@ -63,7 +63,7 @@ const GLYPHS: &[(char, [u8; 5])] = &[
     ('8', [7, 5, 7, 5, 7]),
     ('9', [7, 5, 7, 1, 7]),
     ('E', [7, 4, 7, 4, 7]),
-    ('N', [5, 7, 7, 7, 5]),
+    ('N', [5, 7, 7, 5, 5]),
 ];
 
 fn draw_label(sheet: &mut Texture, x0: usize, y0: usize, text: &str) {
