@@ -35,6 +35,9 @@ def blendshapes(argv):
     p.add_argument("--single-iterations", type=int, default=None, help="single-branch ablation (default = --iterations)")
     p.add_argument("--compact-iterations", type=int, default=1500, help="compact variant iterations")
     p.add_argument("--compact-rank", type=int, default=4, help="compact variant: components per shape")
+    p.add_argument("--compact-bottleneck", type=int, default=32, help="compact variant: shared identity projection size")
+    p.add_argument("--compact-weights", default="solved", choices=["labels", "solved"],
+                   help="compact variant: FACS labels, or per-step bounded least-squares weights (default)")
     p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
     p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
     p.add_argument("--compact-batch", type=int, default=16, help="compact variant: subjects per batch")
@@ -102,7 +105,8 @@ def blendshapes(argv):
             sys.exit(f"{pack_path}: no identity_coeffs (an older pack: make it again with facerig-usd train-data)")
         o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
                                                                     weight_decay=a.compact_weight_decay))
-        net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank)
+        net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank, bottleneck=a.compact_bottleneck,
+                                 weights=a.compact_weights)
         summaries["compact"] = s
         export.save_tensors(net.export_tensors(), net.config, out / T.FILES["compact"], dtype, s)
         print(json.dumps(s))
@@ -128,7 +132,10 @@ COMMANDS = {"blendshapes": blendshapes, "fixture": fixture, "bench": bench}
 def main():
     if len(sys.argv) < 2 or sys.argv[1] not in COMMANDS:
         sys.exit("usage: python -m facerig_train {blendshapes|fixture|bench} [--help]")
-    COMMANDS[sys.argv[1]](sys.argv[2:])
+    try:
+        COMMANDS[sys.argv[1]](sys.argv[2:])
+    except KeyboardInterrupt as e:
+        sys.exit(f"{e or 'interrupted'}: checkpoint saved, nothing exported; rerun the same command to resume")
 
 
 if __name__ == "__main__":

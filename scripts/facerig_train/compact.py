@@ -2,10 +2,14 @@
 `c` (least squares on the template's 100 identity modes, `identity_coeffs` in the pack) ->
 per shape a reduced-rank linear map to its offsets on the face region:
 
-    dS_i(x) = b_i(x) + sum_k h_ik U_ik(x),   h_i = A_i c + a_i   (k < K)
+    dS_i(x) = b_i(x) + sum_k h_ik U_ik(x),   h_i = A_i (P c) + a_i   (k < K)
 
-on the vertices the template shape moves (its support; zero elsewhere), trained with the same
-Estimation Stage loss (L_rec with the FACS labels + L_reg). Exported with the support entries
+with `P` a projection of the identity shared by all shapes (Q < 100 outputs: the shapes'
+personalizations draw on common identity traits, so one projection is estimated from all).
+on the vertices the template shape moves (its support; zero elsewhere), trained with the
+Estimation Stage loss L_rec + L_reg, where the weights are either the FACS labels
+(`weights: labels`) or, per step, the bounded least-squares weights of each scan for the
+current shapes, started from the labels (`weights: solved`: the evaluation's own solve). Exported with the support entries
 only (shape-major, vertices ascending), which rust/nets rebuilds from the template.
 """
 
@@ -18,11 +22,13 @@ from . import losses
 from .data import Pack
 
 
-def default_config(pack: Pack, rank: int = 4) -> dict:
+def default_config(pack: Pack, rank: int = 4, bottleneck: int = 32, weights: str = "labels") -> dict:
     return {
         "kind": "compact",
+        "weights": weights,
         "shapes": pack.shapes,
         "rank": rank,
+        "bottleneck": bottleneck,
         "identity": pack.t["identity_coeffs"].shape[1],
         "face_vertices": pack.meta["face_vertices"],
         "active": pack.active(),
@@ -33,28 +39,29 @@ class Compact(nn.Module):
     def __init__(self, config: dict, support: torch.Tensor):
         super().__init__()
         self.config = config
-        n, k, d = config["shapes"], config["rank"], config["identity"]
+        n, k, d, q = config["shapes"], config["rank"], config["identity"], config["bottleneck"]
         v = support.shape[1]
         self.register_buffer("support", support.float(), persistent=False)  # [N, V]
-        self.A = nn.Parameter(torch.randn(n, k, d) / d**0.5)
+        self.P = nn.Parameter(torch.randn(q, d) / d**0.5)
+        self.A = nn.Parameter(torch.randn(n, k, q) / q**0.5)
         self.a = nn.Parameter(torch.zeros(n, k))
         self.U = nn.Parameter(torch.zeros(n, k, 3, v))
         self.b = nn.Parameter(torch.zeros(n, 3, v))
 
     def forward(self, c: torch.Tensor) -> torch.Tensor:
         """`c` `[B, D]` -> offsets `[B, N, 3, V]` (cm)."""
-        h = torch.einsum("nkd,bd->bnk", self.A, c) + self.a
+        h = torch.einsum("nkq,bq->bnk", self.A, c @ self.P.t()) + self.a
         out = self.b + torch.einsum("bnk,nkcv->bncv", h, self.U)
         return out * self.support[None, :, None, :]
 
     def export_tensors(self) -> dict:
-        """Support entries only: `U` `[K, 3, nnz]`, `b` `[3, nnz]`, `A`, `a`."""
+        """Support entries only: `U` `[K, 3, nnz]`, `b` `[3, nnz]`; `P`, `A`, `a`."""
         n, v = self.support.shape
         idx = self.support.reshape(-1).nonzero().squeeze(1)  # shape-major, vertex ascending
         k = self.config["rank"]
         u = self.U.detach().permute(1, 2, 0, 3).reshape(k, 3, n * v)[:, :, idx]
         b = self.b.detach().permute(1, 0, 2).reshape(3, n * v)[:, idx]
-        return {"A": self.A.detach(), "a": self.a.detach(), "U": u, "b": b}
+        return {"P": self.P.detach(), "A": self.A.detach(), "a": self.a.detach(), "U": u, "b": b}
 
 
 def support_of(pack: Pack) -> torch.Tensor:
@@ -64,17 +71,21 @@ def support_of(pack: Pack) -> torch.Tensor:
 def compact_loss(net: Compact, pack: Pack, subjects: list[int]):
     t = pack.t
     delta = net(t["identity_coeffs"][subjects])
+    solved = net.config.get("weights") == "solved"
     total = rec_sum = reg_sum = mm_sum = 0.0
     count = 0
-    for b, j in enumerate(subjects):
+    for j, d in zip(subjects, delta.unbind(0)):  # unbind: one backward stack, not a zero-filled copy per subject
         ks = pack.scans_of(j)
-        w, target = t["scan_labels"][ks], t["target_cf"][ks]
-        rec = losses.rec_per_scan(delta[b], t["template_cf"], w, target)
-        reg = losses.reg(delta[b], t["reg_gm"])
+        w, target = pack.labels_of(j), t["target_cf"][ks]
+        if solved:  # the evaluation's weights for the current shapes, from the labels
+            n = d.shape[0]
+            w = losses.solve_weights(t["template_cf"] + d.detach().reshape(n, -1), target, t["scan_labels"][ks])
+        rec = losses.rec_per_scan(d, t["template_cf"], w, target)
+        reg = losses.reg(d, t["reg_gm"])
         total = total + rec.sum() + losses.OMEGA_REG * reg * len(ks)
         rec_sum += float(rec.detach().sum())
         reg_sum += float(reg.detach()) * len(ks)
         with torch.no_grad():
-            mm_sum += float(losses.rec_mm_per_scan(delta[b].detach(), t["template_cf"], w, target).sum())
+            mm_sum += float(losses.rec_mm_per_scan(d.detach(), t["template_cf"], w, target).sum())
         count += len(ks)
     return total / count, {"rec": rec_sum / count, "reg": reg_sum / count, "rec_mm": mm_sum / count}

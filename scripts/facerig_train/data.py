@@ -62,6 +62,15 @@ class Pack:
         n = self.t["template_delta"].shape[0]
         self.t["template_cf"] = self.t["template_delta"].transpose(1, 2).reshape(n, 3 * v).contiguous()
         self._matrix = None
+        self._labels = None
+
+    def labels_of(self, j: int) -> torch.Tensor:
+        """The FACS labels of subject j's scans as a sparse `[K, N]` matrix (cached)."""
+        if self._labels is None:
+            self._labels = {}
+        if j not in self._labels:
+            self._labels[j] = self.t["scan_labels"][self._scans[j]].to_sparse()
+        return self._labels[j]
 
     def sampling_matrix(self) -> torch.Tensor:
         if self._matrix is None or self._matrix.device != self.t["sample_index"].device:
@@ -74,6 +83,7 @@ class Pack:
         self.t = {k: v.to(device) for k, v in self.t.items()}
         self._scans = [s.to(device) for s in self._scans]
         self._matrix = None
+        self._labels = None
         return self
 
 

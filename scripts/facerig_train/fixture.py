@@ -42,6 +42,10 @@ def parity(out: Path):
     for net in (est, ft, bwp):
         _randomize_norms(net, g)
         net.eval()
+    mask = (torch.rand(n, r, r, generator=g) < 0.7).float()
+    with torch.no_grad():
+        est.mask.copy_(mask)
+        ft.mask.copy_(mask)
     x = 0.4 * torch.randn(2, 3, r, r, generator=g)
     scan = 0.3 * torch.randn(3, 3, r, r, generator=g)
     with torch.no_grad():

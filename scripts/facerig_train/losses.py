@@ -45,13 +45,18 @@ def rec_per_scan(delta: torch.Tensor, template: torch.Tensor, weights: torch.Ten
     """One subject: `delta` `[N, 3, V]`, `template` `[N, 3V]` (channel-first), `weights`
     `[K, N]`, `target` `[K, 3V]` -> L_rec of each scan `[K]`."""
     n, _, v = delta.shape
-    pred = weights @ template + weights @ delta.reshape(n, 3 * v)
+    if weights.is_sparse:  # fixed 0/1 labels: 2-4 of 55 per scan
+        pred = torch.sparse.mm(weights, template + delta.reshape(n, 3 * v))
+    else:
+        pred = weights @ template + weights @ delta.reshape(n, 3 * v)
     return (pred - target).abs().sum(-1) / v
 
 
 def rec_mm_per_scan(delta, template, weights, target) -> torch.Tensor:
     """Mean per-vertex Euclidean distance (mm) of each scan's reconstruction."""
     n, _, v = delta.shape
+    if weights.is_sparse:
+        weights = weights.to_dense()
     pred = weights @ template + weights @ delta.reshape(n, 3 * v)
     d2 = (pred - target).square()
     return 10.0 * (d2[:, :v] + d2[:, v:2 * v] + d2[:, 2 * v:]).sqrt().mean(-1)
@@ -65,3 +70,22 @@ def reg(delta: torch.Tensor, gm: torch.Tensor) -> torch.Tensor:
 def tuning_anchor(delta_ft: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
     """sum_i |dS_i,FT - dS_i|_1 of one subject (divided by V)."""
     return (delta_ft - delta).abs().sum() / delta.shape[-1]
+
+
+def solve_weights(shapes: torch.Tensor, target: torch.Tensor, init: torch.Tensor, iterations: int = 60) -> torch.Tensor:
+    """Blending weights in [0, 1] that best reconstruct each scan in the least-squares sense
+    (the evaluation's bounded least squares), by accelerated projected gradient (FISTA):
+    `shapes` `[N, 3V]` (template + offsets), `target` `[K, 3V]`, `init` `[K, N]`. No gradient
+    flows through the solve."""
+    with torch.no_grad():
+        h = shapes @ shapes.t()  # [N, N]
+        g = target @ shapes.t()  # [K, N]
+        lip = float(torch.linalg.eigvalsh(h)[-1]) + 1e-12
+        w = init.clamp(0, 1)
+        y, t = w, 1.0
+        for _ in range(iterations):
+            w_next = (y - (y @ h - g) / lip).clamp(0, 1)
+            t_next = (1 + (1 + 4 * t * t) ** 0.5) / 2
+            y = w_next + ((t - 1) / t_next) * (w_next - w)
+            w, t = w_next, t_next
+        return w

@@ -30,7 +30,7 @@ EPS = 1e-5
 
 
 def default_generator_config(shapes: int, branches: list[list[int]], active: list[bool], resolution: int = 64,
-                             residual: bool = False, width: float = 1.0) -> dict:
+                             residual: bool = False, width: float = 1.0, masked: bool = True) -> dict:
     c = lambda n: max(4, int(round(n * width)))  # noqa: E731
     enc, dec = _stages([32, 64, 128, 128], resolution, front=True), _stages([128, 128, 64, 32], resolution, front=False)
     return {
@@ -40,6 +40,7 @@ def default_generator_config(shapes: int, branches: list[list[int]], active: lis
         "branches": branches,
         "active": [bool(a) for a in active],
         "residual": residual,
+        "masked": masked,
         "in_scale": 3.0,
         "out_scale": 0.1,
         "enc_channels": [c(x) for x in enc],
@@ -167,6 +168,9 @@ class Generator(nn.Module):
             inverse[i] = pos
         self.register_buffer("inverse", torch.tensor(inverse, dtype=torch.long), persistent=False)
         self.register_buffer("active", torch.tensor(config["active"], dtype=torch.float32).view(1, n, 1, 1, 1), persistent=False)
+        if config.get("masked"):
+            # 1 on the texels that sample a vertex the template shape moves (support_mask()).
+            self.register_buffer("mask", torch.ones(n, r, r))
         init_weights(self)
 
     def forward(self, x, initial=None):
@@ -180,6 +184,8 @@ class Generator(nn.Module):
         code = self.encoder(h)
         parts = [d(code).view(b, -1, 3, r, r) for d in self.decoders]
         out = torch.cat(parts, 1)[:, self.inverse] * c["out_scale"] * self.active
+        if c.get("masked"):
+            out = out * self.mask[None, :, None]
         if c["residual"]:
             out = initial + out
         return out
@@ -206,6 +212,20 @@ class WeightPredictor(nn.Module):
     def forward(self, x):
         h = self.encoder(x * self.config["in_scale"])
         return torch.sigmoid(self.out(torch.relu(self.hidden(h))))
+
+
+def support_mask(template_delta: torch.Tensor, index: torch.Tensor, weight: torch.Tensor, resolution: int) -> torch.Tensor:
+    """`[N, R, R]`: 1 on every texel with a non-zero bilinear tap of a face vertex the
+    template shape moves, else 0 (rust/nets computes the same from the same taps)."""
+    n = template_delta.shape[0]
+    moving = template_delta.abs().sum(-1) > 0  # [N, V]
+    mask = torch.zeros(n, resolution * resolution)
+    used = weight != 0  # [V, T]
+    for i in range(n):
+        v = moving[i].nonzero().squeeze(1)
+        if len(v):
+            mask[i, index[v][used[v]]] = 1.0
+    return mask.view(n, resolution, resolution)
 
 
 def init_weights(net: nn.Module):

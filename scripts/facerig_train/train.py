@@ -89,16 +89,16 @@ def estimation_loss(net, pack: Pack, subjects: list[int]):
     delta = losses.sample(net(x), pack.sampling_matrix())
     total = rec_sum = reg_sum = mm_sum = 0.0
     count = 0
-    for b, j in enumerate(subjects):
+    for j, d in zip(subjects, delta.unbind(0)):  # unbind: one backward stack, not a zero-filled copy per subject
         ks = pack.scans_of(j)
-        w, target = t["scan_labels"][ks], t["target_cf"][ks]
-        rec = losses.rec_per_scan(delta[b], t["template_cf"], w, target)
-        reg = losses.reg(delta[b], t["reg_gm"])
+        w, target = pack.labels_of(j), t["target_cf"][ks]
+        rec = losses.rec_per_scan(d, t["template_cf"], w, target)
+        reg = losses.reg(d, t["reg_gm"])
         total = total + rec.sum() + losses.OMEGA_REG * reg * len(ks)
         rec_sum += float(rec.detach().sum())
         reg_sum += float(reg.detach()) * len(ks)
         with torch.no_grad():
-            mm_sum += float(losses.rec_mm_per_scan(delta[b].detach(), t["template_cf"], w, target).sum())
+            mm_sum += float(losses.rec_mm_per_scan(d.detach(), t["template_cf"], w, target).sum())
         count += len(ks)
     return total / count, {"rec": rec_sum / count, "reg": reg_sum / count, "rec_mm": mm_sum / count}
 
@@ -109,17 +109,17 @@ def tuning_loss(gen, bwp, pack: Pack, subjects: list[int], initial: torch.Tensor
     delta = losses.sample(gen(x, initial[subjects]), pack.sampling_matrix())
     total = rec_sum = anchor_sum = mm_sum = 0.0
     count = 0
-    for b, j in enumerate(subjects):
+    for j, d in zip(subjects, delta.unbind(0)):  # unbind: one backward stack, not a zero-filled copy per subject
         ks = pack.scans_of(j)
         w = bwp(t["scan_image"][ks])
         target = t["target_cf"][ks]
-        rec = losses.rec_per_scan(delta[b], t["template_cf"], w, target)
-        anchor = losses.tuning_anchor(delta[b], initial_delta[j])
+        rec = losses.rec_per_scan(d, t["template_cf"], w, target)
+        anchor = losses.tuning_anchor(d, initial_delta[j])
         total = total + rec.sum() + losses.OMEGA_FT * anchor * len(ks)
         rec_sum += float(rec.detach().sum())
         anchor_sum += float(anchor.detach()) * len(ks)
         with torch.no_grad():
-            mm_sum += float(losses.rec_mm_per_scan(delta[b].detach(), t["template_cf"], w.detach(), target).sum())
+            mm_sum += float(losses.rec_mm_per_scan(d.detach(), t["template_cf"], w.detach(), target).sum())
         count += len(ks)
     return total / count, {"rec": rec_sum / count, "anchor": anchor_sum / count, "rec_mm": mm_sum / count}
 
@@ -276,6 +276,8 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
         bar.close()
         save_ckpt(it)
     plot(work / "log.csv", work / "loss.png", f"{name}")
+    if stopped == "interrupted":
+        raise KeyboardInterrupt(f"{name} interrupted at iteration {it}")
     summary = {"stage": name, "iterations": it, "train_seconds": round(elapsed, 1), "stopped": stopped,
                "lr": o.lr, "batch": o.batch, "seed": o.seed, "optimizer": o.optimizer, "momentum": o.momentum,
                "final_running_loss": running}
@@ -294,6 +296,7 @@ def train_estimation(pack: Pack, work: Path, o: StageOptions, device, single_bra
     config = M.default_generator_config(pack.shapes, branches, pack.active(), pack.resolution, width=width)
     torch.manual_seed(o.seed)
     net = M.Generator(config).to(device)
+    set_mask(net, pack)
     net.zero_output()  # start from the template shapes (offsets 0), not from noise
     test = pack.subjects(TEST)
 
@@ -306,6 +309,13 @@ def train_estimation(pack: Pack, work: Path, o: StageOptions, device, single_bra
     summary = run_loop("estimation-single" if single_branch else "estimation", work, {"net": net}, net.parameters(), step, val, pack, o)
     summary["parameters"] = sum(p.numel() for p in net.parameters())
     return net.eval(), summary
+
+
+def set_mask(net: M.Generator, pack: Pack):
+    if net.config.get("masked"):
+        t = pack.t
+        with torch.no_grad():
+            net.mask.copy_(M.support_mask(t["template_delta"].cpu(), t["sample_index"].cpu(), t["sample_weight"].cpu(), pack.resolution))
 
 
 def initial_offsets(net, pack: Pack, chunk: int = 8):
@@ -388,10 +398,10 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
 
-def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4):
+def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4, bottleneck: int = 32, weights: str = "labels"):
     from . import compact as C
 
-    config = C.default_config(pack, rank)
+    config = C.default_config(pack, rank, bottleneck, weights)
     torch.manual_seed(o.seed)
     net = C.Compact(config, C.support_of(pack)).to(device)
     test = pack.subjects(TEST)
@@ -403,9 +413,11 @@ def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4
         return evaluate(lambda part: C.compact_loss(net, pack, part), test, pack, chunk=16)
 
     # Weight decay on the identity map only (A): the bases and the mean are data-rich.
-    params = [{"params": [net.A], "weight_decay": o.weight_decay}, {"params": [net.a, net.U, net.b], "weight_decay": 0.0}]
+    params = [{"params": [net.P, net.A], "weight_decay": o.weight_decay}, {"params": [net.a, net.U, net.b], "weight_decay": 0.0}]
     summary = run_loop("compact", work, {"net": net}, params, step, val, pack, o)
     summary["parameters"] = sum(p.numel() for p in net.export_tensors().values())
     summary["rank"] = rank
+    summary["bottleneck"] = bottleneck
+    summary["weights"] = weights
     summary["weight_decay"] = o.weight_decay
     return net.eval(), summary

@@ -153,7 +153,7 @@ def test_weights_save_and_load_to_the_same_outputs(tmp_path):
 def test_compact_variant_trains_and_exports_support_entries(tmp_path):
     p = tiny_pack()
     o = T.StageOptions(iterations=60, lr=1e-2, batch=4, seed=0, val_every=30, checkpoint_every=60, weight_decay=0.1)
-    net, s = T.train_compact(p, tmp_path / "c", o, "cpu", rank=2)
+    net, s = T.train_compact(p, tmp_path / "c", o, "cpu", rank=2, bottleneck=3)
     assert s["iterations"] == 60
     e = net.export_tensors()
     nnz = int(C.support_of(p).sum())
@@ -161,7 +161,7 @@ def test_compact_variant_trains_and_exports_support_entries(tmp_path):
     d = net(p.t["identity_coeffs"][:1])[0]  # [N, 3, V]
     sup = C.support_of(p)
     flat = d.permute(1, 0, 2).reshape(3, -1)[:, sup.reshape(-1)]
-    h = torch.einsum("nkd,d->nk", e["A"], p.t["identity_coeffs"][0]) + e["a"]
+    h = torch.einsum("nkq,q->nk", e["A"], e["P"] @ p.t["identity_coeffs"][0]) + e["a"]
     shape_of = sup.nonzero()[:, 0]
     rebuilt = e["b"] + torch.einsum("ke,kce->ce", h[shape_of].t(), e["U"])
     assert torch.allclose(flat, rebuilt, atol=1e-5)

@@ -1,6 +1,6 @@
 //! The compact variant (scripts/facerig_train/compact.py): identity coefficients of the
 //! neutral → per shape a reduced-rank linear map to its offsets on the template shape's
-//! face-region support, `ΔS_i = b_i + Σ_k (A_i c + a_i)_k U_ik`.
+//! face-region support, `ΔS_i = b_i + Σ_k (A_i P c + a_i)_k U_ik`, `P` shared by all shapes.
 
 use crate::face::{face_deltas, IdentityProjector};
 use crate::NetsError;
@@ -13,6 +13,7 @@ pub struct CompactConfig {
     pub kind: String,
     pub shapes: usize,
     pub rank: usize,
+    pub bottleneck: usize,
     pub identity: usize,
     pub face_vertices: [u32; 2],
     pub active: Vec<bool>,
@@ -20,6 +21,7 @@ pub struct CompactConfig {
 
 pub struct Compact {
     pub config: CompactConfig,
+    p_mat: Vec<f32>,
     a_mat: Vec<f32>,
     a_vec: Vec<f32>,
     u: Vec<f32>,
@@ -60,9 +62,10 @@ impl Compact {
         let entries: Vec<(usize, usize)> =
             deltas.iter().enumerate().flat_map(|(i, d)| d.iter().enumerate().filter(|(_, v)| **v != Vec3::ZERO).map(move |(x, _)| (i, x))).collect();
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
-        let (n, k, d, nnz) = (config.shapes, config.rank, config.identity, entries.len());
+        let (n, k, d, q, nnz) = (config.shapes, config.rank, config.identity, config.bottleneck, entries.len());
         Ok(Compact {
-            a_mat: tensor_f32(&st, "A", &[n, k, d], path)?,
+            p_mat: tensor_f32(&st, "P", &[q, d], path)?,
+            a_mat: tensor_f32(&st, "A", &[n, k, q], path)?,
             a_vec: tensor_f32(&st, "a", &[n, k], path)?,
             u: tensor_f32(&st, "U", &[k, 3, nnz], path)?,
             b: tensor_f32(&st, "b", &[3, nnz], path)?,
@@ -80,8 +83,9 @@ impl Compact {
     /// Face-region offsets `[N][V]` (cm).
     pub fn offsets(&self, template: &Template, neutral: &[Vec3]) -> Vec<Vec<Vec3>> {
         let c = self.coefficients(template, neutral);
-        let (n, k, d) = (self.config.shapes, self.config.rank, self.config.identity);
-        let h: Vec<f32> = (0..n * k).map(|r| self.a_vec[r] + (0..d).map(|j| self.a_mat[r * d + j] * c[j]).sum::<f32>()).collect();
+        let (n, k, d, q) = (self.config.shapes, self.config.rank, self.config.identity, self.config.bottleneck);
+        let pc: Vec<f32> = (0..q).map(|r| (0..d).map(|j| self.p_mat[r * d + j] * c[j]).sum::<f32>()).collect();
+        let h: Vec<f32> = (0..n * k).map(|r| self.a_vec[r] + (0..q).map(|j| self.a_mat[r * q + j] * pc[j]).sum::<f32>()).collect();
         let v = (self.config.face_vertices[1] - self.config.face_vertices[0]) as usize;
         let mut out = vec![vec![Vec3::ZERO; v]; n];
         let nnz = self.entries.len();

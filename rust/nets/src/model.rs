@@ -22,6 +22,9 @@ pub struct GeneratorConfig {
     pub branches: Vec<Vec<usize>>,
     pub active: Vec<bool>,
     pub residual: bool,
+    /// Outputs multiplied by a stored `[N, R, R]` support mask (`mask`).
+    #[serde(default)]
+    pub masked: bool,
     pub in_scale: f64,
     pub out_scale: f64,
     pub enc_channels: Vec<usize>,
@@ -239,6 +242,7 @@ pub struct Generator {
     decoders: Vec<Decoder>,
     inverse: Tensor,
     active: Tensor,
+    mask: Option<Tensor>,
 }
 
 impl Generator {
@@ -268,7 +272,8 @@ impl Generator {
         let inverse = Tensor::new(inverse.as_slice(), &device)?;
         let mask: Vec<f32> = c.active.iter().map(|&a| if a { c.out_scale as f32 } else { 0.0 }).collect();
         let active = Tensor::new(mask.as_slice(), &device)?.reshape((1, c.shapes, 1, 1, 1))?;
-        Ok(Generator { config, encoder, decoders, inverse, active })
+        let mask = if c.masked { Some(vb.get((c.shapes, c.resolution, c.resolution), "mask")?.reshape((1, c.shapes, 1, c.resolution, c.resolution))?) } else { None };
+        Ok(Generator { config, encoder, decoders, inverse, active, mask })
     }
 
     /// `x` `[B, 3, R, R]` identity offsets (cm) → offsets `[B, N, 3, R, R]` (cm). The tuning
@@ -283,7 +288,10 @@ impl Generator {
         }
         let code = self.encoder.forward(&h)?;
         let parts: Vec<Tensor> = self.decoders.iter().map(|d| d.forward(&code)?.reshape((b, (), 3, r, r))).collect::<candle_core::Result<_>>()?;
-        let out = Tensor::cat(&parts, 1)?.index_select(&self.inverse, 1)?.broadcast_mul(&self.active)?;
+        let mut out = Tensor::cat(&parts, 1)?.index_select(&self.inverse, 1)?.broadcast_mul(&self.active)?;
+        if let Some(m) = &self.mask {
+            out = out.broadcast_mul(m)?;
+        }
         Ok(match (c.residual, initial) {
             (true, Some(i)) => (i + out)?,
             _ => out,
