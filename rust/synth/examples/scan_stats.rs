@@ -7,7 +7,6 @@
 use facerig_core::dataset::Dataset;
 use facerig_core::{LoadOptions, Silent, Template};
 use facerig_synth::perform::expression;
-use facerig_synth::subject::Subject;
 use facerig_synth::truth::Truth;
 use facerig_synth::Population;
 use glam::{Quat, Vec3};
@@ -27,14 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut unwanted, mut unlabelled, mut active, mut perfs) = (0usize, 0usize, 0usize, 0usize);
     for s in ds.subjects().iter().take(limit) {
         let t = truth.subject(&s.id)?;
-        let subject = Subject {
-            id: s.id.clone(),
-            identity: t.meta.identity.clone(),
-            idiosyncratic: vec![],
-            parameters: t.meta.parameters.clone(),
-            neutral: t.neutral.clone(),
-            blendshapes: t.blendshapes.clone(),
-        };
+        let subject = t.subject();
         let idx = &template.vertex_indices.idx_to_rigid_verts;
         let centre = idx.iter().map(|&i| t.neutral[i as usize]).sum::<Vec3>() / idx.len() as f32;
         let mut scans = Vec::new();

@@ -33,6 +33,21 @@ pub struct SubjectTruth {
     pub blendshapes: Vec<Blendshape>,
 }
 
+impl SubjectTruth {
+    /// The generator's subject as it was written: enough to rebuild its noiseless
+    /// expressions with `perform::expression`.
+    pub fn subject(&self) -> Subject {
+        Subject {
+            id: self.meta.id.clone(),
+            identity: self.meta.identity.clone(),
+            idiosyncratic: self.meta.idiosyncratic.clone(),
+            parameters: self.meta.parameters.clone(),
+            neutral: self.neutral.clone(),
+            blendshapes: self.blendshapes.clone(),
+        }
+    }
+}
+
 /// Reader of a database's `truth/` folder.
 pub struct Truth {
     root: PathBuf,

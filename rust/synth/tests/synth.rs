@@ -6,7 +6,6 @@ use facerig_core::template::CachePolicy;
 use facerig_core::{LoadOptions, Silent, Template};
 use facerig_synth::generate::plan_subjects;
 use facerig_synth::perform::expression;
-use facerig_synth::subject::Subject;
 use facerig_synth::truth::Truth;
 use facerig_synth::{generate, Population, SynthOptions};
 use glam::{Quat, Vec3};
@@ -143,14 +142,7 @@ fn scans_carry_the_documented_noise_misalignment_and_activations() {
     let face = template().part("Face").unwrap().vertices.clone();
     for s in ds.subjects() {
         let t = truth.subject(&s.id).unwrap();
-        let subject = Subject {
-            id: s.id.clone(),
-            identity: t.meta.identity.clone(),
-            idiosyncratic: vec![],
-            parameters: t.meta.parameters.clone(),
-            neutral: t.neutral.clone(),
-            blendshapes: t.blendshapes.clone(),
-        };
+        let subject = t.subject();
         let mut scans: Vec<(Vec<Vec3>, &facerig_synth::perform::ScanTruth, Option<&[u8]>)> = Vec::new();
         for e in ds.facs_expressions(s) {
             scans.push((ds.facs_scan(s, &e.name).unwrap(), &t.meta.facs[&e.name], Some(&e.labels)));

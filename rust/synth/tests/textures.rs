@@ -82,14 +82,7 @@ fn subject_skin(root: &Path, index: usize) -> (SubjectSkin<'static>, Vec<(String
     let ds = Dataset::open(root).unwrap();
     let s = &ds.subjects()[index];
     let t = Truth::open(root).unwrap().subject(&s.id).unwrap();
-    let subject = Subject {
-        id: s.id.clone(),
-        identity: t.meta.identity.clone(),
-        idiosyncratic: t.meta.idiosyncratic.clone(),
-        parameters: t.meta.parameters.clone(),
-        neutral: t.neutral.clone(),
-        blendshapes: t.blendshapes.clone(),
-    };
+    let subject = t.subject();
     let names = template().blendshape_names();
     let sp = SkinPopulation::new(template().identity_count);
     let (skin, truth) = skin::subject_skin(atlas(), &sp, population(), &names, &subject, &mut skin::texture_rng(SEED, index));
