@@ -14,14 +14,26 @@ fn main() {
         let err = |full: &[Vec3], k: &[Vec3]| -> (f64, f32) {
             let img = s.rasterize_chw(full);
             let back = s.sample_chw(&img, 0);
-            let e: Vec<f32> = back.iter().zip(k).map(|(a, b)| 10.0 * (*a - *b).length()).collect();
-            (e.iter().map(|&x| x as f64).sum::<f64>() / e.len() as f64, e.iter().copied().fold(0.0, f32::max))
+            let e: Vec<f32> = back
+                .iter()
+                .zip(k)
+                .map(|(a, b)| 10.0 * (*a - *b).length())
+                .collect();
+            (
+                e.iter().map(|&x| x as f64).sum::<f64>() / e.len() as f64,
+                e.iter().copied().fold(0.0, f32::max),
+            )
         };
         let mut id = (0.0, 0.0f32);
         let t0 = std::time::Instant::now();
         for seed in 0..4 {
             let (_, m) = sample_identity(&t, seed, 1.0);
-            let off: Vec<Vec3> = m.positions.iter().zip(&t.neutral.positions).map(|(a, b)| *a - *b).collect();
+            let off: Vec<Vec3> = m
+                .positions
+                .iter()
+                .zip(&t.neutral.positions)
+                .map(|(a, b)| *a - *b)
+                .collect();
             let (mean, max) = err(&off, &off[..face.len()]);
             id.0 += mean / 4.0;
             id.1 = id.1.max(max);
@@ -36,7 +48,9 @@ fn main() {
             sh.0 += mean / deltas.len() as f64;
             sh.1 = sh.1.max(max);
             let mag = d.iter().map(|v| 10.0 * v.length() as f64).sum::<f64>() / d.len() as f64;
-            if mag > 0.0 { sh_rel += mean / mag / 53.0; }
+            if mag > 0.0 {
+                sh_rel += mean / mag / 53.0;
+            }
         }
         println!("R {r:4}: identity offset mean {:.4} max {:.3} mm | template deltas mean {:.4} max {:.3} mm ({:.1}% of mean |S_i|) | {ms:.1} ms/image | sampled {} of {} (max uvs {})",
             id.0, id.1, sh.0, sh.1, 100.0 * sh_rel, s.sampled_vertices(), s.vertex_count(), s.max_uvs());

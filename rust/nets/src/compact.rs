@@ -31,38 +31,85 @@ pub struct Compact {
     projector: IdentityProjector,
 }
 
-fn tensor_f32(st: &safetensors::SafeTensors, name: &str, shape: &[usize], path: &Path) -> Result<Vec<f32>, NetsError> {
-    let bad = |message: String| NetsError::Model { path: path.to_owned(), message };
+fn tensor_f32(
+    st: &safetensors::SafeTensors,
+    name: &str,
+    shape: &[usize],
+    path: &Path,
+) -> Result<Vec<f32>, NetsError> {
+    let bad = |message: String| NetsError::Model {
+        path: path.to_owned(),
+        message,
+    };
     let t = st.tensor(name).map_err(|e| bad(format!("{name}: {e}")))?;
     if t.shape() != shape {
-        return Err(bad(format!("{name}: shape {:?}, expected {shape:?}", t.shape())));
+        return Err(bad(format!(
+            "{name}: shape {:?}, expected {shape:?}",
+            t.shape()
+        )));
     }
     let d = t.data();
     Ok(match t.dtype() {
-        safetensors::Dtype::F32 => d.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
-        safetensors::Dtype::F16 => d.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+        safetensors::Dtype::F32 => d
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect(),
+        safetensors::Dtype::F16 => d
+            .chunks_exact(2)
+            .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+            .collect(),
         other => return Err(bad(format!("{name}: dtype {other:?}"))),
     })
 }
 
 impl Compact {
     pub fn load(path: &Path, template: &Template) -> Result<Compact, NetsError> {
-        let bytes = std::fs::read(path).map_err(|source| NetsError::Io { path: path.to_owned(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| NetsError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         let file = crate::model::NetworkFile::from_bytes(bytes.clone(), path)?;
-        let bad = |message: String| NetsError::Model { path: path.to_owned(), message };
-        let config: CompactConfig = serde_json::from_value(file.config.clone()).map_err(|e| bad(format!("compact config: {e}")))?;
+        let bad = |message: String| NetsError::Model {
+            path: path.to_owned(),
+            message,
+        };
+        let config: CompactConfig = serde_json::from_value(file.config.clone())
+            .map_err(|e| bad(format!("compact config: {e}")))?;
         if config.kind != "compact" {
-            return Err(bad(format!("a {} network, not the compact variant", config.kind)));
+            return Err(bad(format!(
+                "a {} network, not the compact variant",
+                config.kind
+            )));
         }
         let face = config.face_vertices[0]..config.face_vertices[1];
         let deltas = face_deltas(template, &face);
         if deltas.len() != config.shapes || template.identity_count != config.identity {
-            return Err(bad(format!("{} shapes and {} identity modes; the template has {} and {}", config.shapes, config.identity, deltas.len(), template.identity_count)));
+            return Err(bad(format!(
+                "{} shapes and {} identity modes; the template has {} and {}",
+                config.shapes,
+                config.identity,
+                deltas.len(),
+                template.identity_count
+            )));
         }
-        let entries: Vec<(usize, usize)> =
-            deltas.iter().enumerate().flat_map(|(i, d)| d.iter().enumerate().filter(|(_, v)| **v != Vec3::ZERO).map(move |(x, _)| (i, x))).collect();
+        let entries: Vec<(usize, usize)> = deltas
+            .iter()
+            .enumerate()
+            .flat_map(|(i, d)| {
+                d.iter()
+                    .enumerate()
+                    .filter(|(_, v)| **v != Vec3::ZERO)
+                    .map(move |(x, _)| (i, x))
+            })
+            .collect();
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
-        let (n, k, d, q, nnz) = (config.shapes, config.rank, config.identity, config.bottleneck, entries.len());
+        let (n, k, d, q, nnz) = (
+            config.shapes,
+            config.rank,
+            config.identity,
+            config.bottleneck,
+            entries.len(),
+        );
         Ok(Compact {
             p_mat: tensor_f32(&st, "P", &[q, d], path)?,
             a_mat: tensor_f32(&st, "A", &[n, k, q], path)?,
@@ -83,9 +130,18 @@ impl Compact {
     /// Face-region offsets `[N][V]` (cm).
     pub fn offsets(&self, template: &Template, neutral: &[Vec3]) -> Vec<Vec<Vec3>> {
         let c = self.coefficients(template, neutral);
-        let (n, k, d, q) = (self.config.shapes, self.config.rank, self.config.identity, self.config.bottleneck);
-        let pc: Vec<f32> = (0..q).map(|r| (0..d).map(|j| self.p_mat[r * d + j] * c[j]).sum::<f32>()).collect();
-        let h: Vec<f32> = (0..n * k).map(|r| self.a_vec[r] + (0..q).map(|j| self.a_mat[r * q + j] * pc[j]).sum::<f32>()).collect();
+        let (n, k, d, q) = (
+            self.config.shapes,
+            self.config.rank,
+            self.config.identity,
+            self.config.bottleneck,
+        );
+        let pc: Vec<f32> = (0..q)
+            .map(|r| (0..d).map(|j| self.p_mat[r * d + j] * c[j]).sum::<f32>())
+            .collect();
+        let h: Vec<f32> = (0..n * k)
+            .map(|r| self.a_vec[r] + (0..q).map(|j| self.a_mat[r * q + j] * pc[j]).sum::<f32>())
+            .collect();
         let v = (self.config.face_vertices[1] - self.config.face_vertices[0]) as usize;
         let mut out = vec![vec![Vec3::ZERO; v]; n];
         let nnz = self.entries.len();

@@ -15,7 +15,14 @@ pub struct LearnedMethod {
 impl LearnedMethod {
     /// The method named `name` (`learned`, `learned-estimation`, `learned-single-branch`).
     pub fn named(predictor: Arc<Predictor>, name: &str) -> Option<LearnedMethod> {
-        let stage = [Stage::Full, Stage::Estimation, Stage::SingleBranch, Stage::Compact].into_iter().find(|s| s.method_name() == name)?;
+        let stage = [
+            Stage::Full,
+            Stage::Estimation,
+            Stage::SingleBranch,
+            Stage::Compact,
+        ]
+        .into_iter()
+        .find(|s| s.method_name() == name)?;
         Some(LearnedMethod { predictor, stage })
     }
 }
@@ -26,8 +33,14 @@ impl Method for LearnedMethod {
     }
 
     fn shapes(&self, template: &Template, s: &SubjectData) -> Result<MethodShapes, String> {
-        let shapes = self.predictor.predict(template, &s.neutral, self.stage).map_err(|e| format!("{}: {e}", s.meta.id))?;
+        let shapes = self
+            .predictor
+            .predict(template, &s.neutral, self.stage)
+            .map_err(|e| format!("{}: {e}", s.meta.id))?;
         let v = template.vertex_count();
-        Ok(MethodShapes { neutral: s.neutral.clone(), deltas: shapes.iter().map(|b| b.dense(v)).collect() })
+        Ok(MethodShapes {
+            neutral: s.neutral.clone(),
+            deltas: shapes.iter().map(|b| b.dense(v)).collect(),
+        })
     }
 }

@@ -57,14 +57,33 @@ impl FaceSpace {
                 }
             }
         }
-        let taps = uvs.iter().map(|l| l.iter().map(|&uv| bilinear_taps(resolution, uv)).collect()).collect();
-        FaceSpace { resolution, vertices, layout, taps, uvs }
+        let taps = uvs
+            .iter()
+            .map(|l| l.iter().map(|&uv| bilinear_taps(resolution, uv)).collect())
+            .collect();
+        FaceSpace {
+            resolution,
+            vertices,
+            layout,
+            taps,
+            uvs,
+        }
     }
 
     /// The same region at another resolution.
     pub fn new_like(other: &FaceSpace, resolution: usize) -> FaceSpace {
-        let taps = other.uvs.iter().map(|l| l.iter().map(|&uv| bilinear_taps(resolution, uv)).collect()).collect();
-        FaceSpace { resolution, vertices: other.vertices.clone(), layout: other.layout.clone(), taps, uvs: other.uvs.clone() }
+        let taps = other
+            .uvs
+            .iter()
+            .map(|l| l.iter().map(|&uv| bilinear_taps(resolution, uv)).collect())
+            .collect();
+        FaceSpace {
+            resolution,
+            vertices: other.vertices.clone(),
+            layout: other.layout.clone(),
+            taps,
+            uvs: other.uvs.clone(),
+        }
     }
 
     pub fn vertex_count(&self) -> usize {
@@ -102,7 +121,11 @@ impl FaceSpace {
     /// The network input of a subject: its identity offset `neutral − S_0` as a
     /// `[3, R, R]` image (cm).
     pub fn identity_image(&self, template: &Template, neutral: &[Vec3]) -> Vec<f32> {
-        let offset: Vec<Vec3> = neutral.iter().zip(&template.neutral.positions).map(|(p, q)| *p - *q).collect();
+        let offset: Vec<Vec3> = neutral
+            .iter()
+            .zip(&template.neutral.positions)
+            .map(|(p, q)| *p - *q)
+            .collect();
         self.rasterize_chw(&offset)
     }
 
@@ -122,7 +145,11 @@ impl FaceSpace {
                     let mut s = Vec3::ZERO;
                     for &(t, w) in taps {
                         let t = t as usize;
-                        s += w * Vec3::new(image[base + t], image[base + n + t], image[base + 2 * n + t]);
+                        s += w * Vec3::new(
+                            image[base + t],
+                            image[base + n + t],
+                            image[base + 2 * n + t],
+                        );
                     }
                     sum += s;
                 }
@@ -157,7 +184,10 @@ pub fn bilinear_taps(r: usize, uv: Vec2) -> Taps {
     let cell = |f: f32| (f.floor().clamp(0.0, r.saturating_sub(2) as f32)) as usize;
     let (x0, y0) = (cell(fx), cell(fy));
     let (x1, y1) = ((x0 + 1).min(r - 1), (y0 + 1).min(r - 1));
-    let (tx, ty) = ((fx - x0 as f32).clamp(-0.5, 1.5), (fy - y0 as f32).clamp(-0.5, 1.5));
+    let (tx, ty) = (
+        (fx - x0 as f32).clamp(-0.5, 1.5),
+        (fy - y0 as f32).clamp(-0.5, 1.5),
+    );
     let at = |x: usize, y: usize| (y * r + x) as u32;
     [
         (at(x0, y0), (1.0 - tx) * (1.0 - ty)),
@@ -187,12 +217,18 @@ pub fn face_deltas(template: &Template, face: &Range<u32>) -> Vec<Vec<Vec3>> {
 /// Which shapes move the face region at all (the pupil dilations do not: they move their
 /// eyeballs only, so their face-region offset is zero by construction).
 pub fn active_shapes(deltas: &[Vec<Vec3>]) -> Vec<bool> {
-    deltas.iter().map(|d| d.iter().any(|v| *v != Vec3::ZERO)).collect()
+    deltas
+        .iter()
+        .map(|d| d.iter().any(|v| *v != Vec3::ZERO))
+        .collect()
 }
 
 /// Total template motion of each shape on the face region, `Σ_x ‖S_i(x)‖` (cm).
 pub fn total_motion(deltas: &[Vec<Vec3>]) -> Vec<f64> {
-    deltas.iter().map(|d| d.iter().map(|v| v.length() as f64).sum()).collect()
+    deltas
+        .iter()
+        .map(|d| d.iter().map(|v| v.length() as f64).sum())
+        .collect()
 }
 
 /// The two generator branches, as shape indices in project order: the
@@ -215,12 +251,23 @@ pub fn branches(deltas: &[Vec<Vec3>]) -> (Vec<usize>, Vec<usize>) {
 /// offset is fixed at zero, nothing to regularize).
 pub fn regularizer_weights(deltas: &[Vec<Vec3>]) -> (Vec<f32>, Vec<Vec<f32>>) {
     let motion = total_motion(deltas);
-    let lambda_g = motion.iter().copied().filter(|&m| m > 0.0).fold(f64::INFINITY, f64::min);
-    let g = motion.iter().map(|&m| if m > 0.0 { (lambda_g / m) as f32 } else { 0.0 }).collect();
+    let lambda_g = motion
+        .iter()
+        .copied()
+        .filter(|&m| m > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let g = motion
+        .iter()
+        .map(|&m| if m > 0.0 { (lambda_g / m) as f32 } else { 0.0 })
+        .collect();
     let m = deltas
         .iter()
         .map(|d| {
-            let lambda = d.iter().map(|v| v.length()).filter(|&l| l > 0.0).fold(f32::INFINITY, f32::min);
+            let lambda = d
+                .iter()
+                .map(|v| v.length())
+                .filter(|&l| l > 0.0)
+                .fold(f32::INFINITY, f32::min);
             if !lambda.is_finite() {
                 return vec![0.0; d.len()];
             }
@@ -243,9 +290,18 @@ pub fn regularizer_weights(deltas: &[Vec<Vec3>]) -> (Vec<f32>, Vec<Vec<f32>>) {
 /// the template delta everywhere, plus the offset on the face region; a face vertex the
 /// template shape does not move is kept only where the offset is at least
 /// `off_support_min_cm` long.
-pub fn personalize(template_shape: &Blendshape, face: &Range<u32>, offset: &[Vec3], off_support_min_cm: f32) -> Blendshape {
-    let mut dense: std::collections::BTreeMap<u32, Vec3> =
-        template_shape.indices.iter().copied().zip(template_shape.deltas.iter().copied()).collect();
+pub fn personalize(
+    template_shape: &Blendshape,
+    face: &Range<u32>,
+    offset: &[Vec3],
+    off_support_min_cm: f32,
+) -> Blendshape {
+    let mut dense: std::collections::BTreeMap<u32, Vec3> = template_shape
+        .indices
+        .iter()
+        .copied()
+        .zip(template_shape.deltas.iter().copied())
+        .collect();
     for (k, &o) in offset.iter().enumerate() {
         let v = face.start + k as u32;
         match dense.get_mut(&v) {
@@ -257,7 +313,11 @@ pub fn personalize(template_shape: &Blendshape, face: &Range<u32>, offset: &[Vec
         }
     }
     let (indices, deltas) = dense.into_iter().unzip();
-    Blendshape { name: template_shape.name.clone(), indices, deltas }
+    Blendshape {
+        name: template_shape.name.clone(),
+        indices,
+        deltas,
+    }
 }
 
 /// Least-squares identity coefficients of a neutral: `c = argmin Σ_x ‖S_0 + Σ_k c_k M_k(x)
@@ -274,11 +334,17 @@ pub struct IdentityProjector {
 impl IdentityProjector {
     pub fn new(template: &Template, face: Range<u32>) -> IdentityProjector {
         let k = template.identity_count;
-        let rows: Vec<&[Vec3]> = (0..k).map(|i| &template.identity_mode(i)[face.start as usize..face.end as usize]).collect();
+        let rows: Vec<&[Vec3]> = (0..k)
+            .map(|i| &template.identity_mode(i)[face.start as usize..face.end as usize])
+            .collect();
         let mut gram = vec![0.0f64; k * k];
         for a in 0..k {
             for b in 0..=a {
-                let s: f64 = rows[a].iter().zip(rows[b]).map(|(p, q)| p.dot(*q) as f64).sum();
+                let s: f64 = rows[a]
+                    .iter()
+                    .zip(rows[b])
+                    .map(|(p, q)| p.dot(*q) as f64)
+                    .sum();
                 gram[a * k + b] = s;
                 gram[b * k + a] = s;
             }
@@ -291,10 +357,18 @@ impl IdentityProjector {
                 for p in 0..j {
                     s -= l[i * k + p] * l[j * k + p];
                 }
-                l[i * k + j] = if i == j { s.max(1e-12).sqrt() } else { s / l[j * k + j] };
+                l[i * k + j] = if i == j {
+                    s.max(1e-12).sqrt()
+                } else {
+                    s / l[j * k + j]
+                };
             }
         }
-        IdentityProjector { face, modes: k, chol: l }
+        IdentityProjector {
+            face,
+            modes: k,
+            chol: l,
+        }
     }
 
     pub fn modes(&self) -> usize {
@@ -304,8 +378,20 @@ impl IdentityProjector {
     pub fn coefficients(&self, template: &Template, neutral: &[Vec3]) -> Vec<f32> {
         let k = self.modes;
         let f = self.face.start as usize..self.face.end as usize;
-        let offset: Vec<Vec3> = neutral[f.clone()].iter().zip(&template.neutral.positions[f.clone()]).map(|(p, q)| *p - *q).collect();
-        let mut rhs: Vec<f64> = (0..k).map(|i| template.identity_mode(i)[f.clone()].iter().zip(&offset).map(|(m, d)| m.dot(*d) as f64).sum()).collect();
+        let offset: Vec<Vec3> = neutral[f.clone()]
+            .iter()
+            .zip(&template.neutral.positions[f.clone()])
+            .map(|(p, q)| *p - *q)
+            .collect();
+        let mut rhs: Vec<f64> = (0..k)
+            .map(|i| {
+                template.identity_mode(i)[f.clone()]
+                    .iter()
+                    .zip(&offset)
+                    .map(|(m, d)| m.dot(*d) as f64)
+                    .sum()
+            })
+            .collect();
         let l = &self.chol;
         for i in 0..k {
             let mut s = rhs[i];

@@ -8,11 +8,11 @@
 //! - [`predictor`]: a subject's learned blendshapes from its neutral.
 
 pub mod compact;
+pub mod eval;
 pub mod face;
 pub mod model;
 pub mod pack;
 pub mod predictor;
-pub mod eval;
 
 pub use model::{Generator, UpsampleImpl, WeightPredictor};
 pub use predictor::{models_dir, Predictor, Stage};
@@ -27,7 +27,11 @@ pub const DEFAULT_BWP_RESOLUTION: usize = 64;
 #[derive(Debug, thiserror::Error)]
 pub enum NetsError {
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Dataset(#[from] facerig_core::dataset::DatasetError),
     #[error("{0}")]

@@ -61,13 +61,26 @@ struct Conv {
 }
 
 impl Conv {
-    fn load(vb: VarBuilder, c_in: usize, c_out: usize, k: usize, stride: usize, padding: usize) -> candle_core::Result<Conv> {
+    fn load(
+        vb: VarBuilder,
+        c_in: usize,
+        c_out: usize,
+        k: usize,
+        stride: usize,
+        padding: usize,
+    ) -> candle_core::Result<Conv> {
         let weight = vb.get((c_out, c_in, k, k), "weight")?;
         let bias = vb.get(c_out, "bias")?.reshape((1, c_out, 1, 1))?;
-        Ok(Conv { weight, bias, stride, padding })
+        Ok(Conv {
+            weight,
+            bias,
+            stride,
+            padding,
+        })
     }
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?.broadcast_add(&self.bias)
+        x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
+            .broadcast_add(&self.bias)
     }
 }
 
@@ -82,7 +95,12 @@ struct ConvT {
 }
 
 impl ConvT {
-    fn load(vb: VarBuilder, c_in: usize, c_out: usize, imp: UpsampleImpl) -> candle_core::Result<ConvT> {
+    fn load(
+        vb: VarBuilder,
+        c_in: usize,
+        c_out: usize,
+        imp: UpsampleImpl,
+    ) -> candle_core::Result<ConvT> {
         let weight = vb.get((c_in, c_out, 4, 4), "weight")?;
         let bias = vb.get(c_out, "bias")?.reshape((1, c_out, 1, 1))?;
         // Output row 2m + py reads input rows (m − 1, m) with kernel rows (3, 1) for py = 0,
@@ -103,7 +121,10 @@ impl ConvT {
                 let rows: Vec<Tensor> = [a0, a1]
                     .iter()
                     .map(|&ky| {
-                        let cols: Vec<Tensor> = [b0, b1].iter().map(|&kx| wt.narrow(2, ky, 1)?.narrow(3, kx, 1)).collect::<candle_core::Result<_>>()?;
+                        let cols: Vec<Tensor> = [b0, b1]
+                            .iter()
+                            .map(|&kx| wt.narrow(2, ky, 1)?.narrow(3, kx, 1))
+                            .collect::<candle_core::Result<_>>()?;
                         Tensor::cat(&cols, 3)
                     })
                     .collect::<candle_core::Result<_>>()?;
@@ -111,12 +132,19 @@ impl ConvT {
             }
         }
         let phases: [Tensor; 4] = phases.try_into().expect("four phases");
-        Ok(ConvT { weight, phases, bias, imp })
+        Ok(ConvT {
+            weight,
+            phases,
+            bias,
+            imp,
+        })
     }
 
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         match self.imp {
-            UpsampleImpl::Native => x.conv_transpose2d(&self.weight, 1, 0, 2, 1)?.broadcast_add(&self.bias),
+            UpsampleImpl::Native => x
+                .conv_transpose2d(&self.weight, 1, 0, 2, 1)?
+                .broadcast_add(&self.bias),
             UpsampleImpl::Phases => {
                 let (b, _, h, w) = x.dims4()?;
                 // Pad once on every side; phase (py, px) reads the window starting at (py, px).
@@ -167,14 +195,22 @@ struct Encoder {
 }
 
 impl Encoder {
-    fn load(vb: VarBuilder, c_in: usize, channels: &[usize], res_blocks: usize, code: usize) -> candle_core::Result<Encoder> {
+    fn load(
+        vb: VarBuilder,
+        c_in: usize,
+        channels: &[usize],
+        res_blocks: usize,
+        code: usize,
+    ) -> candle_core::Result<Encoder> {
         let mut down = Vec::new();
         let mut prev = c_in;
         for (k, &ch) in channels.iter().enumerate() {
             down.push(Conv::load(vb.pp("down").pp(k), prev, ch, 4, 2, 1)?);
             prev = ch;
         }
-        let res = (0..res_blocks).map(|k| ResBlock::load(vb.pp("res").pp(k), prev)).collect::<candle_core::Result<_>>()?;
+        let res = (0..res_blocks)
+            .map(|k| ResBlock::load(vb.pp("res").pp(k), prev))
+            .collect::<candle_core::Result<_>>()?;
         let fc = candle_nn::linear(prev * 16, code, vb.pp("fc"))?;
         Ok(Encoder { down, res, fc })
     }
@@ -198,9 +234,18 @@ struct Decoder {
 }
 
 impl Decoder {
-    fn load(vb: VarBuilder, code: usize, channels: &[usize], res_blocks: usize, out: usize, imp: UpsampleImpl) -> candle_core::Result<Decoder> {
+    fn load(
+        vb: VarBuilder,
+        code: usize,
+        channels: &[usize],
+        res_blocks: usize,
+        out: usize,
+        imp: UpsampleImpl,
+    ) -> candle_core::Result<Decoder> {
         let fc = candle_nn::linear(code, channels[0] * 16, vb.pp("fc"))?;
-        let res = (0..res_blocks).map(|k| ResBlock::load(vb.pp("res").pp(k), channels[0])).collect::<candle_core::Result<_>>()?;
+        let res = (0..res_blocks)
+            .map(|k| ResBlock::load(vb.pp("res").pp(k), channels[0]))
+            .collect::<candle_core::Result<_>>()?;
         let mut outs = channels[1..].to_vec();
         outs.push(out);
         let up = channels
@@ -209,7 +254,12 @@ impl Decoder {
             .enumerate()
             .map(|(k, (&a, &b))| ConvT::load(vb.pp("up").pp(k), a, b, imp))
             .collect::<candle_core::Result<_>>()?;
-        Ok(Decoder { fc, start: channels[0], res, up })
+        Ok(Decoder {
+            fc,
+            start: channels[0],
+            res,
+            up,
+        })
     }
     fn forward(&self, z: &Tensor) -> candle_core::Result<Tensor> {
         let b = z.dim(0)?;
@@ -230,7 +280,9 @@ impl Decoder {
 
 fn check_resolution(resolution: usize, stages: usize, what: &str) -> Result<(), NetsError> {
     if resolution < 8 || !resolution.is_power_of_two() || 4usize << stages != resolution {
-        return Err(NetsError::Invalid(format!("{what}: {stages} stages for resolution {resolution} (needs 4·2^stages)")));
+        return Err(NetsError::Invalid(format!(
+            "{what}: {stages} stages for resolution {resolution} (needs 4·2^stages)"
+        )));
     }
     Ok(())
 }
@@ -246,7 +298,11 @@ pub struct Generator {
 }
 
 impl Generator {
-    pub fn load(vb: VarBuilder, config: GeneratorConfig, imp: UpsampleImpl) -> Result<Generator, NetsError> {
+    pub fn load(
+        vb: VarBuilder,
+        config: GeneratorConfig,
+        imp: UpsampleImpl,
+    ) -> Result<Generator, NetsError> {
         let c = &config;
         check_resolution(c.resolution, c.enc_channels.len(), "generator encoder")?;
         check_resolution(c.resolution, c.dec_channels.len(), "generator decoder")?;
@@ -254,7 +310,9 @@ impl Generator {
         let flat = order.clone();
         order.sort_unstable();
         if order != (0..c.shapes).collect::<Vec<_>>() || c.active.len() != c.shapes {
-            return Err(NetsError::Invalid("generator config: branches must partition the shapes".into()));
+            return Err(NetsError::Invalid(
+                "generator config: branches must partition the shapes".into(),
+            ));
         }
         let mut inverse = vec![0u32; c.shapes];
         for (pos, &i) in flat.iter().enumerate() {
@@ -262,18 +320,51 @@ impl Generator {
         }
         let device = vb.device().clone();
         let extra = if c.residual { 3 * c.shapes } else { 0 };
-        let encoder = Encoder::load(vb.pp("encoder"), 3 + extra, &c.enc_channels, c.enc_res_blocks, c.code)?;
+        let encoder = Encoder::load(
+            vb.pp("encoder"),
+            3 + extra,
+            &c.enc_channels,
+            c.enc_res_blocks,
+            c.code,
+        )?;
         let decoders = c
             .branches
             .iter()
             .enumerate()
-            .map(|(k, b)| Decoder::load(vb.pp("decoders").pp(k), c.code, &c.dec_channels, c.dec_res_blocks, 3 * b.len(), imp))
+            .map(|(k, b)| {
+                Decoder::load(
+                    vb.pp("decoders").pp(k),
+                    c.code,
+                    &c.dec_channels,
+                    c.dec_res_blocks,
+                    3 * b.len(),
+                    imp,
+                )
+            })
             .collect::<candle_core::Result<_>>()?;
         let inverse = Tensor::new(inverse.as_slice(), &device)?;
-        let mask: Vec<f32> = c.active.iter().map(|&a| if a { c.out_scale as f32 } else { 0.0 }).collect();
+        let mask: Vec<f32> = c
+            .active
+            .iter()
+            .map(|&a| if a { c.out_scale as f32 } else { 0.0 })
+            .collect();
         let active = Tensor::new(mask.as_slice(), &device)?.reshape((1, c.shapes, 1, 1, 1))?;
-        let mask = if c.masked { Some(vb.get((c.shapes, c.resolution, c.resolution), "mask")?.reshape((1, c.shapes, 1, c.resolution, c.resolution))?) } else { None };
-        Ok(Generator { config, encoder, decoders, inverse, active, mask })
+        let mask = if c.masked {
+            Some(
+                vb.get((c.shapes, c.resolution, c.resolution), "mask")?
+                    .reshape((1, c.shapes, 1, c.resolution, c.resolution))?,
+            )
+        } else {
+            None
+        };
+        Ok(Generator {
+            config,
+            encoder,
+            decoders,
+            inverse,
+            active,
+            mask,
+        })
     }
 
     /// `x` `[B, 3, R, R]` identity offsets (cm) → offsets `[B, N, 3, R, R]` (cm). The tuning
@@ -283,12 +374,26 @@ impl Generator {
         let (b, r) = (x.dim(0)?, c.resolution);
         let mut h = (x * c.in_scale)?;
         if c.residual {
-            let initial = initial.ok_or_else(|| NetsError::Invalid("the tuning generator needs the initial offsets".into()))?;
-            h = Tensor::cat(&[h, (initial.reshape((b, 3 * c.shapes, r, r))? / c.out_scale)?], 1)?;
+            let initial = initial.ok_or_else(|| {
+                NetsError::Invalid("the tuning generator needs the initial offsets".into())
+            })?;
+            h = Tensor::cat(
+                &[
+                    h,
+                    (initial.reshape((b, 3 * c.shapes, r, r))? / c.out_scale)?,
+                ],
+                1,
+            )?;
         }
         let code = self.encoder.forward(&h)?;
-        let parts: Vec<Tensor> = self.decoders.iter().map(|d| d.forward(&code)?.reshape((b, (), 3, r, r))).collect::<candle_core::Result<_>>()?;
-        let mut out = Tensor::cat(&parts, 1)?.index_select(&self.inverse, 1)?.broadcast_mul(&self.active)?;
+        let parts: Vec<Tensor> = self
+            .decoders
+            .iter()
+            .map(|d| d.forward(&code)?.reshape((b, (), 3, r, r)))
+            .collect::<candle_core::Result<_>>()?;
+        let mut out = Tensor::cat(&parts, 1)?
+            .index_select(&self.inverse, 1)?
+            .broadcast_mul(&self.active)?;
         if let Some(m) = &self.mask {
             out = out.broadcast_mul(m)?;
         }
@@ -308,18 +413,32 @@ pub struct WeightPredictor {
 }
 
 impl WeightPredictor {
-    pub fn load(vb: VarBuilder, config: WeightPredictorConfig) -> Result<WeightPredictor, NetsError> {
-        check_resolution(config.resolution, config.enc_channels.len(), "weight predictor")?;
+    pub fn load(
+        vb: VarBuilder,
+        config: WeightPredictorConfig,
+    ) -> Result<WeightPredictor, NetsError> {
+        check_resolution(
+            config.resolution,
+            config.enc_channels.len(),
+            "weight predictor",
+        )?;
         let encoder = Encoder::load(vb.pp("encoder"), 3, &config.enc_channels, 0, config.hidden)?;
         let hidden = candle_nn::linear(config.hidden, config.hidden, vb.pp("hidden"))?;
         let out = candle_nn::linear(config.hidden, config.shapes, vb.pp("out"))?;
-        Ok(WeightPredictor { config, encoder, hidden, out })
+        Ok(WeightPredictor {
+            config,
+            encoder,
+            hidden,
+            out,
+        })
     }
 
     /// `x` `[B, 3, Rb, Rb]` expression offsets (cm) → weights `[B, N]` in (0, 1).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, NetsError> {
         let h = self.encoder.forward(&(x * self.config.in_scale)?)?;
-        Ok(candle_nn::ops::sigmoid(&self.out.forward(&self.hidden.forward(&h)?.relu()?)?)?)
+        Ok(candle_nn::ops::sigmoid(
+            &self.out.forward(&self.hidden.forward(&h)?.relu()?)?,
+        )?)
     }
 }
 
@@ -332,38 +451,79 @@ pub struct NetworkFile {
 
 impl NetworkFile {
     pub fn read(path: &Path) -> Result<NetworkFile, NetsError> {
-        let bytes = std::fs::read(path).map_err(|source| NetsError::Io { path: path.to_owned(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| NetsError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_bytes(bytes, path)
     }
 
     pub fn from_bytes(bytes: Vec<u8>, path: &Path) -> Result<NetworkFile, NetsError> {
-        let bad = |message: String| NetsError::Model { path: path.to_owned(), message };
-        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+        let bad = |message: String| NetsError::Model {
+            path: path.to_owned(),
+            message,
+        };
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| bad(format!("not a safetensors file: {e}")))?;
         let info = meta.metadata().clone().unwrap_or_default();
-        let config = info.get("facerig_config").ok_or_else(|| bad("no facerig_config metadata (not a facerig network)".into()))?;
-        let config = serde_json::from_str(config).map_err(|e| bad(format!("bad facerig_config: {e}")))?;
-        let training = info.get("facerig_training").and_then(|t| serde_json::from_str(t).ok());
-        Ok(NetworkFile { config, training, bytes })
+        let config = info
+            .get("facerig_config")
+            .ok_or_else(|| bad("no facerig_config metadata (not a facerig network)".into()))?;
+        let config =
+            serde_json::from_str(config).map_err(|e| bad(format!("bad facerig_config: {e}")))?;
+        let training = info
+            .get("facerig_training")
+            .and_then(|t| serde_json::from_str(t).ok());
+        Ok(NetworkFile {
+            config,
+            training,
+            bytes,
+        })
     }
 
     pub fn var_builder(&self, device: &Device) -> Result<VarBuilder<'static>, NetsError> {
-        Ok(VarBuilder::from_buffered_safetensors(self.bytes.clone(), DType::F32, device)?)
+        Ok(VarBuilder::from_buffered_safetensors(
+            self.bytes.clone(),
+            DType::F32,
+            device,
+        )?)
     }
 
-    pub fn generator(&self, path: &Path, device: &Device, imp: UpsampleImpl) -> Result<Generator, NetsError> {
-        let config: GeneratorConfig = serde_json::from_value(self.config.clone())
-            .map_err(|e| NetsError::Model { path: path.to_owned(), message: format!("generator config: {e}") })?;
+    pub fn generator(
+        &self,
+        path: &Path,
+        device: &Device,
+        imp: UpsampleImpl,
+    ) -> Result<Generator, NetsError> {
+        let config: GeneratorConfig =
+            serde_json::from_value(self.config.clone()).map_err(|e| NetsError::Model {
+                path: path.to_owned(),
+                message: format!("generator config: {e}"),
+            })?;
         if config.kind != "generator" {
-            return Err(NetsError::Model { path: path.to_owned(), message: format!("a {} network, not a generator", config.kind) });
+            return Err(NetsError::Model {
+                path: path.to_owned(),
+                message: format!("a {} network, not a generator", config.kind),
+            });
         }
         Generator::load(self.var_builder(device)?, config, imp).map_err(|e| with_path(e, path))
     }
 
-    pub fn weight_predictor(&self, path: &Path, device: &Device) -> Result<WeightPredictor, NetsError> {
-        let config: WeightPredictorConfig = serde_json::from_value(self.config.clone())
-            .map_err(|e| NetsError::Model { path: path.to_owned(), message: format!("weight predictor config: {e}") })?;
+    pub fn weight_predictor(
+        &self,
+        path: &Path,
+        device: &Device,
+    ) -> Result<WeightPredictor, NetsError> {
+        let config: WeightPredictorConfig =
+            serde_json::from_value(self.config.clone()).map_err(|e| NetsError::Model {
+                path: path.to_owned(),
+                message: format!("weight predictor config: {e}"),
+            })?;
         if config.kind != "weight_predictor" {
-            return Err(NetsError::Model { path: path.to_owned(), message: format!("a {} network, not a weight predictor", config.kind) });
+            return Err(NetsError::Model {
+                path: path.to_owned(),
+                message: format!("a {} network, not a weight predictor", config.kind),
+            });
         }
         WeightPredictor::load(self.var_builder(device)?, config).map_err(|e| with_path(e, path))
     }
@@ -371,8 +531,14 @@ impl NetworkFile {
 
 fn with_path(e: NetsError, path: &Path) -> NetsError {
     match e {
-        NetsError::Candle(c) => NetsError::Model { path: path.to_owned(), message: c.to_string() },
-        NetsError::Invalid(m) => NetsError::Model { path: path.to_owned(), message: m },
+        NetsError::Candle(c) => NetsError::Model {
+            path: path.to_owned(),
+            message: c.to_string(),
+        },
+        NetsError::Invalid(m) => NetsError::Model {
+            path: path.to_owned(),
+            message: m,
+        },
         other => other,
     }
 }

@@ -66,19 +66,32 @@ pub struct PackOptions {
 
 impl Default for PackOptions {
     fn default() -> Self {
-        PackOptions { resolution: crate::DEFAULT_RESOLUTION, bwp_resolution: crate::DEFAULT_BWP_RESOLUTION, max_subjects: None }
+        PackOptions {
+            resolution: crate::DEFAULT_RESOLUTION,
+            bwp_resolution: crate::DEFAULT_BWP_RESOLUTION,
+            max_subjects: None,
+        }
     }
 }
+
+/// One FACS scan: expression index, labels, aligned offset on the face, its image.
+type ScanData = (usize, Vec<f32>, Vec<Vec3>, Vec<f32>);
 
 struct SubjectData {
     image: Vec<f32>,
     coeffs: Vec<f32>,
     split: u8,
-    scans: Vec<(usize, Vec<f32>, Vec<Vec3>, Vec<f32>)>, // (expression, labels, offset, image)
+    scans: Vec<ScanData>,
 }
 
 /// Reads the database and writes the pack to `out` (atomically). Returns the metadata.
-pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions, out: &Path, progress: &dyn Progress) -> Result<PackMeta, NetsError> {
+pub fn write_pack(
+    template: &Template,
+    dataset: &Dataset,
+    options: &PackOptions,
+    out: &Path,
+    progress: &dyn Progress,
+) -> Result<PackMeta, NetsError> {
     let space = FaceSpace::new(template, options.resolution);
     let bwp_space = FaceSpace::new(template, options.bwp_resolution);
     let setup = EvalSetup::from_template(template);
@@ -90,10 +103,22 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     let (g, m) = face::regularizer_weights(&deltas);
     let active = face::active_shapes(&deltas);
     let meta = &dataset.meta;
-    if meta.blendshape_names.iter().map(String::as_str).ne(template.blendshapes.iter().map(|b| b.name.as_str())) {
-        return Err(NetsError::Invalid(format!("{}: the dataset's blendshape order differs from the template's", dataset.display_root())));
+    if meta
+        .blendshape_names
+        .iter()
+        .map(String::as_str)
+        .ne(template.blendshapes.iter().map(|b| b.name.as_str()))
+    {
+        return Err(NetsError::Invalid(format!(
+            "{}: the dataset's blendshape order differs from the template's",
+            dataset.display_root()
+        )));
     }
-    let subjects: Vec<_> = meta.subjects.iter().take(options.max_subjects.unwrap_or(usize::MAX)).collect();
+    let subjects: Vec<_> = meta
+        .subjects
+        .iter()
+        .take(options.max_subjects.unwrap_or(usize::MAX))
+        .collect();
     progress.start("reading subjects", subjects.len() as u64);
     let data: Vec<SubjectData> = subjects
         .par_iter()
@@ -110,11 +135,25 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
                 let full: Vec<Vec3> = aligned.iter().zip(&neutral).map(|(a, n)| *a - *n).collect();
                 let offset = full[face.start as usize..face.end as usize].to_vec();
                 let img = bwp_space.rasterize_chw(&full);
-                let index = meta.expressions.iter().position(|x| x.name == e.name).expect("expression of the set");
-                scans.push((index, e.labels.iter().map(|&l| l as f32).collect(), offset, img));
+                let index = meta
+                    .expressions
+                    .iter()
+                    .position(|x| x.name == e.name)
+                    .expect("expression of the set");
+                scans.push((
+                    index,
+                    e.labels.iter().map(|&l| l as f32).collect(),
+                    offset,
+                    img,
+                ));
             }
             progress.advance(1);
-            Ok(SubjectData { image, coeffs, split: (s.split == Split::Test) as u8, scans })
+            Ok(SubjectData {
+                image,
+                coeffs,
+                split: (s.split == Split::Test) as u8,
+                scans,
+            })
         })
         .collect::<Result<_, _>>()?;
     progress.finish();
@@ -163,8 +202,14 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
         expressions: meta.expressions.iter().map(|e| e.name.clone()).collect(),
         subjects: subjects.iter().map(|s| s.id.clone()).collect(),
         face_vertices: [face.start, face.end],
-        branch_a: branch_a.iter().map(|&i| meta.blendshape_names[i].clone()).collect(),
-        branch_b: branch_b.iter().map(|&i| meta.blendshape_names[i].clone()).collect(),
+        branch_a: branch_a
+            .iter()
+            .map(|&i| meta.blendshape_names[i].clone())
+            .collect(),
+        branch_b: branch_b
+            .iter()
+            .map(|&i| meta.blendshape_names[i].clone())
+            .collect(),
         rigid_vertices: setup.rigid_vertices.len(),
     };
     let mut tensors = Tensors::default();
@@ -175,7 +220,12 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     tensors.i64("scan_expression", &[k_count], &scan_expression);
     tensors.f32("scan_labels", &[k_count, n], &scan_labels);
     tensors.f32("scan_offset", &[k_count, v, 3], &scan_offset);
-    tensors.raw("scan_image", Dtype::F16, &[k_count, 3, rb, rb], bytemuck_u16(&scan_image));
+    tensors.raw(
+        "scan_image",
+        Dtype::F16,
+        &[k_count, 3, rb, rb],
+        bytemuck_u16(&scan_image),
+    );
     tensors.f32("template_delta", &[n, v, 3], &template_delta);
     tensors.f32("reg_g", &[n], &g);
     tensors.f32("reg_m", &[n, v], &reg_m);
@@ -185,7 +235,10 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
     tensors.i64("sample_index", &[v, taps], &sample_index);
     tensors.f32("sample_weight", &[v, taps], &sample_weight);
     tensors.u8("coverage", &[r, r], &coverage);
-    let metadata = HashMap::from([("facerig_pack".to_owned(), serde_json::to_string(&pack_meta).expect("json"))]);
+    let metadata = HashMap::from([(
+        "facerig_pack".to_owned(),
+        serde_json::to_string(&pack_meta).expect("json"),
+    )]);
     tensors.write(out, metadata)?;
     Ok(pack_meta)
 }
@@ -193,7 +246,9 @@ pub fn write_pack(template: &Template, dataset: &Dataset, options: &PackOptions,
 /// Coverage of the face tile at `r` (1 inside a chart, 2 extrapolated margin, 0 empty).
 pub fn face_coverage(template: &Template, r: usize) -> Vec<u8> {
     let layout = facerig_core::geometry_image::UvLayout::face_region(template);
-    layout.rasterize(&vec![Vec3::ZERO; template.vertex_count()], r).coverage
+    layout
+        .rasterize(&vec![Vec3::ZERO; template.vertex_count()], r)
+        .coverage
 }
 
 /// Named tensors as little-endian bytes, written as one safetensors file.
@@ -204,15 +259,26 @@ pub struct Tensors {
 
 impl Tensors {
     pub fn raw(&mut self, name: &str, dtype: Dtype, shape: &[usize], bytes: Vec<u8>) {
-        self.items.push((name.to_owned(), dtype, shape.to_vec(), bytes));
+        self.items
+            .push((name.to_owned(), dtype, shape.to_vec(), bytes));
     }
     pub fn f32(&mut self, name: &str, shape: &[usize], data: &[f32]) {
         assert_eq!(shape.iter().product::<usize>(), data.len(), "{name}");
-        self.raw(name, Dtype::F32, shape, data.iter().flat_map(|x| x.to_le_bytes()).collect());
+        self.raw(
+            name,
+            Dtype::F32,
+            shape,
+            data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        );
     }
     pub fn i64(&mut self, name: &str, shape: &[usize], data: &[i64]) {
         assert_eq!(shape.iter().product::<usize>(), data.len(), "{name}");
-        self.raw(name, Dtype::I64, shape, data.iter().flat_map(|x| x.to_le_bytes()).collect());
+        self.raw(
+            name,
+            Dtype::I64,
+            shape,
+            data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        );
     }
     pub fn u8(&mut self, name: &str, shape: &[usize], data: &[u8]) {
         assert_eq!(shape.iter().product::<usize>(), data.len(), "{name}");
@@ -222,13 +288,27 @@ impl Tensors {
         let views: Vec<(String, TensorView<'_>)> = self
             .items
             .iter()
-            .map(|(name, dtype, shape, bytes)| (name.clone(), TensorView::new(*dtype, shape.clone(), bytes).expect("consistent tensor")))
+            .map(|(name, dtype, shape, bytes)| {
+                (
+                    name.clone(),
+                    TensorView::new(*dtype, shape.clone(), bytes).expect("consistent tensor"),
+                )
+            })
             .collect();
-        let bytes = safetensors::serialize(views, &Some(metadata)).map_err(|e| NetsError::Invalid(format!("{}: {e}", path.display())))?;
+        let bytes = safetensors::serialize(views, &Some(metadata))
+            .map_err(|e| NetsError::Invalid(format!("{}: {e}", path.display())))?;
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|source| NetsError::Io { path: parent.to_owned(), source })?;
+            std::fs::create_dir_all(parent).map_err(|source| NetsError::Io {
+                path: parent.to_owned(),
+                source,
+            })?;
         }
-        facerig_core::fsutil::write_atomically(path, |w| w.write_all(&bytes)).map_err(|source| NetsError::Io { path: path.to_owned(), source })
+        facerig_core::fsutil::write_atomically(path, |w| w.write_all(&bytes)).map_err(|source| {
+            NetsError::Io {
+                path: path.to_owned(),
+                source,
+            }
+        })
     }
 }
 
@@ -240,5 +320,3 @@ fn bytemuck_u16(data: &[u16]) -> Vec<u8> {
 pub fn f32_to_f16(x: f32) -> u16 {
     half::f16::from_f32(x).to_bits()
 }
-
-

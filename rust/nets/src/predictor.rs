@@ -55,13 +55,23 @@ impl Stage {
 /// this crate was built in, else `models/` beside an ancestor of the executable or of the
 /// working directory.
 pub fn models_dir(explicit: Option<&Path>) -> Result<PathBuf, NetsError> {
-    if let Some(p) = explicit.map(Path::to_owned).or_else(|| std::env::var_os(MODELS_ENV).map(PathBuf::from)) {
+    if let Some(p) = explicit
+        .map(Path::to_owned)
+        .or_else(|| std::env::var_os(MODELS_ENV).map(PathBuf::from))
+    {
         return Ok(p);
     }
     let mut tried = Vec::new();
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut roots: Vec<PathBuf> = manifest.ancestors().nth(2).map(|p| vec![p.to_owned()]).unwrap_or_default();
-    for start in [std::env::current_exe().ok(), std::env::current_dir().ok()].into_iter().flatten() {
+    let mut roots: Vec<PathBuf> = manifest
+        .ancestors()
+        .nth(2)
+        .map(|p| vec![p.to_owned()])
+        .unwrap_or_default();
+    for start in [std::env::current_exe().ok(), std::env::current_dir().ok()]
+        .into_iter()
+        .flatten()
+    {
         roots.extend(start.ancestors().map(Path::to_owned));
     }
     for r in roots {
@@ -97,7 +107,11 @@ impl Predictor {
         Self::load_with(template, dir, UpsampleImpl::default())
     }
 
-    pub fn load_with(template: &Template, dir: &Path, imp: UpsampleImpl) -> Result<Predictor, NetsError> {
+    pub fn load_with(
+        template: &Template,
+        dir: &Path,
+        imp: UpsampleImpl,
+    ) -> Result<Predictor, NetsError> {
         let device = Device::Cpu;
         let open = |name: &str| -> Result<Option<(PathBuf, NetworkFile)>, NetsError> {
             let path = dir.join(name);
@@ -113,14 +127,27 @@ impl Predictor {
         let estimation = file.generator(&path, &device, imp)?;
         let c = &estimation.config;
         if c.shapes != template.blendshapes.len() {
-            return Err(NetsError::Model { path, message: format!("{} shapes, the template has {}", c.shapes, template.blendshapes.len()) });
+            return Err(NetsError::Model {
+                path,
+                message: format!(
+                    "{} shapes, the template has {}",
+                    c.shapes,
+                    template.blendshapes.len()
+                ),
+            });
         }
         let space = FaceSpace::new(template, c.resolution);
         let tuning = match open(TUNING_FILE)? {
             Some((p, f)) => {
                 let g = f.generator(&p, &device, imp)?;
-                if !g.config.residual || g.config.resolution != c.resolution || g.config.shapes != c.shapes {
-                    return Err(NetsError::Model { path: p, message: "not a tuning generator for this estimation generator".into() });
+                if !g.config.residual
+                    || g.config.resolution != c.resolution
+                    || g.config.shapes != c.shapes
+                {
+                    return Err(NetsError::Model {
+                        path: p,
+                        message: "not a tuning generator for this estimation generator".into(),
+                    });
                 }
                 Some(g)
             }
@@ -134,8 +161,24 @@ impl Predictor {
             Some((p, f)) => Some(f.weight_predictor(&p, &device)?),
             None => None,
         };
-        let compact = if dir.join(COMPACT_FILE).exists() { Some(crate::compact::Compact::load(&dir.join(COMPACT_FILE), template)?) } else { None };
-        Ok(Predictor { dir: dir.to_owned(), space, device, estimation, tuning, single, weights, compact })
+        let compact = if dir.join(COMPACT_FILE).exists() {
+            Some(crate::compact::Compact::load(
+                &dir.join(COMPACT_FILE),
+                template,
+            )?)
+        } else {
+            None
+        };
+        Ok(Predictor {
+            dir: dir.to_owned(),
+            space,
+            device,
+            estimation,
+            tuning,
+            single,
+            weights,
+            compact,
+        })
     }
 
     pub fn has(&self, stage: Stage) -> bool {
@@ -150,7 +193,11 @@ impl Predictor {
     /// The network input of a neutral, `[1, 3, R, R]`.
     pub fn input(&self, template: &Template, neutral: &[Vec3]) -> Result<Tensor, NetsError> {
         let r = self.space.resolution;
-        Ok(Tensor::from_vec(self.space.identity_image(template, neutral), (1, 3, r, r), &self.device)?)
+        Ok(Tensor::from_vec(
+            self.space.identity_image(template, neutral),
+            (1, 3, r, r),
+            &self.device,
+        )?)
     }
 
     /// Offset images `[1, N, 3, R, R]` (cm) of a stage from its input.
@@ -158,25 +205,49 @@ impl Predictor {
         match stage {
             Stage::Estimation => self.estimation.forward(input, None),
             Stage::Full => {
-                let tuning = self.tuning.as_ref().ok_or_else(|| missing(&self.dir, TUNING_FILE))?;
+                let tuning = self
+                    .tuning
+                    .as_ref()
+                    .ok_or_else(|| missing(&self.dir, TUNING_FILE))?;
                 let initial = self.estimation.forward(input, None)?;
                 tuning.forward(input, Some(&initial))
             }
-            Stage::SingleBranch => self.single.as_ref().ok_or_else(|| missing(&self.dir, SINGLE_FILE))?.forward(input, None),
-            Stage::Compact => Err(NetsError::Invalid("the compact variant makes no offset images".into())),
+            Stage::SingleBranch => self
+                .single
+                .as_ref()
+                .ok_or_else(|| missing(&self.dir, SINGLE_FILE))?
+                .forward(input, None),
+            Stage::Compact => Err(NetsError::Invalid(
+                "the compact variant makes no offset images".into(),
+            )),
         }
     }
 
     /// The predicted face-region offsets `ΔS_i` of a neutral, `[N][V]` (cm).
-    pub fn offsets(&self, template: &Template, neutral: &[Vec3], stage: Stage) -> Result<Vec<Vec<Vec3>>, NetsError> {
+    pub fn offsets(
+        &self,
+        template: &Template,
+        neutral: &[Vec3],
+        stage: Stage,
+    ) -> Result<Vec<Vec<Vec3>>, NetsError> {
         if neutral.len() != template.vertex_count() {
-            return Err(NetsError::Invalid(format!("the neutral has {} vertices, the template {}", neutral.len(), template.vertex_count())));
+            return Err(NetsError::Invalid(format!(
+                "the neutral has {} vertices, the template {}",
+                neutral.len(),
+                template.vertex_count()
+            )));
         }
         if let Some(p) = neutral.iter().position(|p| !p.is_finite()) {
-            return Err(NetsError::Invalid(format!("the neutral's vertex {p} is not finite")));
+            return Err(NetsError::Invalid(format!(
+                "the neutral's vertex {p} is not finite"
+            )));
         }
         if stage == Stage::Compact {
-            return Ok(self.compact.as_ref().ok_or_else(|| missing(&self.dir, COMPACT_FILE))?.offsets(template, neutral));
+            return Ok(self
+                .compact
+                .as_ref()
+                .ok_or_else(|| missing(&self.dir, COMPACT_FILE))?
+                .offsets(template, neutral));
         }
         let images = self.offset_images(&self.input(template, neutral)?, stage)?;
         let flat: Vec<f32> = images.flatten_all()?.to_vec1()?;
@@ -185,18 +256,35 @@ impl Predictor {
     }
 
     /// The subject's 55 personalized blendshapes (sparse, cm), in project order.
-    pub fn predict(&self, template: &Template, neutral: &[Vec3], stage: Stage) -> Result<Vec<Blendshape>, NetsError> {
+    pub fn predict(
+        &self,
+        template: &Template,
+        neutral: &[Vec3],
+        stage: Stage,
+    ) -> Result<Vec<Blendshape>, NetsError> {
         let offsets = self.offsets(template, neutral, stage)?;
         let face = self.space.vertices.clone();
-        Ok(template.blendshapes.iter().zip(&offsets).map(|(b, o)| personalize(b, &face, o, OFF_SUPPORT_MIN_CM)).collect())
+        Ok(template
+            .blendshapes
+            .iter()
+            .zip(&offsets)
+            .map(|(b, o)| personalize(b, &face, o, OFF_SUPPORT_MIN_CM))
+            .collect())
     }
 
     /// Blending weights of expression offsets (aligned scan − neutral, per template vertex),
     /// from the Tuning Stage's weight predictor.
     pub fn blending_weights(&self, offsets: &[Vec3]) -> Result<Vec<f32>, NetsError> {
-        let bwp = self.weights.as_ref().ok_or_else(|| missing(&self.dir, WEIGHTS_FILE))?;
+        let bwp = self
+            .weights
+            .as_ref()
+            .ok_or_else(|| missing(&self.dir, WEIGHTS_FILE))?;
         let r = bwp.config.resolution;
-        let space = if r == self.space.resolution { None } else { Some(FaceSpace::new_like(&self.space, r)) };
+        let space = if r == self.space.resolution {
+            None
+        } else {
+            Some(FaceSpace::new_like(&self.space, r))
+        };
         let image = space.as_ref().unwrap_or(&self.space).rasterize_chw(offsets);
         let x = Tensor::from_vec(image, (1, 3, r, r), &self.device)?;
         Ok(bwp.forward(&x)?.flatten_all()?.to_vec1()?)
@@ -204,5 +292,8 @@ impl Predictor {
 }
 
 fn missing(dir: &Path, file: &str) -> NetsError {
-    NetsError::Model { path: dir.join(file), message: "missing".into() }
+    NetsError::Model {
+        path: dir.join(file),
+        message: "missing".into(),
+    }
 }

@@ -4,13 +4,18 @@
 use facerig_core::geometry_image::UvLayout;
 use facerig_core::template::Blendshape;
 use facerig_core::{LoadOptions, Silent, Template};
-use facerig_nets::face::{active_shapes, branches, personalize, regularizer_weights, FaceSpace, BRANCH_A_SIZE, STATIC_WEIGHT};
+use facerig_nets::face::{
+    active_shapes, branches, personalize, regularizer_weights, FaceSpace, BRANCH_A_SIZE,
+    STATIC_WEIGHT,
+};
 use glam::Vec3;
 use std::sync::OnceLock;
 
 fn template() -> &'static Template {
     static T: OnceLock<Template> = OnceLock::new();
-    T.get_or_init(|| Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template"))
+    T.get_or_init(|| {
+        Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template")
+    })
 }
 
 fn close(a: f32, b: f32) -> bool {
@@ -22,7 +27,12 @@ fn regularizer_weights_on_a_tiny_hand_made_template() {
     // Three shapes over four vertices (cm). Shape 0 moves v0 by 1 and v1 by 2 (total 3);
     // shape 1 moves v2 by 0.5 (total 0.5); shape 2 moves nothing here (a pupil dilation).
     let deltas = vec![
-        vec![Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, Vec3::ZERO],
+        vec![
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 2.0, 0.0),
+            Vec3::ZERO,
+            Vec3::ZERO,
+        ],
         vec![Vec3::ZERO, Vec3::ZERO, Vec3::new(0.0, 0.3, 0.4), Vec3::ZERO],
         vec![Vec3::ZERO; 4],
     ];
@@ -30,7 +40,10 @@ fn regularizer_weights_on_a_tiny_hand_made_template() {
     // g_i = λ_g / Σ_x |S_i(x)|, λ_g = the smallest total motion (0.5): max g = 1.
     assert!(close(g[0], 0.5 / 3.0), "g0 {}", g[0]);
     assert!(close(g[1], 1.0), "g1 {}", g[1]);
-    assert_eq!(g[2], 0.0, "a shape that does not move the region is not regularized");
+    assert_eq!(
+        g[2], 0.0,
+        "a shape that does not move the region is not regularized"
+    );
     // m_i(x) = λ_i / |S_i(x)| on moving vertices (max 1), 4 on the others.
     assert!(close(m[0][0], 1.0) && close(m[0][1], 0.5), "{:?}", m[0]);
     assert_eq!(m[0][2], STATIC_WEIGHT);
@@ -44,11 +57,13 @@ fn regularizer_weights_on_a_tiny_hand_made_template() {
 fn branches_take_the_largest_total_motion() {
     let v = 3;
     // 20 shapes; shape k moves one vertex by (k * 7 % 20) cm.
-    let deltas: Vec<Vec<Vec3>> = (0..20).map(|k| {
-        let mut d = vec![Vec3::ZERO; v];
-        d[k % v] = Vec3::X * ((k * 7 % 20) as f32);
-        d
-    }).collect();
+    let deltas: Vec<Vec<Vec3>> = (0..20)
+        .map(|k| {
+            let mut d = vec![Vec3::ZERO; v];
+            d[k % v] = Vec3::X * ((k * 7 % 20) as f32);
+            d
+        })
+        .collect();
     let (a, b) = branches(&deltas);
     assert_eq!(a.len(), BRANCH_A_SIZE);
     assert_eq!(a.len() + b.len(), 20);
@@ -56,7 +71,10 @@ fn branches_take_the_largest_total_motion() {
     let smallest_a = a.iter().map(|&k| size(k)).fold(f32::MAX, f32::min);
     let largest_b = b.iter().map(|&k| size(k)).fold(0.0, f32::max);
     assert!(smallest_a > largest_b);
-    assert!(a.windows(2).all(|w| w[0] < w[1]) && b.windows(2).all(|w| w[0] < w[1]), "ascending");
+    assert!(
+        a.windows(2).all(|w| w[0] < w[1]) && b.windows(2).all(|w| w[0] < w[1]),
+        "ascending"
+    );
 }
 
 #[test]
@@ -65,15 +83,31 @@ fn taps_reproduce_the_core_bilinear_sampler() {
     let layout = UvLayout::face_region(t);
     for r in [64usize, 50] {
         let space = FaceSpace::new(t, r);
-        assert_eq!(space.sampled_vertices(), space.vertex_count(), "every face vertex has a face-tile UV");
+        assert_eq!(
+            space.sampled_vertices(),
+            space.vertex_count(),
+            "every face vertex has a face-tile UV"
+        );
         // A smooth per-vertex field, rasterized and sampled both ways.
-        let values: Vec<Vec3> = t.neutral.positions.iter().map(|p| Vec3::new(p.x.sin(), p.y * 0.1, (p.z * 0.3).cos())).collect();
+        let values: Vec<Vec3> = t
+            .neutral
+            .positions
+            .iter()
+            .map(|p| Vec3::new(p.x.sin(), p.y * 0.1, (p.z * 0.3).cos()))
+            .collect();
         let chw = space.rasterize_chw(&values);
         let ours = space.sample_chw(&chw, 0);
         let image = layout.rasterize(&values, r);
         let core = layout.sample(&image);
         assert_eq!(core.len(), ours.len());
-        let worst = core.iter().map(|(v, s)| (ours[(*v - space.vertices.start) as usize] - *s).abs().max_element()).fold(0.0, f32::max);
+        let worst = core
+            .iter()
+            .map(|(v, s)| {
+                (ours[(*v - space.vertices.start) as usize] - *s)
+                    .abs()
+                    .max_element()
+            })
+            .fold(0.0, f32::max);
         assert!(worst < 1e-5, "R {r}: max difference {worst}");
         // Tensor form: weights sum to 1 per vertex.
         let (index, weight, width) = space.tap_tensors();
@@ -88,11 +122,28 @@ fn taps_reproduce_the_core_bilinear_sampler() {
 #[test]
 fn personalized_shapes_keep_the_template_support_and_only_large_offsets_elsewhere() {
     let face = 0u32..4;
-    let template_shape = Blendshape { name: "s".into(), indices: vec![1, 2, 7], deltas: vec![Vec3::X, Vec3::Y, Vec3::Z] };
-    let offset = vec![Vec3::splat(0.001), Vec3::new(0.5, 0.0, 0.0), Vec3::ZERO, Vec3::new(0.0, 0.0, 0.02)];
+    let template_shape = Blendshape {
+        name: "s".into(),
+        indices: vec![1, 2, 7],
+        deltas: vec![Vec3::X, Vec3::Y, Vec3::Z],
+    };
+    let offset = vec![
+        Vec3::splat(0.001),
+        Vec3::new(0.5, 0.0, 0.0),
+        Vec3::ZERO,
+        Vec3::new(0.0, 0.0, 0.02),
+    ];
     let p = personalize(&template_shape, &face, &offset, 0.005);
     assert_eq!(p.indices, vec![1, 2, 3, 7]);
-    assert_eq!(p.deltas, vec![Vec3::new(1.5, 0.0, 0.0), Vec3::Y, Vec3::new(0.0, 0.0, 0.02), Vec3::Z]);
+    assert_eq!(
+        p.deltas,
+        vec![
+            Vec3::new(1.5, 0.0, 0.0),
+            Vec3::Y,
+            Vec3::new(0.0, 0.0, 0.02),
+            Vec3::Z
+        ]
+    );
 }
 
 #[test]
@@ -102,6 +153,10 @@ fn identity_coefficients_recover_a_sampled_identity() {
     let p = facerig_nets::face::IdentityProjector::new(t, face);
     let (c, mesh) = facerig_core::identity::sample_identity(t, 11, 1.0);
     let got = p.coefficients(t, &mesh.positions);
-    let worst = c.iter().zip(&got).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    let worst = c
+        .iter()
+        .zip(&got)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
     assert!(worst < 1e-2, "max coefficient error {worst}");
 }

@@ -3,7 +3,9 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
-use facerig_nets::model::{Generator, GeneratorConfig, UpsampleImpl, WeightPredictor, WeightPredictorConfig};
+use facerig_nets::model::{
+    Generator, GeneratorConfig, UpsampleImpl, WeightPredictor, WeightPredictorConfig,
+};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -19,7 +21,16 @@ fn fixture() -> (Vec<u8>, HashMap<String, String>) {
 
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
     assert_eq!(a.dims(), b.dims());
-    (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap()
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
 }
 
 #[test]
@@ -33,7 +44,10 @@ fn candle_matches_pytorch_on_the_golden_fixture() {
     let est_cfg: GeneratorConfig = serde_json::from_str(&info["config.estimation"]).unwrap();
     let ft_cfg: GeneratorConfig = serde_json::from_str(&info["config.tuning"]).unwrap();
     let w_cfg: WeightPredictorConfig = serde_json::from_str(&info["config.weights"]).unwrap();
-    assert!(est_cfg.active.contains(&false), "the fixture covers an inactive shape");
+    assert!(
+        est_cfg.active.contains(&false),
+        "the fixture covers an inactive shape"
+    );
     for imp in [UpsampleImpl::Phases, UpsampleImpl::Native] {
         let est = Generator::load(vb.pp("estimation"), est_cfg.clone(), imp).unwrap();
         let ft = Generator::load(vb.pp("tuning"), ft_cfg.clone(), imp).unwrap();
@@ -65,17 +79,36 @@ fn output_shapes_follow_the_config() {
         assert_eq!(y.dims(), &[b, n, 3, r, r]);
         // An inactive shape's offsets are exactly zero.
         let inactive = cfg.active.iter().position(|a| !a).unwrap();
-        let z = y.narrow(1, inactive, 1).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+        let z = y
+            .narrow(1, inactive, 1)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert_eq!(z, 0.0);
     }
     let w_cfg: WeightPredictorConfig = serde_json::from_str(&info["config.weights"]).unwrap();
     let bwp = WeightPredictor::load(vb.pp("weights"), w_cfg.clone()).unwrap();
-    let w = bwp.forward(&Tensor::zeros((4, 3, w_cfg.resolution, w_cfg.resolution), DType::F32, &dev).unwrap()).unwrap();
+    let w = bwp
+        .forward(
+            &Tensor::zeros((4, 3, w_cfg.resolution, w_cfg.resolution), DType::F32, &dev).unwrap(),
+        )
+        .unwrap();
     assert_eq!(w.dims(), &[4, w_cfg.shapes]);
     let v: Vec<f32> = w.flatten_all().unwrap().to_vec1().unwrap();
     assert!(v.iter().all(|&x| x > 0.0 && x < 1.0), "sigmoid outputs");
     // The tuning generator refuses to run without its initial offsets.
     let ft_cfg: GeneratorConfig = serde_json::from_str(&info["config.tuning"]).unwrap();
     let ft = Generator::load(vb.pp("tuning"), ft_cfg, UpsampleImpl::Phases).unwrap();
-    assert!(ft.forward(&Tensor::zeros((1, 3, r, r), DType::F32, &dev).unwrap(), None).is_err());
+    assert!(ft
+        .forward(
+            &Tensor::zeros((1, 3, r, r), DType::F32, &dev).unwrap(),
+            None
+        )
+        .is_err());
 }
