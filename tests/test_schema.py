@@ -35,7 +35,7 @@ def test_attributes_resolve_on_the_rig(rig_usdc):
     assert prim.GetAttribute("faceRig:templateId").Get() == layer["inputs"]["template"]
     assert prim.GetAttribute("faceRig:generator").Get() == "facerig-usd"
     assert prim.GetAttribute("faceRig:generatorVersion").Get() == layer["version"]
-    assert prim.GetAttribute("faceRig:blendshapeMethod").Get() == "template"
+    assert prim.GetAttribute("faceRig:blendshapeMethod").Get() == "learned-compact"  # generate's default
     order = list(prim.GetAttribute("faceRig:blendShapeOrder").Get())
     anim = UsdSkel.Animation(stage.GetPrimAtPath("/FaceRig/Skel/Anim"))
     assert order == list(anim.GetBlendShapesAttr().Get()) and len(order) == 55

@@ -59,7 +59,7 @@ def test_stage_metadata(rig_usdc):
     assert data["generator"] == "facerig-usd"
     assert data["version"]
     inputs = data["inputs"]
-    assert inputs["blendshapes"] == "template"
+    assert inputs["blendshapes"] == "learned-compact"  # generate's default (docs/blendshape-nets.md)
     assert inputs["template"].startswith("ict-facekit-facexmodel@")
     assert len(inputs["digest"]) == 64
     assert inputs["digest"] == report(rig_usdc)["inputs"]["digest"]

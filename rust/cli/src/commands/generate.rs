@@ -30,6 +30,14 @@ pub enum Method {
     /// Deformation transfer (Sumner & Popović 2004) of the template's shapes to the
     /// subject's face and head; the other parts take the template's deltas.
     Dt,
+    /// The blendshape networks (Estimation + Tuning Stage, models/) from the neutral alone;
+    /// the face region gets the predicted offsets, the other parts the template's deltas.
+    Learned,
+    /// The Estimation Stage network only.
+    LearnedEstimation,
+    /// The compact variant (identity coefficients → linear offsets): the default, as it
+    /// measures better than the paper's networks on the test split (docs/blendshape-nets.md).
+    LearnedCompact,
 }
 
 impl Method {
@@ -37,6 +45,18 @@ impl Method {
         match self {
             Method::Template => "template",
             Method::Dt => "dt",
+            Method::Learned => "learned",
+            Method::LearnedEstimation => "learned-estimation",
+            Method::LearnedCompact => "learned-compact",
+        }
+    }
+
+    fn stage(self) -> Option<facerig_nets::Stage> {
+        match self {
+            Method::Learned => Some(facerig_nets::Stage::Full),
+            Method::LearnedEstimation => Some(facerig_nets::Stage::Estimation),
+            Method::LearnedCompact => Some(facerig_nets::Stage::Compact),
+            _ => None,
         }
     }
 }
@@ -55,8 +75,12 @@ pub struct SubjectArgs {
     #[arg(long, default_value_t = 1.0, conflicts_with = "scan")]
     pub sigma: f32,
     /// How the blendshapes are made.
-    #[arg(long, value_enum, default_value_t = Method::Template)]
+    #[arg(long, value_enum, default_value_t = Method::LearnedCompact)]
     pub blendshapes: Method,
+    /// Folder of the blendshape networks [default: $FACERIG_MODELS, then models/ of the
+    /// repository].
+    #[arg(long, value_name = "DIR")]
+    pub models: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -128,6 +152,16 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
             let transfer = Transfer::for_template(template, &neutral).with_context(|| what.clone())?;
             let names = template.blendshape_names();
             transferred = sparse_shapes(&names, &transfer.transfer_shapes(&template.blendshapes), DELTA_THRESHOLD_CM);
+            &transferred
+        }
+        Method::Learned | Method::LearnedEstimation | Method::LearnedCompact => {
+            let dir = facerig_nets::models_dir(args.models.as_deref())?;
+            let predictor = facerig_nets::Predictor::load(template, &dir)?;
+            let stage = args.blendshapes.stage().expect("a learned method");
+            if !predictor.has(stage) {
+                bail!("--blendshapes {}: its network is not in {}", args.blendshapes.name(), dir.display());
+            }
+            transferred = predictor.predict(template, &neutral, stage).with_context(|| what.clone())?;
             &transferred
         }
     };
