@@ -9,9 +9,11 @@ use facerig_synth::perform::expression;
 use facerig_synth::truth::Truth;
 use facerig_synth::{generate, Population, SynthOptions};
 use glam::{Quat, Vec3};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+mod common;
+use common::files;
 
 fn template() -> &'static Template {
     static T: OnceLock<Template> = OnceLock::new();
@@ -34,21 +36,6 @@ fn make(dir: &Path, subjects: usize, seed: u64, performances: usize) -> PathBuf 
     out
 }
 
-fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![root.to_owned()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(p.strip_prefix(root).unwrap().to_owned(), std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    out
-}
 
 #[test]
 fn same_seed_same_bytes_other_seed_other_subjects() {

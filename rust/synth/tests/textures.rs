@@ -12,9 +12,11 @@ use facerig_synth::subject::Subject;
 use facerig_synth::truth::Truth;
 use facerig_synth::{generate, Population, SynthOptions};
 use facerig_textures::io::{read_exr, read_png, read_texture};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+mod common;
+use common::files;
 
 const RES: usize = 256;
 const SEED: u64 = 5;
@@ -60,21 +62,6 @@ fn database() -> &'static (tempfile::TempDir, PathBuf) {
     })
 }
 
-fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![root.to_owned()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(p.strip_prefix(root).unwrap().to_owned(), std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    out
-}
 
 /// The generator's view of subject `index` of the database: its skin (rebuilt from
 /// truth/ exactly as `synth` built it) and its noiseless FACS expressions.
