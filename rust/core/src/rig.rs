@@ -160,6 +160,71 @@ pub struct Material {
     pub opacity: f32,
     pub clearcoat: f32,
     pub ior: f32,
+    /// The dynamic (wrinkle) skin set driven by the blendshape weights; only the face
+    /// skin (`Skin`, UV tile 1001) has one, and only when `generate` made one.
+    pub dynamic: Option<DynamicSkin>,
+}
+
+/// DESIGN.md "Dynamic textures": neutral, compress and stretch maps plus packed
+/// per-blendshape influence maps, blended at run time as
+/// `T = T_N + Σ_i α_i [Ic_i (T_C − T_N) + Is_i (T_S − T_N)]`.
+/// Every file is relative to the rig file and covers UV tile 1001 (the `Face` part).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DynamicSkin {
+    /// Albedo, specular and displacement, in that order.
+    pub maps: Vec<DynamicMap>,
+    /// Influence textures, RGBA, linear: R, G = compress, stretch influence of
+    /// `shapes[0]`; B, A = those of `shapes[1]` (`None`: the channels are zero).
+    pub influence: Vec<InfluenceTexture>,
+}
+
+/// Which skin map a [`DynamicMap`] is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SkinMap {
+    /// Diffuse reflectance, RGB, 16-bit sRGB PNG.
+    Albedo,
+    /// Specular intensity in [0, 1], one channel, linear half EXR (`Y`).
+    Specular,
+    /// Displacement along the normal in millimetres (outward +), half EXR (`Y`).
+    Displacement,
+}
+
+impl SkinMap {
+    pub const ALL: [SkinMap; 3] = [SkinMap::Albedo, SkinMap::Specular, SkinMap::Displacement];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SkinMap::Albedo => "albedo",
+            SkinMap::Specular => "specular",
+            SkinMap::Displacement => "displacement",
+        }
+    }
+
+    /// Channels of the map's files (3 for albedo, 1 otherwise).
+    pub fn channels(self) -> usize {
+        match self {
+            SkinMap::Albedo => 3,
+            _ => 1,
+        }
+    }
+}
+
+/// One map's neutral, compress and stretch files.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DynamicMap {
+    pub kind: SkinMap,
+    pub neutral: String,
+    pub compress: String,
+    pub stretch: String,
+}
+
+/// One packed influence texture (see [`DynamicSkin::influence`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct InfluenceTexture {
+    pub file: String,
+    /// Blendshape names (as in `Rig::blendshape_names`) of the RG and BA channel pairs.
+    pub shapes: [Option<String>; 2],
 }
 
 impl Rig {
@@ -440,6 +505,7 @@ fn materials() -> Vec<Material> {
         opacity,
         clearcoat,
         ior: 1.4,
+        dynamic: None,
     };
     let c = |r, g, b| Diffuse::Color(Vec3::new(r, g, b));
     vec![
