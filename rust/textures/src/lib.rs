@@ -4,9 +4,10 @@
 //!   PNG (8/16-bit, sRGB or linear) and OpenEXR (half/float; `Y`, RGB) reading and
 //!   writing with exact round trips.
 //!
-//! The dynamic-texture stages (influence maps, compress/stretch extraction, the run-time
-//! blend, the material) will live beside `io` as their own modules.
+//! - [`dynamic`]: dynamic textures — influence maps, the compress/stretch extraction and
+//!   the run-time blend, and the files of a baked set and of a rig's set.
 
+pub mod dynamic;
 pub mod io;
 
 pub use io::{Texture, TextureError};

@@ -1,0 +1,153 @@
+//! The run-time blend (DESIGN.md "Dynamic textures"):
+//!
+//! ```text
+//! T = T_N + Σ_i α_i [Î_c,i (T_C − T_N) + Î_s,i (T_S − T_N)]
+//! ```
+//!
+//! with `Î_c,i`, `Î_s,i` blendshape i's normalized influence ([`normalized_influence`]).
+//! Evaluated factored, as the MaterialX network does: `a = Σ_i α_i Î_i` (two channels),
+//! then `T = T_N + a_c (T_C − T_N) + a_s (T_S − T_N)` — 2 multiply-adds per shape and
+//! texel instead of 2 per shape, texel and map channel. Each shape keeps only the rows
+//! its influence reaches, shapes at weight 0 are skipped, and rows run in parallel.
+
+use crate::io::Texture;
+use rayon::prelude::*;
+
+/// A blendshape's influence at weight 1 over the reference influence of the
+/// extraction: `Î = min(1, I / max(R, floor))` per channel, so a shape that strains a
+/// texel as much as the expressions `T_C` (`T_S`) was made from gets 1 there. `floor`
+/// keeps texels that no expression strained (R ≈ 0, where `T_C ≈ T_N` anyway) from
+/// turning noise into full weight.
+pub fn normalized_influence(influence: &Texture, reference: &Texture, floor: f32) -> Texture {
+    assert_eq!((influence.width, influence.height, influence.channels), (reference.width, reference.height, 2));
+    let data = influence.data.par_iter().zip(&reference.data).map(|(&i, &r)| (i / r.max(floor)).clamp(0.0, 1.0)).collect();
+    Texture::from_data(influence.width, influence.height, 2, data)
+}
+
+/// One blendshape's normalized influence, kept over the rows where it is not zero.
+#[derive(Clone, Debug)]
+pub struct ShapeInfluence {
+    pub name: String,
+    /// First row held.
+    pub row0: usize,
+    /// `rows × width × 2` values (compress, stretch), rows `row0..row0 + rows`.
+    pub data: Vec<f32>,
+}
+
+impl ShapeInfluence {
+    /// Crops a full 2-channel map to the rows it reaches.
+    pub fn new(name: &str, map: &Texture) -> ShapeInfluence {
+        assert_eq!(map.channels, 2);
+        let w = map.width * 2;
+        let nonzero = |y: &usize| map.data[y * w..(y + 1) * w].iter().any(|&v| v != 0.0);
+        let first = (0..map.height).find(nonzero);
+        match first {
+            None => ShapeInfluence { name: name.into(), row0: 0, data: Vec::new() },
+            Some(y0) => {
+                let y1 = (0..map.height).rev().find(nonzero).unwrap() + 1;
+                ShapeInfluence { name: name.into(), row0: y0, data: map.data[y0 * w..y1 * w].to_vec() }
+            }
+        }
+    }
+
+    pub fn rows(&self, width: usize) -> usize {
+        self.data.len() / (2 * width).max(1)
+    }
+}
+
+/// One map kind's neutral and its compress and stretch differences.
+#[derive(Clone, Debug)]
+pub struct BlendMap {
+    pub neutral: Texture,
+    /// `T_C − T_N`
+    pub compress: Texture,
+    /// `T_S − T_N`
+    pub stretch: Texture,
+}
+
+impl BlendMap {
+    pub fn new(neutral: Texture, compress: &Texture, stretch: &Texture) -> BlendMap {
+        for t in [compress, stretch] {
+            assert_eq!((t.width, t.height, t.channels), (neutral.width, neutral.height, neutral.channels), "compress/stretch map size");
+        }
+        let diff = |t: &Texture| Texture::from_data(t.width, t.height, t.channels, t.data.iter().zip(&neutral.data).map(|(a, b)| a - b).collect());
+        BlendMap { compress: diff(compress), stretch: diff(stretch), neutral }
+    }
+}
+
+/// Everything the run-time blend reads.
+#[derive(Clone, Debug)]
+pub struct Blender {
+    pub width: usize,
+    pub height: usize,
+    pub maps: Vec<BlendMap>,
+    pub shapes: Vec<ShapeInfluence>,
+}
+
+impl Blender {
+    pub fn new(maps: Vec<BlendMap>, shapes: Vec<ShapeInfluence>) -> Blender {
+        let (width, height) = maps.first().map(|m| (m.neutral.width, m.neutral.height)).expect("at least one map");
+        for m in &maps {
+            assert_eq!((m.neutral.width, m.neutral.height), (width, height), "every map has one size");
+        }
+        for s in &shapes {
+            assert!(s.row0 + s.rows(width) <= height && s.data.len() % (2 * width) == 0, "influence of {} does not fit", s.name);
+        }
+        Blender { width, height, maps, shapes }
+    }
+
+    /// The blended maps for one weight per shape (in `shapes` order).
+    pub fn blend(&self, weights: &[f32]) -> Vec<Texture> {
+        assert_eq!(weights.len(), self.shapes.len(), "one weight per blendshape");
+        let (w, h) = (self.width, self.height);
+        // Rows per task: enough to amortize the per-task shape loop.
+        const BAND: usize = 16;
+        let mut out: Vec<Texture> = self.maps.iter().map(|m| m.neutral.clone()).collect();
+        let active: Vec<(&ShapeInfluence, f32)> = self.shapes.iter().zip(weights).filter(|(s, &a)| a != 0.0 && !s.data.is_empty()).map(|(s, &a)| (s, a)).collect();
+        if active.is_empty() {
+            return out;
+        }
+        let acc_bands: Vec<(usize, Vec<f32>)> = (0..h.div_ceil(BAND))
+            .into_par_iter()
+            .filter_map(|b| {
+                let (y0, y1) = (b * BAND, ((b + 1) * BAND).min(h));
+                let mut acc: Option<Vec<f32>> = None;
+                for (s, a) in &active {
+                    let (s0, s1) = (s.row0, s.row0 + s.rows(w));
+                    let (lo, hi) = (y0.max(s0), y1.min(s1));
+                    if lo >= hi {
+                        continue;
+                    }
+                    let acc = acc.get_or_insert_with(|| vec![0.0; (y1 - y0) * w * 2]);
+                    let src = &s.data[(lo - s0) * w * 2..(hi - s0) * w * 2];
+                    let dst = &mut acc[(lo - y0) * w * 2..(hi - y0) * w * 2];
+                    for (d, v) in dst.iter_mut().zip(src) {
+                        *d += a * v;
+                    }
+                }
+                acc.map(|a| (y0, a))
+            })
+            .collect();
+        for (m, t) in self.maps.iter().zip(out.iter_mut()) {
+            let ch = t.channels;
+            let band_len = BAND * w * ch;
+            let bands: Vec<(usize, &mut [f32])> = t.data.chunks_mut(band_len).enumerate().map(|(b, d)| (b * BAND, d)).collect();
+            let mut by_row: std::collections::HashMap<usize, &Vec<f32>> = acc_bands.iter().map(|(y, a)| (*y, a)).collect();
+            let work: Vec<(usize, &mut [f32], &Vec<f32>)> = bands.into_iter().filter_map(|(y0, d)| by_row.remove(&y0).map(|a| (y0, d, a))).collect();
+            work.into_par_iter().for_each(|(y0, d, acc)| {
+                let base = y0 * w * ch;
+                for (p, px) in d.chunks_exact_mut(ch).enumerate() {
+                    let (ac, asx) = (acc[2 * p], acc[2 * p + 1]);
+                    if ac == 0.0 && asx == 0.0 {
+                        continue;
+                    }
+                    let i = base + p * ch;
+                    for q in 0..ch {
+                        px[q] += ac * m.compress.data[i + q] + asx * m.stretch.data[i + q];
+                    }
+                }
+            });
+        }
+        out
+    }
+}

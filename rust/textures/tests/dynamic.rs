@@ -1,0 +1,226 @@
+//! Dynamic textures: influence maps, the softmax extraction, packing, the run-time blend
+//! and the set files, on the real template.
+
+use facerig_core::rig::SkinMap;
+use facerig_core::template::{CachePolicy, LoadOptions, Template};
+use facerig_core::Silent;
+use facerig_textures::dynamic::pack::{pack_pairs, unpack_pair};
+use facerig_textures::dynamic::{self, extract, BakeOptions, BlendMap, Blender, ExpressionInput, FaceRegion, ShapeInfluence, Units};
+use facerig_textures::dynamic::set::{write_map, DynamicSet};
+use facerig_textures::Texture;
+use glam::Vec3;
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+
+fn template() -> &'static Template {
+    static T: OnceLock<Template> = OnceLock::new();
+    T.get_or_init(|| {
+        let cache = std::env::temp_dir().join(format!("facerig-dynamic-cache-{}", std::process::id()));
+        let t = Template::load(&LoadOptions { cache: CachePolicy::Use, cache_dir: Some(cache.clone()), ..Default::default() }, &Silent).unwrap();
+        std::fs::remove_dir_all(&cache).ok();
+        t
+    })
+}
+
+fn region(resolution: usize) -> FaceRegion {
+    FaceRegion::new(template(), resolution)
+}
+
+/// A small deterministic generator (no external RNG needed for test data).
+fn lcg(seed: &mut u64) -> f32 {
+    *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    ((*seed >> 40) as f32) / (1u64 << 24) as f32
+}
+
+fn scaled(points: &[Vec3], s: f32) -> Vec<Vec3> {
+    let c = points.iter().copied().sum::<Vec3>() / points.len() as f32;
+    points.iter().map(|&p| c + (p - c) * s).collect()
+}
+
+#[test]
+fn influence_is_zero_for_the_neutral_and_one_sided_for_uniform_scaling() {
+    let r = region(128);
+    let neutral = &template().neutral.positions;
+    let lengths = r.rings.mean_lengths(neutral);
+    let covered = r.rasterizer().covered();
+    assert!(covered.iter().filter(|&&c| c).count() > 128 * 128 / 4, "the face covers the tile");
+    for units in [Units::Relative, Units::Centimetres] {
+        let same = r.influence(&lengths, neutral, units);
+        assert!(same.data.iter().all(|&v| v == 0.0), "{units:?}: the neutral has no influence");
+
+        let shrunk = r.influence(&lengths, &scaled(neutral, 0.9), units);
+        let grown = r.influence(&lengths, &scaled(neutral, 1.1), units);
+        let (mut rc, mut gs) = (0usize, 0usize);
+        for (j, &c) in covered.iter().enumerate() {
+            assert_eq!(shrunk.data[2 * j + 1], 0.0, "shrinking stretches nothing");
+            assert_eq!(grown.data[2 * j], 0.0, "growing compresses nothing");
+            if c {
+                if units == Units::Relative {
+                    assert!((shrunk.data[2 * j] - 0.1).abs() < 1e-3, "relative compression of a 0.9 scale is 0.1, got {}", shrunk.data[2 * j]);
+                    assert!((grown.data[2 * j + 1] - 0.1).abs() < 1e-3);
+                }
+                rc += (shrunk.data[2 * j] > 0.0) as usize;
+                gs += (grown.data[2 * j + 1] > 0.0) as usize;
+            }
+        }
+        let n = covered.iter().filter(|&&c| c).count();
+        assert_eq!((rc, gs), (n, n), "{units:?}: every covered texel is compressed / stretched");
+    }
+}
+
+#[test]
+fn softmax_weights_sum_to_one_per_texel() {
+    // With every expression's map = 1, T_C = Σ Î = 1 wherever the softmax is defined.
+    let (w, k) = (64usize, 7usize);
+    let mut seed = 3;
+    let infl: Vec<Texture> = (0..k).map(|_| Texture::from_data(w, w, 2, (0..w * w * 2).map(|_| 0.3 * lcg(&mut seed)).collect())).collect();
+    let covered = vec![true; w * w];
+    for temperature in [1.0, 0.02, 0.001] {
+        let out = extract(k, temperature, 0.0, &covered, |i| Ok::<_, ()>(infl[i].clone()), |_| Ok(vec![Texture::filled(w, w, 1, 1.0)])).unwrap();
+        let (tc, ts) = &out.maps[0];
+        for v in tc.data.iter().chain(&ts.data) {
+            assert!((v - 1.0).abs() < 1e-5, "τ {temperature}: weights sum to {v}");
+        }
+        // The reference is a convex combination of the influences.
+        for j in 0..w * w * 2 {
+            let hi = infl.iter().map(|t| t.data[j]).fold(0.0f32, f32::max);
+            assert!(out.reference.data[j] <= hi + 1e-6);
+        }
+    }
+    // A plain softmax of small numbers is nearly uniform; a small temperature is not.
+    let flat = extract(k, 1.0, 0.0, &covered, |i| Ok::<_, ()>(infl[i].clone()), |_| Ok(vec![Texture::filled(w, w, 1, 1.0)])).unwrap();
+    let sharp = extract(k, 0.005, 0.0, &covered, |i| Ok::<_, ()>(infl[i].clone()), |_| Ok(vec![Texture::filled(w, w, 1, 1.0)])).unwrap();
+    assert!(flat.stats.mean_normalized_entropy[0] > 0.99, "{:?}", flat.stats);
+    assert!(sharp.stats.mean_max_weight[0] > 0.8, "{:?}", sharp.stats);
+}
+
+fn random_blender(w: usize, shapes: usize, seed: &mut u64) -> Blender {
+    let mut tex = |ch: usize, scale: f32| Texture::from_data(w, w, ch, (0..w * w * ch).map(|_| scale * lcg(seed)).collect());
+    let maps = vec![BlendMap::new(tex(3, 1.0), &tex(3, 1.0), &tex(3, 1.0)), BlendMap::new(tex(1, 1.0), &tex(1, 1.0), &tex(1, 1.0))];
+    let mut infl = Vec::new();
+    for i in 0..shapes {
+        // Localized: a band of rows, zero elsewhere.
+        let mut t = tex(2, 1.0);
+        let (y0, y1) = ((i * 7) % w, ((i * 7) % w + w / 3).min(w));
+        for y in 0..w {
+            if y < y0 || y >= y1 {
+                t.data[y * w * 2..(y + 1) * w * 2].fill(0.0);
+            }
+        }
+        infl.push(ShapeInfluence::new(&format!("s{i}"), &t));
+    }
+    Blender::new(maps, infl)
+}
+
+#[test]
+fn blend_with_zero_weights_is_the_neutral_and_matches_the_equation() {
+    let mut seed = 11;
+    let (w, n) = (48usize, 9usize);
+    let b = random_blender(w, n, &mut seed);
+    let zero = b.blend(&vec![0.0; n]);
+    for (m, t) in b.maps.iter().zip(&zero) {
+        assert_eq!(t, &m.neutral, "all weights zero give the neutral bit for bit");
+    }
+    let weights: Vec<f32> = (0..n).map(|i| if i % 3 == 1 { 0.0 } else { lcg(&mut seed) }).collect();
+    let out = b.blend(&weights);
+    for (m, t) in b.maps.iter().zip(&out) {
+        let ch = t.channels;
+        for y in 0..w {
+            for x in 0..w {
+                let p = y * w + x;
+                for q in 0..ch {
+                    let mut v = m.neutral.data[p * ch + q];
+                    for (s, &a) in b.shapes.iter().zip(&weights) {
+                        let rows = s.row0..s.row0 + s.rows(w);
+                        if rows.contains(&y) {
+                            let k = ((y - s.row0) * w + x) * 2;
+                            v += a * (s.data[k] * m.compress.data[p * ch + q] + s.data[k + 1] * m.stretch.data[p * ch + q]);
+                        }
+                    }
+                    assert!((t.data[p * ch + q] - v).abs() < 1e-4, "texel ({x},{y}) channel {q}: {} vs {v}", t.data[p * ch + q]);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn packing_round_trips() {
+    let mut seed = 5;
+    let maps: Vec<Texture> = (0..3).map(|_| Texture::from_data(16, 16, 2, (0..512).map(|_| lcg(&mut seed)).collect())).collect();
+    let packed = pack_pairs(&maps.iter().collect::<Vec<_>>());
+    assert_eq!(packed.len(), 2);
+    let [a, b] = unpack_pair(&packed[0]);
+    assert_eq!((&a, &b), (&maps[0], &maps[1]));
+    let [c, d] = unpack_pair(&packed[1]);
+    assert_eq!(&c, &maps[2]);
+    assert!(d.data.iter().all(|&v| v == 0.0), "an odd last slot is empty");
+}
+
+/// Bake → rig set → blender through files, on the template's own shapes as
+/// "expressions" with made-up textures: the blend at weight 0 returns the neutral files,
+/// and the blender sees one influence per straining shape.
+#[test]
+fn bake_and_rig_set_through_files() {
+    let t = template();
+    let res = 64;
+    let r = region(res);
+    let dir = tempfile::tempdir().unwrap();
+    let neutral = t.neutral.positions.clone();
+    let mut seed = 9;
+    let mut write = |path: &std::path::Path, kind: SkinMap, bias: f32| {
+        let ch = kind.channels();
+        let tex = Texture::from_data(res, res, ch, (0..res * res * ch).map(|_| (bias + 0.2 * lcg(&mut seed)).min(1.0)).collect());
+        write_map(path, kind, &tex).unwrap();
+    };
+    let src = dir.path().join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let mut neutral_maps = BTreeMap::new();
+    for kind in SkinMap::ALL {
+        let p = src.join(dynamic::set::map_file(kind, None));
+        write(&p, kind, 0.3);
+        neutral_maps.insert(kind, p);
+    }
+    let mut expressions = Vec::new();
+    for (i, name) in ["jawOpen", "browInnerUp_L", "mouthSmile_L"].iter().enumerate() {
+        let shape = t.blendshapes.iter().find(|b| b.name == *name).unwrap();
+        let mut p = neutral.clone();
+        shape.add_to(&mut p, 1.0);
+        let mut maps = BTreeMap::new();
+        for kind in SkinMap::ALL {
+            let path = src.join(format!("e{i}_{}", dynamic::set::map_file(kind, None)));
+            write(&path, kind, 0.5);
+            maps.insert(kind, path);
+        }
+        expressions.push(ExpressionInput { name: name.to_string(), positions: p, maps });
+    }
+    let bake_dir = dir.path().join("bake");
+    std::fs::create_dir_all(&bake_dir).unwrap();
+    let m = dynamic::bake(&r, &neutral, &neutral_maps, &expressions, BakeOptions::default(), &bake_dir, &Silent).unwrap();
+    assert_eq!(m.expressions.len(), 3);
+    let baked = DynamicSet::open(&bake_dir).unwrap();
+    assert!(baked.blender().is_err(), "a baked set has no blendshape influence yet");
+
+    let rig_dir = dir.path().join("rig");
+    std::fs::create_dir_all(&rig_dir).unwrap();
+    let rm = dynamic::rig_set(&r, &baked, &neutral, &t.blendshapes, &rig_dir).unwrap();
+    let shapes: Vec<&str> = rm.blendshapes.iter().flat_map(|p| p.shapes.iter().flatten().map(|s| s.as_str())).collect();
+    assert!(shapes.contains(&"jawOpen") && shapes.len() > 20 && shapes.len() <= 55, "{} shapes strain the face", shapes.len());
+    assert_eq!(rm.blendshape_names.len(), 55);
+    let set = DynamicSet::open(&rig_dir).unwrap();
+    let blender = set.blender().unwrap();
+    let out = blender.blend(&vec![0.0; blender.shapes.len()]);
+    for (kind, o) in SkinMap::ALL.iter().zip(&out) {
+        let [n, _, _] = set.read_maps(*kind).unwrap();
+        assert_eq!(o, &n, "{kind:?}: weight 0 is the neutral file");
+    }
+    let jaw = blender.shapes.iter().position(|s| s.name == "jawOpen").unwrap();
+    let mut w = vec![0.0; blender.shapes.len()];
+    w[jaw] = 1.0;
+    let moved = blender.blend(&w);
+    assert_ne!(moved[0], out[0], "jawOpen changes the albedo somewhere");
+    // Bad input: a manifest of another format is refused with its path.
+    std::fs::write(rig_dir.join("dynamic.json"), "{\"format\": \"x\"}").unwrap();
+    let err = DynamicSet::open(&rig_dir).unwrap_err().to_string();
+    assert!(err.contains("dynamic.json"), "{err}");
+}
