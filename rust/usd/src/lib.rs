@@ -5,7 +5,8 @@
 //! /FaceRig                    SkelRoot, kind component, apiSchemas [FaceRigAPI]
 //!   /FaceRig/Skel             Skeleton (SkelBindingAPI: skel:animationSource)
 //!     /FaceRig/Skel/Anim      SkelAnimation: blendShapes, blendShapeWeights, eye rotations
-//!   /FaceRig/Looks            Scope of Materials (UsdPreviewSurface networks)
+//!   /FaceRig/Looks            Scope of Materials (UsdPreviewSurface networks; the dynamic
+//!                             skin adds `outputs:mtlx:*` and `inputs:bs_*`, see [`skin`])
 //!   /FaceRig/<Part>           Mesh per template part (SkelBindingAPI, MaterialBindingAPI)
 //!     /FaceRig/<Part>/<shape> BlendShape: only the points the shape moves in the part
 //!     /FaceRig/<Part>/<Mat>   GeomSubset (materialBind) where a part has several materials
@@ -14,9 +15,10 @@
 //! `openusd`'s `define_prim` authors missing ancestors as `over`, which pxr's
 //! `Traverse()` skips, so every prim is defined top-down here.
 
+pub mod skin;
 pub mod textures;
 
-use facerig_core::rig::{Diffuse, Material, Rig, RigMesh};
+use facerig_core::rig::{Diffuse, DynamicSkin, Material, Rig, RigMesh, SkinMap};
 use glam::{Mat4, Quat, Vec3};
 use openusd::usd::{self, SchemaBase};
 use openusd::{gf, sdf, sdf::Value};
@@ -96,21 +98,66 @@ pub struct LayerInfo {
     pub inputs: BTreeMap<String, String>,
 }
 
+/// Choices beyond the rig itself.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct WriteOptions {
+    /// Also time-sample the dynamic skin's `inputs:bs_*` from the SkelAnimation's weights,
+    /// so a MaterialX renderer plays the wrinkles without a driver. Off by default: it is a
+    /// copy of `blendShapeWeights` (one sample per weight and key), and an engine binds the
+    /// weights from the animation itself.
+    pub animate_material_weights: bool,
+}
+
 /// Builds the rig's stage in memory.
 pub fn build_stage(rig: &Rig, info: &LayerInfo, identifier: &str) -> Result<usd::Stage, WriteError> {
-    author(rig, info, identifier).map_err(|e| WriteError::Author { what: "the rig stage".into(), message: e.to_string() })
+    build_stage_with(rig, info, identifier, &WriteOptions::default())
+}
+
+/// [`build_stage`] with options.
+pub fn build_stage_with(rig: &Rig, info: &LayerInfo, identifier: &str, options: &WriteOptions) -> Result<usd::Stage, WriteError> {
+    let net = skin::rig_skin_network(rig).map_err(|message| WriteError::Author { what: "the dynamic skin".into(), message })?;
+    author(rig, info, identifier, net.as_ref(), options)
+        .map_err(|e| WriteError::Author { what: "the rig stage".into(), message: e.to_string() })
+}
+
+/// File name of the MaterialX document beside the rig.
+pub const SKIN_MTLX: &str = "skin.mtlx";
+
+/// Writes `dir/skin.mtlx`, the dynamic skin network as MaterialX, when the rig has a
+/// dynamic skin; returns its path (`None`, and nothing written, otherwise).
+pub fn write_skin_mtlx(rig: &Rig, dir: &Path) -> Result<Option<PathBuf>, WriteError> {
+    let Some(net) = skin::rig_skin_network(rig).map_err(|message| WriteError::Author { what: "the dynamic skin".into(), message })?
+    else {
+        return Ok(None);
+    };
+    let path = dir.join(SKIN_MTLX);
+    let werr = |e: std::io::Error| WriteError::Write { path: path.clone(), message: e.to_string() };
+    // Through a temporary sibling, so a failed write leaves no partial document (plain
+    // `fs::write`, not `tempfile`, so the file gets the usual permissions, not 0600).
+    let tmp = dir.join(format!(".{SKIN_MTLX}.tmp"));
+    let result = std::fs::write(&tmp, skin::mtlx_document(&net)).and_then(|()| std::fs::rename(&tmp, &path));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(werr(e));
+    }
+    Ok(Some(path))
 }
 
 /// Writes the rig to `path` (format from its extension). Texture paths in the rig are
 /// relative to `path`'s folder, which must hold them already for a usdz (they are
 /// packed into it). The file is written beside `path` and renamed into place.
 pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteError> {
+    write_rig_with(rig, info, path, &WriteOptions::default())
+}
+
+/// [`write_rig`] with options.
+pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteOptions) -> Result<(), WriteError> {
     let format = Format::from_path(path)?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("rig.usdc");
     let write_err = |message: String| WriteError::Write { path: path.to_owned(), message };
     match format {
         Format::Usda | Format::Usdc => {
-            let stage = build_stage(rig, info, name)?;
+            let stage = build_stage_with(rig, info, name, options)?;
             let target = path.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?;
             stage.root_layer().export(target).map_err(|e| write_err(e.to_string()))?;
         }
@@ -124,7 +171,7 @@ pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteEr
                 .map_err(|e| write_err(e.to_string()))?
                 .into_temp_path();
             let tmp_str = tmp.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?.to_owned();
-            let stage = build_stage(rig, info, name)?;
+            let stage = build_stage_with(rig, info, name, options)?;
             stage.root_layer().export(&tmp_str).map_err(|e| write_err(e.to_string()))?;
             let layer_name = Path::new(name).with_extension("usdc");
             let layer_name = layer_name.to_str().unwrap_or("rig.usdc");
@@ -142,7 +189,13 @@ pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteEr
     Ok(())
 }
 
-fn author(rig: &Rig, info: &LayerInfo, identifier: &str) -> Result<usd::Stage, BoxError> {
+fn author(
+    rig: &Rig,
+    info: &LayerInfo,
+    identifier: &str,
+    net: Option<&skin::SkinNetwork>,
+    options: &WriteOptions,
+) -> Result<usd::Stage, BoxError> {
     let stage = usd::Stage::builder().schema_registry(openusd_schemas::schema_registry()).in_memory(identifier)?;
 
     // Stage metadata.
@@ -182,8 +235,12 @@ fn author(rig: &Rig, info: &LayerInfo, identifier: &str) -> Result<usd::Stage, B
         .build()?
         .set(Value::token_vec(rig.blendshape_names.iter().map(String::as_str)))?;
 
+    if let Some(net) = net {
+        author_dynamic_assets(&root_prim, rig, net)?;
+    }
+
     author_skeleton(&stage, rig)?;
-    author_materials(&stage, rig)?;
+    author_materials(&stage, rig, net, options)?;
     for mesh in &rig.meshes {
         author_mesh(&stage, rig, mesh)?;
     }
@@ -217,15 +274,19 @@ fn author_skeleton(stage: &usd::Stage, rig: &Rig) -> Result<(), BoxError> {
     Ok(())
 }
 
-fn author_materials(stage: &usd::Stage, rig: &Rig) -> Result<(), BoxError> {
+fn author_materials(stage: &usd::Stage, rig: &Rig, net: Option<&skin::SkinNetwork>, options: &WriteOptions) -> Result<(), BoxError> {
     geom::Scope::define(stage, LOOKS)?;
     for m in &rig.materials {
-        author_material(stage, m)?;
+        let material = author_material(stage, m)?;
+        if let (Some(net), Some(dynamic)) = (net.filter(|n| n.material == m.name), &m.dynamic) {
+            author_neutral_displacement(stage, &material, dynamic)?;
+            author_dynamic_network(stage, rig, &material, net, options)?;
+        }
     }
     Ok(())
 }
 
-fn author_material(stage: &usd::Stage, m: &Material) -> Result<(), BoxError> {
+fn author_material(stage: &usd::Stage, m: &Material) -> Result<shade::Material, BoxError> {
     let path = format!("{LOOKS}/{}", m.name);
     let material = shade::Material::define(stage, path.as_str())?;
     let surface = shade::Shader::define(stage, format!("{path}/PreviewSurface").as_str())?;
@@ -269,6 +330,137 @@ fn author_material(stage: &usd::Stage, m: &Material) -> Result<(), BoxError> {
     }
     let out = surface.create_output("surface", "token")?;
     material.create_surface_output()?.connect_to(&out)?;
+    Ok(material)
+}
+
+/// FaceRigAPI's dynamic-texture attributes on /FaceRig: the assets, the channel → shape
+/// mapping of the influence textures, and the material that blends them, so a tool finds
+/// the set without walking the shading network.
+fn author_dynamic_assets(root: &usd::Prim, rig: &Rig, net: &skin::SkinNetwork) -> Result<(), BoxError> {
+    let dynamic = rig
+        .materials
+        .iter()
+        .find(|m| m.name == net.material)
+        .and_then(|m| m.dynamic.as_ref())
+        .ok_or("the dynamic skin material is missing")?;
+    let assets = |files: Vec<&str>| Value::AssetPathVec(files.into_iter().map(|f| sdf::AssetPath::new(format!("./{f}"))).collect());
+    let attr = |name: &str, type_name: &str, value: Value| -> Result<(), BoxError> {
+        root.attribute_builder(name, type_name).custom(false).variability(sdf::Variability::Uniform).build()?.set(value)?;
+        Ok(())
+    };
+    attr("faceRig:dynamicMaps", "token[]", Value::token_vec(dynamic.maps.iter().map(|m| m.kind.name())))?;
+    attr("faceRig:neutralMaps", "asset[]", assets(dynamic.maps.iter().map(|m| m.neutral.as_str()).collect()))?;
+    attr("faceRig:compressMaps", "asset[]", assets(dynamic.maps.iter().map(|m| m.compress.as_str()).collect()))?;
+    attr("faceRig:stretchMaps", "asset[]", assets(dynamic.maps.iter().map(|m| m.stretch.as_str()).collect()))?;
+    attr("faceRig:influenceMaps", "asset[]", assets(dynamic.influence.iter().map(|t| t.file.as_str()).collect()))?;
+    let channels = dynamic.influence.iter().flat_map(|t| t.shapes.iter().map(|s| s.as_deref().unwrap_or("")));
+    attr("faceRig:influenceShapes", "token[]", Value::token_vec(channels))?;
+    root.relationship_builder("faceRig:dynamicMaterial")
+        .custom(false)
+        .set_targets([format!("{LOOKS}/{}", net.material)])
+        .build()?;
+    Ok(())
+}
+
+/// The neutral displacement on the UsdPreviewSurface terminal too, so a renderer without
+/// MaterialX shows the same neutral surface as the MaterialX one at zero weights (the
+/// specular intensity map has no UsdPreviewSurface counterpart: see docs/dynamic-material.md).
+fn author_neutral_displacement(stage: &usd::Stage, material: &shade::Material, dynamic: &DynamicSkin) -> Result<(), BoxError> {
+    let Some(map) = dynamic.maps.iter().find(|m| m.kind == SkinMap::Displacement) else { return Ok(()) };
+    let path = material.prim().path().to_string();
+    let reader_path = format!("{path}/TexCoordReader");
+    let st = match shade::Shader::get(stage, reader_path.as_str())? {
+        Some(reader) => reader.output("result"),
+        None => {
+            let reader = shade::Shader::define(stage, reader_path.as_str())?;
+            reader.create_id_attr()?.set(Value::token("UsdPrimvarReader_float2"))?;
+            reader.create_input("varname", "string")?.into_attribute().set(Value::String("st".into()))?;
+            reader.create_output("result", "float2")?
+        }
+    };
+    let tex = shade::Shader::define(stage, format!("{path}/Displacement").as_str())?;
+    tex.create_id_attr()?.set(Value::token("UsdUVTexture"))?;
+    tex.create_input("file", "asset")?.into_attribute().set(Value::AssetPath(sdf::AssetPath::new(format!("./{}", map.neutral))))?;
+    tex.create_input("st", "float2")?.connect_to(&st)?;
+    tex.create_input("sourceColorSpace", "token")?.into_attribute().set(Value::token("raw"))?;
+    tex.create_input("wrapS", "token")?.into_attribute().set(Value::token("repeat"))?;
+    tex.create_input("wrapT", "token")?.into_attribute().set(Value::token("repeat"))?;
+    // Millimetres in the file, centimetres on the stage.
+    let s = skin::DISPLACEMENT_SCALE;
+    tex.create_input("scale", "float4")?.into_attribute().set(Value::Vec4f(gf::vec4f(s, s, s, s)))?;
+    let r = tex.create_output("r", "float")?;
+    let surface = shade::Shader::get(stage, format!("{path}/PreviewSurface").as_str())?.ok_or("no PreviewSurface")?;
+    surface.create_input("displacement", "float")?.connect_to(&r)?;
+    let out = surface.create_output("displacement", "token")?;
+    material.create_displacement_output()?.connect_to(&out)?;
+    Ok(())
+}
+
+/// The dynamic blend as inline MaterialX Shader prims (`info:id = "ND_…"`) under the
+/// Material, behind `outputs:mtlx:surface` and `outputs:mtlx:displacement`: the Material's
+/// `inputs:bs_*` feed the NodeGraph's, which feed the nodes. Inline, not a reference to
+/// `skin.mtlx`, because usd-core has no usdMtlx file format and would drop the terminal.
+fn author_dynamic_network(
+    stage: &usd::Stage,
+    rig: &Rig,
+    material: &shade::Material,
+    net: &skin::SkinNetwork,
+    options: &WriteOptions,
+) -> Result<(), BoxError> {
+    use skin::{MxValue, Source};
+    let path = material.prim().path().to_string();
+    let graph_path = format!("{path}/{}", skin::GRAPH);
+    let graph = shade::NodeGraph::define(stage, graph_path.as_str())?;
+    let mut interface = HashMap::new();
+    for w in &net.weights {
+        let name = skin::SkinNetwork::weight_input(w);
+        let mut input = material.create_input(&name, "float")?.set(Value::Float(0.0))?;
+        if options.animate_material_weights {
+            let index = rig.blendshape_names.iter().position(|n| n == w).ok_or("weight of an unknown blendshape")?;
+            for (k, &t) in rig.animation.times.iter().enumerate() {
+                input = input.set_at(Value::Float(rig.animation.weights[k][index]), usd::TimeCode::new(t))?;
+            }
+        }
+        let inner = graph.create_input(&name, "float")?.connect_to(&input)?;
+        interface.insert(name, inner);
+    }
+
+    let mut outputs: HashMap<String, shade::Output> = HashMap::new();
+    let mut graph_outputs: HashMap<&str, shade::Output> = HashMap::new();
+    let mut author_node = |parent: &str, n: &skin::Node, graph_outputs: &HashMap<&str, shade::Output>| -> Result<shade::Output, BoxError> {
+        let shader = shade::Shader::define(stage, format!("{parent}/{}", n.name).as_str())?;
+        shader.create_id_attr()?.set(Value::token(n.nodedef.as_str()))?;
+        for i in &n.inputs {
+            let input = shader.create_input(i.name, i.ty.usd())?;
+            match &i.source {
+                Source::Value(MxValue::Float(v)) => drop(input.set(Value::Float(*v))?),
+                Source::Value(MxValue::Integer(v)) => drop(input.set(Value::Int(*v))?),
+                Source::Value(MxValue::Vector4(v)) => drop(input.set(Value::Vec4f(gf::vec4f(v[0], v[1], v[2], v[3])))?),
+                Source::Value(MxValue::File { path, colorspace }) => {
+                    input.into_attribute().set(Value::AssetPath(sdf::AssetPath::new(format!("./{path}"))))?.set_color_space(*colorspace)?;
+                }
+                Source::Node(src) => drop(input.connect_to(outputs.get(src).ok_or_else(|| format!("node {src} is not defined yet"))?)?),
+                Source::Interface(w) => drop(input.connect_to(interface.get(w).ok_or_else(|| format!("no weight input {w}"))?)?),
+                Source::GraphOutput(o) => drop(input.connect_to(graph_outputs.get(o.as_str()).ok_or_else(|| format!("no graph output {o}"))?)?),
+            }
+        }
+        let out = shader.create_output("out", n.ty.usd())?;
+        outputs.insert(n.name.clone(), out.clone());
+        Ok(out)
+    };
+    for n in &net.nodes {
+        author_node(&graph_path, n, &graph_outputs)?;
+    }
+    for o in &net.outputs {
+        let inner = shade::Shader::get(stage, format!("{graph_path}/{}", o.node).as_str())?.ok_or("graph output of a missing node")?.output("out");
+        graph_outputs.insert(o.name, graph.create_output(o.name, o.ty.usd())?.connect_to(&inner)?);
+    }
+    let mut terminals = HashMap::new();
+    for s in &net.shaders {
+        terminals.insert(s.name.as_str(), author_node(&path, s, &graph_outputs)?);
+    }
+    material.create_surface_output_for("mtlx")?.connect_to(&terminals[skin::SURFACE])?;
+    material.create_displacement_output_for("mtlx")?.connect_to(&terminals[skin::DISPLACEMENT])?;
     Ok(())
 }
 
