@@ -45,6 +45,9 @@ enum Command {
     Generate(commands::generate::GenerateArgs),
     /// Fit a rig to a subject's own expression scans (example-based facial rigging).
     Fit(commands::fit::FitArgs),
+    /// Dynamic textures: bake compress/stretch sets, blend a rig's maps, measure them.
+    #[command(subcommand)]
+    Textures(commands::textures::TexturesCommand),
     /// Rig tools for checking a generated rig (evaluate weights in Rust).
     #[command(subcommand)]
     Rig(commands::rig::RigCommand),
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
         Command::Generate(a) => commands::generate::run(a, &cli.template),
         Command::Fit(a) => commands::fit::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),
+        Command::Textures(c) => commands::textures::run(c, &cli.template),
         Command::TrainData(a) => commands::train::run_data(a, &cli.template),
         Command::Train(a) => commands::train::run_train(a),
     };

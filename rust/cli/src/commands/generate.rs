@@ -102,6 +102,12 @@ pub struct GenerateArgs {
     /// Replace --out even if it holds something other than an earlier facerig-usd output.
     #[arg(long)]
     pub force: bool,
+    /// A baked dynamic texture set (`facerig-usd textures bake`): the rig gets its
+    /// neutral, compress and stretch maps (albedo, specular, displacement), influence maps
+    /// of its own blendshapes, and the dynamic skin material. The set's neutral albedo is
+    /// the face tile's albedo (an --albedo face tile must be the same file).
+    #[arg(long, value_name = "DIR")]
+    pub dynamic_textures: Option<PathBuf>,
 }
 
 fn parse_format(s: &str) -> Result<Format, String> {
@@ -214,7 +220,11 @@ pub fn finish_subject(
 pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
     // Cheap checks first: nothing is loaded or written before they pass.
-    let albedo = textures::check_albedo(a.albedo.as_deref())?;
+    let mut albedo = textures::check_albedo(a.albedo.as_deref())?;
+    let dynamic = match &a.dynamic_textures {
+        Some(dir) => Some(super::generate_dynamic::open_set(dir, &mut albedo)?),
+        None => None,
+    };
     let out = Output::prepare(&a.out, a.force)?;
 
     let t0 = Instant::now();
@@ -222,6 +232,11 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
     let template_s = t0.elapsed().as_secs_f64();
     let mut subject = build_subject(&template, &a.subject)?;
     subject.timings.insert("template_s", template_s);
+    if let Some(set) = &dynamic {
+        let t0 = Instant::now();
+        super::generate_dynamic::add_to_rig(&template, set, &mut subject, out.path())?;
+        subject.timings.insert("dynamic_textures_s", t0.elapsed().as_secs_f64());
+    }
     let path = write_output(subject, &albedo, out, a.format, started)?;
     println!("{}", path.display());
     Ok(())
@@ -274,10 +289,7 @@ pub fn write_output(
     subject.timings.insert("total_s", started.elapsed().as_secs_f64());
 
     let mut files = BTreeMap::new();
-    for f in std::iter::once(rig_name.clone()).chain(tiles.iter().map(|t| t.file.clone())) {
-        let len = std::fs::metadata(out.tmp.path().join(&f)).map(|m| m.len()).unwrap_or(0);
-        files.insert(f, len);
-    }
+    list_files(out.tmp.path(), out.tmp.path(), &mut files);
     let mut inputs_json = subject.inputs_json;
     inputs_json["digest"] = digest.into();
     inputs_json["albedo"] = albedo_json.into();
@@ -336,6 +348,11 @@ impl Output {
         Ok(Output { dest: dest.to_owned(), tmp })
     }
 
+    /// The temporary folder being filled.
+    pub fn path(&self) -> &Path {
+        self.tmp.path()
+    }
+
     /// Moves the finished folder into place (replacing an earlier output).
     fn commit(self) -> Result<PathBuf> {
         let parent = self.tmp.path().parent().unwrap_or(Path::new(".")).to_owned();
@@ -373,6 +390,20 @@ fn replaceable(dir: &Path) -> bool {
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
         .is_some_and(|v| v["generator"] == GENERATOR)
+}
+
+/// Every file below `dir` (relative, `/`-separated) with its size.
+fn list_files(root: &Path, dir: &Path, files: &mut BTreeMap<String, u64>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            list_files(root, &p, files);
+        } else if let Ok(rel) = p.strip_prefix(root) {
+            let name = rel.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/");
+            files.insert(name, e.metadata().map(|m| m.len()).unwrap_or(0));
+        }
+    }
 }
 
 pub fn hex(bytes: &[u8]) -> String {

@@ -2,11 +2,14 @@ pub mod dataset;
 pub mod eval;
 pub mod fit;
 pub mod generate;
+pub mod generate_dynamic;
 pub mod mesh;
 pub mod rig;
 pub mod sample;
 pub mod synth;
 pub mod template;
+pub mod textures;
+pub mod textures_eval;
 pub mod train;
 
 use anyhow::Result;

@@ -57,13 +57,16 @@ pub struct BakeOptions {
     pub reference_floor: f32,
     /// Influence from which a texel counts as strained in the softmax statistics.
     pub strained_threshold: f32,
+    /// Exponent of the normalized blendshape influence (see `normalized_influence`).
+    pub exponent: f32,
 }
 
 impl Default for BakeOptions {
-    /// Relative influence, τ = 0.02 (2 % strain), floor 0.02: measured best in
-    /// docs/dynamic-textures.md.
+    /// Relative influence, τ = 0.02 (2 % strain), floor 0.02, exponent 1.5: the choice
+    /// measured in
+    /// docs/dynamic-textures.md (the only one there with every gain ≥ 3 dB).
     fn default() -> Self {
-        BakeOptions { units: Units::Relative, temperature: 0.02, reference_floor: 0.02, strained_threshold: 0.02 }
+        BakeOptions { units: Units::Relative, temperature: 0.02, reference_floor: 0.02, strained_threshold: 0.02, exponent: 1.5 }
     }
 }
 
@@ -75,7 +78,7 @@ pub struct ExpressionInput {
 }
 
 fn check_options(o: &BakeOptions) -> Result<(), String> {
-    for (name, v) in [("temperature", o.temperature), ("reference floor", o.reference_floor), ("strained threshold", o.strained_threshold)] {
+    for (name, v) in [("temperature", o.temperature), ("reference floor", o.reference_floor), ("strained threshold", o.strained_threshold), ("influence exponent", o.exponent)] {
         if !(v.is_finite() && v > 0.0) {
             return Err(format!("the {name} must be a positive number, not {v}"));
         }
@@ -168,6 +171,7 @@ pub fn bake(
         units: options.units,
         temperature: options.temperature,
         reference_floor: options.reference_floor,
+        influence_exponent: options.exponent,
         maps,
         reference,
         expressions: entries,
@@ -181,7 +185,7 @@ pub fn bake(
 }
 
 /// The blendshapes' normalized influence maps (full size, 2 channels), in `shapes` order.
-pub fn blendshape_influence(region: &FaceRegion, units: Units, floor: f32, reference: &Texture, neutral: &[Vec3], shapes: &[Blendshape]) -> Vec<Texture> {
+pub fn blendshape_influence(region: &FaceRegion, units: Units, floor: f32, exponent: f32, reference: &Texture, neutral: &[Vec3], shapes: &[Blendshape]) -> Vec<Texture> {
     let neutral_lengths = region.rings.mean_lengths(neutral);
     shapes
         .iter()
@@ -190,7 +194,7 @@ pub fn blendshape_influence(region: &FaceRegion, units: Units, floor: f32, refer
             for (&i, d) in s.indices.iter().zip(&s.deltas) {
                 p[i as usize] += *d;
             }
-            normalized_influence(&region.influence(&neutral_lengths, &p, units), reference, floor)
+            normalized_influence(&region.influence(&neutral_lengths, &p, units), reference, floor, exponent)
         })
         .collect()
 }
@@ -213,7 +217,7 @@ pub fn rig_set(region: &FaceRegion, baked: &DynamicSet, neutral: &[Vec3], shapes
     copy(&baked.path(&m.reference), &out.join(&m.reference))?;
     manifest.expressions.clear();
     let reference = baked.read_reference()?;
-    let maps = blendshape_influence(region, m.units, m.reference_floor, &reference, neutral, shapes);
+    let maps = blendshape_influence(region, m.units, m.reference_floor, m.influence_exponent, &reference, neutral, shapes);
     let kept: Vec<(&Blendshape, &Texture)> = shapes.iter().zip(&maps).filter(|(_, t)| t.data.iter().any(|&v| v > 0.0)).collect();
     let packed = pack_pairs(&kept.iter().map(|(_, t)| *t).collect::<Vec<_>>());
     for (n, (tex, pair)) in packed.iter().zip(kept.chunks(2)).enumerate() {

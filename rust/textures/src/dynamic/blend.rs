@@ -14,13 +14,14 @@ use crate::io::Texture;
 use rayon::prelude::*;
 
 /// A blendshape's influence at weight 1 over the reference influence of the
-/// extraction: `Î = min(1, I / max(R, floor))` per channel, so a shape that strains a
+/// extraction: `Î = min(1, I / max(R, floor))^p` per channel, so a shape that strains a
 /// texel as much as the expressions `T_C` (`T_S`) was made from gets 1 there. `floor`
 /// keeps texels that no expression strained (R ≈ 0, where `T_C ≈ T_N` anyway) from
-/// turning noise into full weight.
-pub fn normalized_influence(influence: &Texture, reference: &Texture, floor: f32) -> Texture {
+/// turning noise into full weight; an exponent `p > 1` keeps mild strain, which forms
+/// no wrinkles, from fading in part of the strongest expressions' wrinkles.
+pub fn normalized_influence(influence: &Texture, reference: &Texture, floor: f32, exponent: f32) -> Texture {
     assert_eq!((influence.width, influence.height, influence.channels), (reference.width, reference.height, 2));
-    let data = influence.data.par_iter().zip(&reference.data).map(|(&i, &r)| (i / r.max(floor)).clamp(0.0, 1.0)).collect();
+    let data = influence.data.par_iter().zip(&reference.data).map(|(&i, &r)| (i / r.max(floor)).clamp(0.0, 1.0).powf(exponent)).collect();
     Texture::from_data(influence.width, influence.height, 2, data)
 }
 

@@ -59,6 +59,9 @@ pub struct Manifest {
     pub units: Units,
     pub temperature: f32,
     pub reference_floor: f32,
+    /// Exponent of the normalized blendshape influence.
+    #[serde(default = "one")]
+    pub influence_exponent: f32,
     pub maps: BTreeMap<SkinMap, MapFiles>,
     /// Reference influence (RG) of the extraction.
     pub reference: String,
@@ -82,6 +85,10 @@ pub struct Manifest {
 pub struct DynamicSet {
     pub dir: PathBuf,
     pub manifest: Manifest,
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 fn invalid(path: &Path, message: impl Into<String>) -> TextureError {
