@@ -118,3 +118,31 @@ def skel_deformed(stage, weights_by_name):
                 assert ok, prim.GetPath()
             out[str(prim.GetPath())] = np.array(points, dtype=np.float32)
     return out
+
+
+@pytest.fixture(scope="session")
+def dynamic_fixture_binary():
+    """rust/usd/examples/dynamic_fixture.rs: a rig with a dynamic skin and small valid
+    texture files, until `generate --dynamic-textures` makes real ones."""
+    exe = REPO / "target" / "release" / "examples" / "dynamic_fixture"
+    if os.environ.get("FACERIG_SKIP_CARGO_BUILD") != "1":
+        subprocess.run(
+            ["cargo", "build", "--release", "--ignore-rust-version", "--quiet", "-p", "facerig-usd-writer",
+             "--example", "dynamic_fixture"],
+            cwd=REPO,
+            check=True,
+        )
+    assert exe.exists(), f"{exe} missing"
+    return exe
+
+
+def make_dynamic_rig(exe, out, *args):
+    p = subprocess.run([str(exe), str(out), *map(str, args)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return Path(p.stdout.strip())
+
+
+@pytest.fixture(scope="session")
+def dynamic_rig(dynamic_fixture_binary, tmp_path_factory):
+    """All 55 blendshapes in 28 influence textures; usdc."""
+    return make_dynamic_rig(dynamic_fixture_binary, tmp_path_factory.mktemp("dynamic") / "rig")
