@@ -285,6 +285,8 @@ pub fn write_output(
     let t0 = Instant::now();
     let info = LayerInfo { generator: GENERATOR.into(), version: VERSION.into(), inputs };
     write_rig(&subject.rig, &info, &out.tmp.path().join(&rig_name))?;
+    // The dynamic skin's network as MaterialX too (skin.mtlx; nothing without a dynamic skin).
+    facerig_usd_writer::write_skin_mtlx(&subject.rig, out.tmp.path())?;
     subject.timings.insert("usd_s", t0.elapsed().as_secs_f64());
     subject.timings.insert("total_s", started.elapsed().as_secs_f64());
 
