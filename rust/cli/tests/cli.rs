@@ -194,3 +194,63 @@ fn fit_and_dt_rigs_are_written_by_the_same_writer() {
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dt.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["inputs"]["blendshapes"], "dt");
 }
+
+/// Dynamic textures end to end on a 2-subject database at 64²: bake a subject's set, put
+/// it into a generated rig, blend the rig's maps, measure; and the errors of bad input.
+#[test]
+fn dynamic_textures_bake_generate_blend_and_eval() {
+    use facerig_textures::io::read_texture;
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let o = run(&["synth", "--subjects", "2", "--seed", "3", "--performances", "0", "--texture-res", "64", "--no-contact-sheet", "--out", &p("db")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["textures", "bake", "--dataset", &p("db"), "--subject", "S0001", "--out", &p("bake")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("bake/dynamic.json")).unwrap()).unwrap();
+    assert_eq!(manifest["resolution"], 64);
+    assert!(manifest["expressions"].as_array().unwrap().len() >= 20);
+
+    let scan = p("db/subjects/S0001/neutral.ply");
+    let o = run(&["generate", "--scan", &scan, "--blendshapes", "template", "--dynamic-textures", &p("bake"), "--out", &p("rig")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rig = dir.path().join("rig");
+    assert!(rig.join("textures/influence_00.1001.png").exists() && rig.join("textures/dynamic.json").exists());
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(rig.join("report.json")).unwrap()).unwrap();
+    assert!(report["files_bytes"]["textures/albedo_compress.1001.png"].as_u64().unwrap() > 0, "{}", report["files_bytes"]);
+    assert!(report["inputs"]["dynamic_textures"]["shapes_with_influence"].as_u64().unwrap() > 20);
+
+    // All weights zero: the neutral maps; jawOpen at 1 changes them.
+    std::fs::write(dir.path().join("zero.json"), "{}").unwrap();
+    let o = run(&["textures", "blend", "--rig", &p("rig"), "--weights", &p("zero.json"), "--out", &p("blend0")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["albedo.1001.png", "specular.1001.exr", "displacement.1001.exr"] {
+        let (a, b) = (read_texture(&dir.path().join("blend0").join(f)).unwrap(), read_texture(&rig.join("textures").join(f)).unwrap());
+        let worst = a.data.iter().zip(&b.data).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "{f}: weight 0 differs from the neutral by {worst}");
+    }
+    std::fs::write(dir.path().join("jaw.json"), r#"{"jawOpen": 1.0, "mouthSmile_L": 1.0}"#).unwrap();
+    let o = run(&["textures", "blend", "--rig", &p("rig"), "--weights", &p("jaw.json"), "--out", &p("blend1")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (read_texture(&dir.path().join("blend1/displacement.1001.exr")).unwrap(), read_texture(&rig.join("textures/displacement.1001.exr")).unwrap());
+    assert!(a.data.iter().zip(&b.data).any(|(x, y)| (x - y).abs() > 1e-3), "jawOpen and a smile change the displacement");
+
+    // Bad input: an unknown shape, a different albedo, a broken manifest.
+    std::fs::write(dir.path().join("bad.json"), r#"{"jawOpen": 1.0, "noSuchShape": 0.5}"#).unwrap();
+    let o = run(&["textures", "blend", "--rig", &p("rig"), "--weights", &p("bad.json"), "--out", &p("blend2")]);
+    assert!(!o.status.success() && stderr(&o).contains("bad.json") && stderr(&o).contains("noSuchShape"), "{}", stderr(&o));
+    assert!(!dir.path().join("blend2").exists(), "no partial output");
+    let other = p("db/subjects/S0002/textures/neutral/albedo.1001.png");
+    let o = run(&["generate", "--scan", &scan, "--blendshapes", "template", "--albedo", &other, "--dynamic-textures", &p("bake"), "--out", &p("rig2")]);
+    assert!(!o.status.success() && stderr(&o).contains("--albedo"), "{}", stderr(&o));
+    assert!(!dir.path().join("rig2").exists());
+    std::fs::write(dir.path().join("bake/dynamic.json"), "{\"format\": 1}").unwrap();
+    let o = run(&["generate", "--scan", &scan, "--blendshapes", "template", "--dynamic-textures", &p("bake"), "--out", &p("rig3")]);
+    assert!(!o.status.success() && stderr(&o).contains("bake/dynamic.json"), "{}", stderr(&o));
+
+    let o = run(&["textures", "eval", "--dataset", &p("db"), "--split", "train", "--limit", "1", "--out", &p("eval")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let eval: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("eval/eval.json")).unwrap()).unwrap();
+    let rows = eval["variants"][0]["rows"].as_array().unwrap();
+    let face = rows.iter().find(|r| r["map"] == "albedo" && r["region"] == "face").unwrap();
+    assert!(face["rmse_dynamic"].as_f64().unwrap() < face["rmse_static"].as_f64().unwrap(), "{face}");
+}

@@ -99,12 +99,15 @@ fn random_blender(w: usize, shapes: usize, seed: &mut u64) -> Blender {
     let maps = vec![BlendMap::new(tex(3, 1.0), &tex(3, 1.0), &tex(3, 1.0)), BlendMap::new(tex(1, 1.0), &tex(1, 1.0), &tex(1, 1.0))];
     let mut infl = Vec::new();
     for i in 0..shapes {
-        // Localized: a band of rows, zero elsewhere.
+        // Localized: a box, zero elsewhere.
         let mut t = tex(2, 1.0);
         let (y0, y1) = ((i * 7) % w, ((i * 7) % w + w / 3).min(w));
+        let (x0, x1) = ((i * 5) % w, ((i * 5) % w + w / 2).min(w));
         for y in 0..w {
-            if y < y0 || y >= y1 {
-                t.data[y * w * 2..(y + 1) * w * 2].fill(0.0);
+            for x in 0..w {
+                if y < y0 || y >= y1 || x < x0 || x >= x1 {
+                    t.data[2 * (y * w + x)..2 * (y * w + x) + 2].fill(0.0);
+                }
             }
         }
         infl.push(ShapeInfluence::new(&format!("s{i}"), &t));
@@ -131,11 +134,8 @@ fn blend_with_zero_weights_is_the_neutral_and_matches_the_equation() {
                 for q in 0..ch {
                     let mut v = m.neutral.data[p * ch + q];
                     for (s, &a) in b.shapes.iter().zip(&weights) {
-                        let rows = s.row0..s.row0 + s.rows(w);
-                        if rows.contains(&y) {
-                            let k = ((y - s.row0) * w + x) * 2;
-                            v += a * (s.data[k] * m.compress.data[p * ch + q] + s.data[k + 1] * m.stretch.data[p * ch + q]);
-                        }
+                        let [ic, is] = s.at(x, y);
+                        v += a * (ic * m.compress.data[p * ch + q] + is * m.stretch.data[p * ch + q]);
                     }
                     assert!((t.data[p * ch + q] - v).abs() < 1e-4, "texel ({x},{y}) channel {q}: {} vs {v}", t.data[p * ch + q]);
                 }

@@ -7,52 +7,84 @@
 //! with `Î_c,i`, `Î_s,i` blendshape i's normalized influence ([`normalized_influence`]).
 //! Evaluated factored, as the MaterialX network does: `a = Σ_i α_i Î_i` (two channels),
 //! then `T = T_N + a_c (T_C − T_N) + a_s (T_S − T_N)` — 2 multiply-adds per shape and
-//! texel instead of 2 per shape, texel and map channel. Each shape keeps only the rows
-//! its influence reaches, shapes at weight 0 are skipped, and rows run in parallel.
+//! texel instead of 2 per shape, texel and map channel. Each shape keeps only the bounding
+//! box its influence reaches, shapes at weight 0 are skipped, and rows run in parallel.
 
 use crate::io::Texture;
 use rayon::prelude::*;
+
+/// Normalized influence below this is dropped (0.1 % of the compress/stretch difference).
+pub const INFLUENCE_CUTOFF: f32 = 1.0 / 1024.0;
 
 /// A blendshape's influence at weight 1 over the reference influence of the
 /// extraction: `Î = min(1, I / max(R, floor))^p` per channel, so a shape that strains a
 /// texel as much as the expressions `T_C` (`T_S`) was made from gets 1 there. `floor`
 /// keeps texels that no expression strained (R ≈ 0, where `T_C ≈ T_N` anyway) from
 /// turning noise into full weight; an exponent `p > 1` keeps mild strain, which forms
-/// no wrinkles, from fading in part of the strongest expressions' wrinkles.
+/// no wrinkles, from fading in part of the strongest expressions' wrinkles. Values
+/// under [`INFLUENCE_CUTOFF`] become 0: ICT's shapes move most of the face by a few
+/// microns, and without the cut every shape would reach ~95 % of the tile's rows at 1K
+/// (measured), which the row cropping then cannot skip.
 pub fn normalized_influence(influence: &Texture, reference: &Texture, floor: f32, exponent: f32) -> Texture {
     assert_eq!((influence.width, influence.height, influence.channels), (reference.width, reference.height, 2));
-    let data = influence.data.par_iter().zip(&reference.data).map(|(&i, &r)| (i / r.max(floor)).clamp(0.0, 1.0).powf(exponent)).collect();
+    let data = influence.data.par_iter().zip(&reference.data).map(|(&i, &r)| {
+            let v = (i / r.max(floor)).clamp(0.0, 1.0).powf(exponent);
+            if v < INFLUENCE_CUTOFF {
+                0.0
+            } else {
+                v
+            }
+        })
+        .collect();
     Texture::from_data(influence.width, influence.height, 2, data)
 }
 
-/// One blendshape's normalized influence, kept over the rows where it is not zero.
+/// One blendshape's normalized influence, kept over the bounding box of its non-zero
+/// texels (most shapes strain a small part of the face).
 #[derive(Clone, Debug)]
 pub struct ShapeInfluence {
     pub name: String,
-    /// First row held.
+    /// First row and column held.
     pub row0: usize,
-    /// `rows × width × 2` values (compress, stretch), rows `row0..row0 + rows`.
+    pub col0: usize,
+    /// Rows and columns held (0 × 0 for a shape that strains nothing).
+    pub rows: usize,
+    pub cols: usize,
+    /// `rows × cols × 2` values (compress, stretch), row-major.
     pub data: Vec<f32>,
 }
 
 impl ShapeInfluence {
-    /// Crops a full 2-channel map to the rows it reaches.
+    /// Crops a full 2-channel map to its non-zero bounding box.
     pub fn new(name: &str, map: &Texture) -> ShapeInfluence {
         assert_eq!(map.channels, 2);
-        let w = map.width * 2;
-        let nonzero = |y: &usize| map.data[y * w..(y + 1) * w].iter().any(|&v| v != 0.0);
-        let first = (0..map.height).find(nonzero);
-        match first {
-            None => ShapeInfluence { name: name.into(), row0: 0, data: Vec::new() },
-            Some(y0) => {
-                let y1 = (0..map.height).rev().find(nonzero).unwrap() + 1;
-                ShapeInfluence { name: name.into(), row0: y0, data: map.data[y0 * w..y1 * w].to_vec() }
+        let w = map.width;
+        let (mut y0, mut y1, mut x0, mut x1) = (usize::MAX, 0, usize::MAX, 0);
+        for y in 0..map.height {
+            for x in 0..w {
+                let i = 2 * (y * w + x);
+                if map.data[i] != 0.0 || map.data[i + 1] != 0.0 {
+                    (y0, y1, x0, x1) = (y0.min(y), y1.max(y + 1), x0.min(x), x1.max(x + 1));
+                }
             }
         }
+        if y0 == usize::MAX {
+            return ShapeInfluence { name: name.into(), row0: 0, col0: 0, rows: 0, cols: 0, data: Vec::new() };
+        }
+        let mut data = Vec::with_capacity((y1 - y0) * (x1 - x0) * 2);
+        for y in y0..y1 {
+            data.extend_from_slice(&map.data[2 * (y * w + x0)..2 * (y * w + x1)]);
+        }
+        ShapeInfluence { name: name.into(), row0: y0, col0: x0, rows: y1 - y0, cols: x1 - x0, data }
     }
 
-    pub fn rows(&self, width: usize) -> usize {
-        self.data.len() / (2 * width).max(1)
+    /// The value pair at texel `(x, y)` of the full map.
+    pub fn at(&self, x: usize, y: usize) -> [f32; 2] {
+        if y < self.row0 || y >= self.row0 + self.rows || x < self.col0 || x >= self.col0 + self.cols {
+            return [0.0, 0.0];
+        }
+        let i = 2 * ((y - self.row0) * self.cols + x - self.col0);
+        [self.data[i], self.data[i + 1]]
     }
 }
 
@@ -92,7 +124,8 @@ impl Blender {
             assert_eq!((m.neutral.width, m.neutral.height), (width, height), "every map has one size");
         }
         for s in &shapes {
-            assert!(s.row0 + s.rows(width) <= height && s.data.len() % (2 * width) == 0, "influence of {} does not fit", s.name);
+            let fits = s.row0 + s.rows <= height && s.col0 + s.cols <= width && s.data.len() == 2 * s.rows * s.cols;
+            assert!(fits, "influence of {} does not fit", s.name);
         }
         Blender { width, height, maps, shapes }
     }
@@ -114,16 +147,17 @@ impl Blender {
                 let (y0, y1) = (b * BAND, ((b + 1) * BAND).min(h));
                 let mut acc: Option<Vec<f32>> = None;
                 for (s, a) in &active {
-                    let (s0, s1) = (s.row0, s.row0 + s.rows(w));
-                    let (lo, hi) = (y0.max(s0), y1.min(s1));
+                    let (lo, hi) = (y0.max(s.row0), y1.min(s.row0 + s.rows));
                     if lo >= hi {
                         continue;
                     }
                     let acc = acc.get_or_insert_with(|| vec![0.0; (y1 - y0) * w * 2]);
-                    let src = &s.data[(lo - s0) * w * 2..(hi - s0) * w * 2];
-                    let dst = &mut acc[(lo - y0) * w * 2..(hi - y0) * w * 2];
-                    for (d, v) in dst.iter_mut().zip(src) {
-                        *d += a * v;
+                    for y in lo..hi {
+                        let src = &s.data[2 * (y - s.row0) * s.cols..2 * (y - s.row0 + 1) * s.cols];
+                        let start = 2 * ((y - y0) * w + s.col0);
+                        for (d, v) in acc[start..start + 2 * s.cols].iter_mut().zip(src) {
+                            *d += a * v;
+                        }
                     }
                 }
                 acc.map(|a| (y0, a))

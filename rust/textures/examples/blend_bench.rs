@@ -1,0 +1,68 @@
+//! Run-time blend benchmark (docs/dynamic-textures.md): the template's 55 blendshapes'
+//! real influence maps at each resolution given, random neutral/compress/stretch maps
+//! (albedo RGB, specular, displacement), every weight 0.5; median of the runs. Prints one
+//! JSON line per resolution with each shape's bounding box (rows, columns), which `scripts/bench_blend.py`
+//! gives the NumPy version of the same equation, so both do the same work.
+//!
+//! cargo run --release --ignore-rust-version -p facerig-textures --example blend_bench -- 1024 4096
+
+use facerig_core::template::{LoadOptions, Template};
+use facerig_core::Silent;
+use facerig_textures::dynamic::{normalized_influence, BlendMap, Blender, FaceRegion, ShapeInfluence, Units};
+use facerig_textures::Texture;
+use std::time::Instant;
+
+fn main() {
+    let resolutions: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("a resolution")).collect();
+    let runs: usize = std::env::var("RUNS").ok().and_then(|r| r.parse().ok()).unwrap_or(7);
+    let template = Template::load(&LoadOptions::default(), &Silent).expect("template");
+    for res in resolutions {
+        let t0 = Instant::now();
+        let region = FaceRegion::new(&template, res);
+        let neutral = &template.neutral.positions;
+        let lengths = region.rings.mean_lengths(neutral);
+        let zero = Texture::filled(res, res, 2, 0.0);
+        let shapes: Vec<ShapeInfluence> = template
+            .blendshapes
+            .iter()
+            .map(|b| {
+                let mut p = neutral.clone();
+                b.add_to(&mut p, 1.0);
+                // Reference 0 → divided by the floor: the influence's support is what
+                // matters for the timing.
+                ShapeInfluence::new(&b.name, &normalized_influence(&region.influence(&lengths, &p, Units::Relative), &zero, 0.05, 1.5))
+            })
+            .collect();
+        let mut seed = 1u64;
+        let mut rnd = |ch: usize| {
+            Texture::from_data(res, res, ch, (0..res * res * ch).map(|_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (seed >> 40) as f32 / (1u64 << 24) as f32
+            }).collect())
+        };
+        let maps: Vec<BlendMap> = [3, 1, 1].iter().map(|&ch| BlendMap::new(rnd(ch), &rnd(ch), &rnd(ch))).collect();
+        let extents: Vec<[usize; 4]> = shapes.iter().map(|s| [s.row0, s.row0 + s.rows, s.col0, s.col0 + s.cols]).collect();
+        let blender = Blender::new(maps, shapes);
+        let setup_s = t0.elapsed().as_secs_f64();
+        let weights = vec![0.5f32; blender.shapes.len()];
+        let mut times = Vec::new();
+        for _ in 0..runs {
+            let t = Instant::now();
+            let out = blender.blend(&weights);
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            std::hint::black_box(out);
+        }
+        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let line = serde_json::json!({
+            "resolution": res,
+            "shapes": blender.shapes.len(),
+            "threads": rayon::current_num_threads(),
+            "median_ms": times[times.len() / 2],
+            "min_ms": times[0],
+            "runs": runs,
+            "setup_s": setup_s,
+            "extents": extents,
+        });
+        println!("{line}");
+    }
+}
