@@ -123,7 +123,8 @@ def skel_deformed(stage, weights_by_name):
 @pytest.fixture(scope="session")
 def dynamic_fixture_binary():
     """rust/usd/examples/dynamic_fixture.rs: a rig with a dynamic skin and small valid
-    texture files, until `generate --dynamic-textures` makes real ones."""
+    texture files in the rig layout, with options `generate` does not have (all 55 shapes,
+    --animate-weights, usdz)."""
     exe = REPO / "target" / "release" / "examples" / "dynamic_fixture"
     if os.environ.get("FACERIG_SKIP_CARGO_BUILD") != "1":
         subprocess.run(
@@ -146,3 +147,15 @@ def make_dynamic_rig(exe, out, *args):
 def dynamic_rig(dynamic_fixture_binary, tmp_path_factory):
     """All 55 blendshapes in 28 influence textures; usdc."""
     return make_dynamic_rig(dynamic_fixture_binary, tmp_path_factory.mktemp("dynamic") / "rig")
+
+
+@pytest.fixture(scope="session")
+def generated_dynamic_rig(binary, tmp_path_factory):
+    """The real pipeline at a small size: one synthetic subject with 64² textures,
+    `textures bake`, `generate --dynamic-textures` (about 3 s)."""
+    base = tmp_path_factory.mktemp("pipeline")
+    run(binary, "synth", "--subjects", "1", "--performances", "0", "--texture-res", "64", "--no-contact-sheet",
+        "--out", base / "ds")
+    run(binary, "textures", "bake", "--dataset", base / "ds", "--subject", "S0001", "--out", base / "bake")
+    p = run(binary, "generate", "--dynamic-textures", base / "bake", "--out", base / "rig")
+    return Path(p.stdout.strip())

@@ -1,7 +1,8 @@
 """The dynamic (wrinkle) skin material (docs/dynamic-material.md): one Material with the
 neutral UsdPreviewSurface and the MaterialX runtime blend, and skin.mtlx, the same network
-as a MaterialX document. Rigs come from rust/usd/examples/dynamic_fixture.rs (small valid
-texture files in the rig layout)."""
+as a MaterialX document. Each check runs on two rigs: `generate --dynamic-textures` on a
+baked synthetic subject (53 face shapes in 27 influence textures) and
+rust/usd/examples/dynamic_fixture.rs (all 55 shapes in 28; also the options generate lacks)."""
 
 import json
 import os
@@ -42,14 +43,25 @@ def read_mtlx(text, lib):
     return doc
 
 
-@pytest.fixture(scope="module")
-def mtlx_text(dynamic_rig):
-    return (dynamic_rig.parent / "skin.mtlx").read_text()
+@pytest.fixture(scope="module", params=["generate", "example"])
+def rig(request):
+    return request.getfixturevalue("generated_dynamic_rig" if request.param == "generate" else "dynamic_rig")
 
 
 @pytest.fixture(scope="module")
-def stage(dynamic_rig):
-    return Usd.Stage.Open(str(dynamic_rig))
+def mtlx_text(rig):
+    return (rig.parent / "skin.mtlx").read_text()
+
+
+@pytest.fixture(scope="module")
+def stage(rig):
+    return Usd.Stage.Open(str(rig))
+
+
+def node_count(textures):
+    """rust/usd/src/skin.rs node_count: 4 per influence texture (image, combine4, multiply,
+    add; no add for the first), texcoord, 2 dot products, 9 per map."""
+    return 4 * textures - 1 + 1 + 2 + 9 * 3
 
 
 def facerig(stage):
@@ -91,26 +103,24 @@ def test_a_planted_error_fails_validation(mtlx_text, lib, old, new, reason):
     assert not ok and reason in message, message
 
 
-def test_mtlx_network_shape(mtlx_text, lib, stage, dynamic_rig):
+def test_mtlx_network_shape(mtlx_text, lib, stage, rig):
     doc = read_mtlx(mtlx_text, lib)
     ng = doc.getNodeGraph(GRAPH)
     f = facerig(stage)
     shapes = [s for s in f["shapes"] if s]
     textures = len(f["influence"])
-    assert len(shapes) == 55 and textures == 28
+    assert (len(shapes), textures) in [(55, 28), (53, 27)]  # example, generate
     assert sorted(i.getName() for i in ng.getInputs()) == sorted(f"bs_{s}" for s in shapes)
     assert all(i.getType() == "float" and i.getValue() == 0.0 for i in ng.getInputs())
     nodes = ng.getNodes()
-    # 4 per influence texture (image, combine4, multiply, add; no add for the first),
-    # texcoord, 2 dot products, 9 per map: 141 at 55 shapes, 2.6 per shape.
-    assert len(nodes) == 4 * textures - 1 + 1 + 2 + 9 * 3 == 141
+    assert len(nodes) == node_count(textures) in (141, 137)  # 2.6 per shape
     images = [n for n in nodes if n.getCategory() == "image"]
     assert len(images) == textures + 9  # samplers
     for n in images:
         f_in = n.getInput("file")
         srgb = os.path.basename(f_in.getValueString()).startswith("albedo")
         assert f_in.getColorSpace() == ("srgb_texture" if srgb else "lin_rec709"), f_in.getValueString()
-        assert (dynamic_rig.parent / f_in.getValueString()).is_file()  # relative to skin.mtlx
+        assert (rig.parent / f_in.getValueString()).is_file()  # relative to skin.mtlx
     mat = doc.getNode("Skin")
     assert mat.getCategory() == "surfacematerial"
     assert mat.getInput("surfaceshader").getNodeName() == "SR_skin"
@@ -219,21 +229,21 @@ def test_graph_math_equals_the_formula(mtlx_text, lib, stage):
 # --- shader generation: the weights are uniforms named by their interface path ------------
 
 
-def test_glsl_and_osl_generate_with_weights_as_uniforms(mtlx_text, lib):
+def test_glsl_and_osl_generate_with_weights_as_uniforms(mtlx_text, lib, stage):
     import MaterialX.PyMaterialXGenGlsl as glsl
     import MaterialX.PyMaterialXGenOsl as osl
     import MaterialX.PyMaterialXGenShader as gen
 
     doc = read_mtlx(mtlx_text, lib)
     names = {f"{GRAPH}/{i.getName()}" for i in doc.getNodeGraph(GRAPH).getInputs()}
+    textures = len(facerig(stage)["influence"])
     for generator in (glsl.GlslShaderGenerator.create(), osl.OslShaderGenerator.create()):
         ctx = gen.GenContext(generator)
         ctx.registerSourceCodeSearchPath(mx.getDefaultDataSearchPath())
         shader = generator.generate("Skin", doc.getNode("Skin"), ctx)
-        stage_name = "pixel"
-        stage = shader.getStage(stage_name)
+        pixel = shader.getStage("pixel")
         paths = Counter()
-        for block in stage.getUniformBlocks().values():
+        for block in pixel.getUniformBlocks().values():
             for i in range(block.size()):
                 if "/bs_" in block[i].getPath():
                     paths[block[i].getPath()] += 1
@@ -243,9 +253,9 @@ def test_glsl_and_osl_generate_with_weights_as_uniforms(mtlx_text, lib):
             # The RG and BA inputs of a combine4 are two uniforms with the same path: an
             # engine binds by path (ShaderPort.getPath()) and sets both.
             assert set(paths.values()) == {2}
-            samplers = re.findall(r"uniform sampler2D (\w+)", stage.getSourceCode())
+            samplers = re.findall(r"uniform sampler2D (\w+)", pixel.getSourceCode())
             # The material's textures, plus the generator's two environment maps.
-            assert len([s for s in samplers if s.endswith("_file")]) == 28 + 9
+            assert len([s for s in samplers if s.endswith("_file")]) == textures + 9
             assert sorted(s for s in samplers if not s.endswith("_file")) == ["u_envIrradiance", "u_envRadiance"]
 
 
@@ -281,7 +291,9 @@ def test_weight_inputs_are_present_and_connected(stage):
     anim = UsdSkel.Animation(stage.GetPrimAtPath("/FaceRig/Skel/Anim"))
     names = list(anim.GetBlendShapesAttr().Get())
     inputs = {i.GetBaseName(): i for i in mat.GetInputs()}
-    assert sorted(inputs) == sorted(f"bs_{n}" for n in names)  # the fixture puts all 55 in
+    shapes = [s for s in facerig(stage)["shapes"] if s]
+    assert sorted(inputs) == sorted(f"bs_{n}" for n in shapes)
+    assert set(shapes) <= set(names) and len(shapes) >= 53  # generate leaves out the pupils
     for name, i in inputs.items():
         assert str(i.GetTypeName()) == "float" and i.Get() == 0.0
         assert not i.GetAttr().GetTimeSamples()  # not animated by default
@@ -316,7 +328,7 @@ def test_every_connection_resolves(stage):
     assert n > 300
 
 
-def test_facerig_api_names_the_dynamic_assets(stage, dynamic_rig):
+def test_facerig_api_names_the_dynamic_assets(stage, rig):
     root = stage.GetPrimAtPath("/FaceRig")
     definition = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition("FaceRigAPI")
     for prop in ("dynamicMaps", "neutralMaps", "compressMaps", "stretchMaps", "influenceMaps", "influenceShapes",
@@ -329,10 +341,13 @@ def test_facerig_api_names_the_dynamic_assets(stage, dynamic_rig):
     assert len(f["shapes"]) == 2 * len(f["influence"])
     assert f["influence"][0] == "textures/influence_00.1001.png"
     names = list(UsdSkel.Animation(stage.GetPrimAtPath("/FaceRig/Skel/Anim")).GetBlendShapesAttr().Get())
-    assert [s for s in f["shapes"] if s] == names and f["shapes"][-1] == ""  # 55: the last BA pair is empty
+    # Project order; an odd count leaves the last BA pair empty.
+    shapes = [s for s in f["shapes"] if s]
+    assert shapes == [n for n in names if n in shapes]
+    assert f["shapes"][-1] == ("" if len(shapes) % 2 else shapes[-1])
     for kind in ("neutral", "compress", "stretch", "influence"):
         for file in f[kind]:
-            assert (dynamic_rig.parent / file).is_file(), file
+            assert (rig.parent / file).is_file(), file
     attr = root.GetAttribute("faceRig:influenceMaps")
     assert all(a.resolvedPath for a in attr.Get())
     assert root.GetRelationship("faceRig:dynamicMaterial").GetTargets() == [Sdf.Path(SKIN)]
@@ -346,7 +361,7 @@ def test_usd_core_validators_report_only_the_mtlx_shader_ids(stage):
     errors = UsdValidation.ValidationContext(validators).Validate(stage)
     nd = [p for p in Usd.PrimRange(stage.GetPrimAtPath(SKIN))
           if p.IsA(UsdShade.Shader) and UsdShade.Shader(p).GetIdAttr().Get().startswith("ND_")]
-    assert len(nd) == 143  # 141 graph nodes + standard_surface + displacement
+    assert len(nd) == node_count(len(facerig(stage)["influence"])) + 2  # + standard_surface, displacement
     assert Counter(e.GetName() for e in errors) == {"MissingShaderIdInRegistry": len(nd)}
     flagged = sorted(re.search(r"shader prim <([^>]+)>", e.GetMessage()).group(1) for e in errors)
     assert flagged == sorted(str(p.GetPath()) for p in nd)
@@ -396,12 +411,11 @@ def test_fixture_is_deterministic(dynamic_fixture_binary, tmp_path, dynamic_rig)
 
 
 @pytest.fixture(scope="module")
-def blender_check(dynamic_rig):
+def blender_check(rig):
     if not BLENDER_PYTHON.exists():
         pytest.skip("no Blender environment: run `bash scripts/python-env.sh`")
     p = subprocess.run(
-        [str(BLENDER_PYTHON), str(REPO / "tests" / "blender_mtlx_check.py"), str(dynamic_rig),
-         str(dynamic_rig.parent / "skin.mtlx")],
+        [str(BLENDER_PYTHON), str(REPO / "tests" / "blender_mtlx_check.py"), str(rig), str(rig.parent / "skin.mtlx")],
         capture_output=True, text=True, timeout=600,
     )
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
@@ -417,8 +431,8 @@ def test_blender_usd_validators_report_nothing(blender_check):
     assert "ND_dotproduct_vector5" in blender_check["planted_findings"][0]
 
 
-def test_usdmtlx_reads_skin_mtlx_as_the_inline_network(blender_check):
-    assert blender_check["inline_nodes"] == blender_check["mtlx_nodes"] == 143
+def test_usdmtlx_reads_skin_mtlx_as_the_inline_network(blender_check, stage):
+    assert blender_check["inline_nodes"] == blender_check["mtlx_nodes"] == node_count(len(facerig(stage)["influence"])) + 2
     assert blender_check["differences"] == []
 
 
@@ -430,3 +444,16 @@ def test_blender_imports_the_neutral_preview_surface(blender_check):
     assert blender_check["displacement_scale"] == pytest.approx(0.1)
     # Nothing of the MaterialX network comes in (no influence or compress/stretch images).
     assert len(blender_check["skin_nodes"]) == 8
+
+
+# --- generate ------------------------------------------------------------------------------
+
+
+def test_generate_writes_and_reports_skin_mtlx(generated_dynamic_rig, rig_usdc):
+    files = json.loads((generated_dynamic_rig.parent / "report.json").read_text())["files_bytes"]
+    assert files["skin.mtlx"] == (generated_dynamic_rig.parent / "skin.mtlx").stat().st_size > 10_000
+    # No dynamic skin: no MaterialX document and no MaterialX terminal.
+    assert not (rig_usdc.parent / "skin.mtlx").exists()
+    stage = Usd.Stage.Open(str(rig_usdc))
+    assert not stage.GetPrimAtPath(SKIN).HasAttribute("outputs:mtlx:surface")
+    assert not stage.GetPrimAtPath("/FaceRig").GetAttribute("faceRig:influenceMaps").HasAuthoredValue()
