@@ -92,6 +92,10 @@ def main(rig, mtlx):
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     report["import"] = sorted(bpy.ops.wm.usd_import(filepath=rig))
+    report["meshes"] = {
+        o.name: [k.name for k in o.data.shape_keys.key_blocks[1:]] if o.data.shape_keys else []
+        for o in bpy.data.objects if o.type == "MESH"
+    }
     mat = bpy.data.materials["Skin"]
     report["skin_nodes"] = sorted(n.bl_idname for n in mat.node_tree.nodes)
     report["skin_images"] = sorted(

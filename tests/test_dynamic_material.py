@@ -436,8 +436,12 @@ def test_usdmtlx_reads_skin_mtlx_as_the_inline_network(blender_check, stage):
     assert blender_check["differences"] == []
 
 
-def test_blender_imports_the_neutral_preview_surface(blender_check):
+def test_blender_imports_the_neutral_preview_surface(blender_check, stage):
     assert blender_check["import"] == ["FINISHED"]
+    # The rest of the import is as without a dynamic skin: every mesh, each with its shapes.
+    meshes = {p.GetName(): list(UsdSkel.BindingAPI(p).GetBlendShapesAttr().Get() or [])
+              for p in stage.GetPrimAtPath("/FaceRig").GetChildren() if p.GetTypeName() == "Mesh"}
+    assert blender_check["meshes"] == meshes and len(meshes) == 17
     assert blender_check["skin_images"] == [["albedo.1001.png", "sRGB"], ["displacement.1001.exr", "Non-Color"]]
     assert "ShaderNodeTexImage.Color->ShaderNodeBsdfPrincipled.Base Color" in blender_check["skin_links"]
     assert "ShaderNodeDisplacement.Displacement->ShaderNodeOutputMaterial.Displacement" in blender_check["skin_links"]
