@@ -1,0 +1,550 @@
+//! The checks a user would otherwise do by eye, as numbers (issue 10): at every
+//! blendshape at weight 1 and every FACS expression (facerig_synth's 26),
+//!
+//! - teeth through the lips: tooth vertices inside the lips' flesh (signed distance to
+//!   the lip patch — the Face and MouthSocket triangles around the lip line — below
+//!   −[`PENETRATION_TOL_MM`]), their count and the deepest (mm);
+//! - eyeballs through the lids: eyeball vertices seen from the front in front of the
+//!   lid skin (the Face's forward-facing triangles around the eye opening lie straight
+//!   behind them), their count and how far in front (mm), with the eyeballs rotated by
+//!   the rig's gaze for the `eyeLook*` weights. Not a distance to the lid surface: the
+//!   template tucks the lids' inner rim ~1 mm into the eyeball, hidden, by design;
+//! - lid gap at `eyeBlink_L/R`: the largest distance between the upper and the lower
+//!   lid margin over the middle of the eye (the eye must close: below
+//!   [`LID_GAP_MAX_MM`]);
+//! - lash-to-lid distance: how far the lashes' root vertices are from the lid skin;
+//! - lid-to-eyeball contact at the neutral: mean signed distance of the lid margins to
+//!   the eyeball's sphere (eyes that float in front of the sockets or sink behind them).
+//!
+//! Each is compared with the template on its generic neutral (the reference).
+
+use crate::parts::{SCLERA, TEETH_LOWER, TEETH_UPPER};
+use crate::surface::{Front, Patch};
+use facerig_core::rig::{fit_sphere, gaze_rotations};
+use facerig_core::template::Blendshape;
+use facerig_core::Template;
+use glam::Vec3;
+use rayon::prelude::*;
+use std::collections::BTreeSet;
+
+/// A point counts as penetrating when it is this far inside the flesh (mm): below it
+/// is contact, which the template itself has (eyeballs resting on the conjunctiva).
+pub const PENETRATION_TOL_MM: f32 = 0.1;
+/// Penetration may exceed the reference's at the same pose by this much (mm), with this
+/// many more points. Calibrated on sampled identities with their own (PCA-consistent)
+/// parts and the template's deltas (docs/assembly.md): their lips and lids differ from
+/// the template's, so the template's shapes on them already go up to 2.0 mm / 192 teeth
+/// points and 3.3 mm / 107 eyeball points beyond the reference.
+pub const TEETH_MARGIN_MM: f32 = 2.5;
+pub const TEETH_EXTRA_POINTS: usize = 250;
+pub const EYE_MARGIN_MM: f32 = 4.0;
+pub const EYE_EXTRA_POINTS: usize = 150;
+/// The lids must close at `eyeBlink`: the largest gap over the eye (mm).
+pub const LID_GAP_MAX_MM: f32 = 0.5;
+/// Or, for rigs whose reference does not close either, no more than this above it (mm).
+pub const LID_GAP_MARGIN_MM: f32 = 0.25;
+/// Lash roots may be this much farther from the lid than in the reference (mm).
+pub const LASH_MARGIN_MM: f32 = 0.5;
+/// Lid-margin-to-eyeball distance may differ from the reference's by this much (mm)
+/// (sampled identities' own eyes: up to 0.78 mm).
+pub const CONTACT_MARGIN_MM: f32 = 1.0;
+/// Patches: template triangles whose corners are all within this distance of the lip
+/// line or the eye opening (cm).
+const PATCH_RADIUS_CM: f32 = 1.2;
+/// Search radius of the distance queries (cm): deeper than any lid or lip is thick.
+const QUERY_RADIUS_CM: f32 = 0.5;
+const GRID_CELL_CM: f32 = 0.3;
+/// Lash vertices this close to the lid skin at the template's neutral are its roots (cm).
+const LASH_ROOT_CM: f32 = 0.1;
+/// The middle of the eye, as a fraction of its width, where the lid gap is measured.
+const GAP_SPAN: (f32, f32) = (0.15, 0.85);
+
+/// One pose of the check set.
+#[derive(Clone, Debug)]
+pub struct Pose {
+    pub name: String,
+    pub weights: Vec<f32>,
+}
+
+struct Eye {
+    /// Face and EyeSocket triangles around the opening (lash attachment).
+    lid: Patch,
+    /// The Face's lid skin alone (poke-through seen from the front).
+    skin: Patch,
+    eyeball: std::ops::Range<u32>,
+    /// Face triangles of the upper and the lower lid (template vertex ids).
+    upper: Vec<[u32; 3]>,
+    lower: Vec<[u32; 3]>,
+    /// The eye's corner vertices (least and greatest x of the opening).
+    corners: [u32; 2],
+    /// Face vertices on the seam with the eye socket (the lids' inner rim).
+    margin: Vec<u32>,
+    lash_roots: Vec<u32>,
+    blink: usize,
+}
+
+/// Everything the checks precompute from the template.
+pub struct Checker {
+    names: Vec<String>,
+    lips: Patch,
+    teeth: Vec<u32>,
+    eyes: [Eye; 2],
+    pub poses: Vec<Pose>,
+}
+
+/// Per-pose measurements.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PoseMeasure {
+    pub name: String,
+    pub teeth_lips_max_mm: f32,
+    pub teeth_lips_points: usize,
+    pub eyeballs_lids_max_mm: f32,
+    pub eyeballs_lids_points: usize,
+    pub lash_lid_max_mm: f32,
+    pub lash_lid_mean_mm: f32,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Measures {
+    pub poses: Vec<PoseMeasure>,
+    /// Lid gap at eyeBlink_L, eyeBlink_R (mm).
+    pub lid_gap_mm: [f32; 2],
+    /// Mean signed lid-margin-to-eyeball-sphere distance at the neutral, left and right (mm).
+    pub lid_eyeball_mm: [f32; 2],
+}
+
+/// One check's summary against the reference.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CheckSummary {
+    pub value_mm: f32,
+    pub reference_mm: f32,
+    /// Points (penetration checks: the largest count at one pose).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub points: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference_points: Option<usize>,
+    pub worst_pose: String,
+    /// Poses that fail the threshold.
+    pub failing_poses: Vec<String>,
+    pub threshold: String,
+    pub pass: bool,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CheckReport {
+    pub poses: usize,
+    pub teeth_through_lips: CheckSummary,
+    pub eyeballs_through_lids: CheckSummary,
+    pub lid_gap_at_blink: CheckSummary,
+    pub lash_to_lid: CheckSummary,
+    pub lid_eyeball_contact: CheckSummary,
+    /// Whether the lids close below the absolute bar (< LID_GAP_MAX_MM) at both blinks.
+    pub lids_close: bool,
+    /// The checks that depend on assembly (all but the lid gap, which the face's own
+    /// blendshapes decide) pass.
+    pub assembly_pass: bool,
+    pub pass: bool,
+    pub failed: Vec<&'static str>,
+    pub per_pose: Vec<PoseMeasure>,
+}
+
+impl Checker {
+    pub fn new(template: &Template) -> Result<Checker, String> {
+        let rest = &template.neutral.positions;
+        let part = |n: &str| template.part(n).ok_or_else(|| format!("the template has no {n} part"));
+        let face = part("Face")?;
+        let names: Vec<String> = template.blendshapes.iter().map(|b| b.name.clone()).collect();
+        let faces = &template.neutral.faces;
+
+        // Seam vertices: Face vertices used by the faces of another part.
+        let seam = |other: &str| -> Result<Vec<u32>, String> {
+            let p = part(other)?;
+            let mut s: BTreeSet<u32> = BTreeSet::new();
+            for f in p.faces.clone() {
+                s.extend(faces.face(f as usize).iter().copied().filter(|v| face.vertices.contains(v)));
+            }
+            if s.len() < 8 {
+                return Err(format!("the Face has only {} vertices on its seam with {other}", s.len()));
+            }
+            Ok(s.into_iter().collect())
+        };
+        // Triangles of the given parts with all corners near the seam, oriented so the
+        // Face's normals point forward (+Z, where the face looks).
+        let patch = |parts: &[&str], seam: &[u32]| -> Result<Vec<[u32; 3]>, String> {
+            let seam_pts: Vec<Vec3> = seam.iter().map(|&i| rest[i as usize]).collect();
+            let near = |v: u32| seam_pts.iter().any(|q| rest[v as usize].distance_squared(*q) <= PATCH_RADIUS_CM * PATCH_RADIUS_CM);
+            let mut tris = Vec::new();
+            for name in parts {
+                let p = part(name)?;
+                for f in p.faces.clone() {
+                    let c = faces.face(f as usize);
+                    if c.iter().all(|&v| near(v)) {
+                        for k in 1..c.len() - 1 {
+                            tris.push([c[0], c[k], c[k + 1]]);
+                        }
+                    }
+                }
+            }
+            let mut facing = 0.0;
+            for t in &tris {
+                if t.iter().all(|v| face.vertices.contains(v)) {
+                    let [a, b, c] = t.map(|i| rest[i as usize]);
+                    facing += (b - a).cross(c - a).z;
+                }
+            }
+            if facing < 0.0 {
+                for t in &mut tris {
+                    t.swap(1, 2);
+                }
+            }
+            Ok(tris)
+        };
+        let lip_seam = seam("MouthSocket")?;
+        let lips = Patch::new(&patch(&["Face", "MouthSocket"], &lip_seam)?);
+        let teeth: Vec<u32> = (TEETH_UPPER.start..TEETH_LOWER.end).collect();
+
+        let blink = |n: &str| names.iter().position(|x| x == n).ok_or_else(|| format!("the template has no blendshape {n}"));
+        let mut eyes = Vec::new();
+        for (side, socket, eyeball, lashes) in [
+            ("L", "EyeSocketLeft", "EyeballLeft", "EyelashesLeft"),
+            ("R", "EyeSocketRight", "EyeballRight", "EyelashesRight"),
+        ] {
+            let margin = seam(socket)?;
+            let lid_tris = patch(&["Face", socket], &margin)?;
+            // The eye's corners: the opening's extreme vertices along x; the line between
+            // them splits the lid skin into the upper and the lower lid.
+            let corner = |pick_max: bool| {
+                margin.iter().copied().reduce(|a, b| {
+                    let (xa, xb) = (rest[a as usize].x, rest[b as usize].x);
+                    if (xb > xa) == pick_max { b } else { a }
+                })
+            };
+            let (c0, c1) = (corner(false).unwrap(), corner(true).unwrap());
+            let (l, r) = (rest[c0 as usize], rest[c1 as usize]);
+            let upper_vertex = |v: u32| {
+                let p = rest[v as usize];
+                p.y > l.y + (r.y - l.y) * (p.x - l.x) / (r.x - l.x)
+            };
+            let face_tris: Vec<[u32; 3]> = lid_tris.iter().copied().filter(|t| t.iter().all(|v| face.vertices.contains(v))).collect();
+            let upper: Vec<[u32; 3]> = face_tris.iter().copied().filter(|t| t.iter().all(|&v| upper_vertex(v))).collect();
+            let lower: Vec<[u32; 3]> = face_tris.iter().copied().filter(|t| t.iter().all(|&v| !upper_vertex(v))).collect();
+            if upper.len() < 3 || lower.len() < 3 {
+                return Err(format!("cannot split the lid skin around {socket} into upper and lower lids"));
+            }
+            let lid = Patch::new(&lid_tris);
+            let skin = Patch::new(&face_tris);
+            let eb = part(eyeball)?.vertices.clone();
+            // Lash roots: lash vertices on the lid skin at the template's neutral.
+            let lid_at = lid.at(rest, GRID_CELL_CM, QUERY_RADIUS_CM);
+            let lash_roots: Vec<u32> = part(lashes)?
+                .vertices
+                .clone()
+                .filter(|&v| lid_at.closest(rest[v as usize], QUERY_RADIUS_CM).is_some_and(|c| c.distance <= LASH_ROOT_CM))
+                .collect();
+            drop(lid_at);
+            if lash_roots.is_empty() {
+                return Err(format!("no {lashes} vertex lies on the lid"));
+            }
+            eyes.push(Eye { lid, skin, eyeball: eb, upper, lower, corners: [c0, c1], margin, lash_roots, blink: blink(&format!("eyeBlink_{side}"))? });
+        }
+        let eyes: [Eye; 2] = eyes.try_into().map_err(|_| "two eyes".to_string())?;
+
+        let mut poses: Vec<Pose> = names
+            .iter()
+            .enumerate()
+            .map(|(k, n)| {
+                let mut w = vec![0.0; names.len()];
+                w[k] = 1.0;
+                Pose { name: n.clone(), weights: w }
+            })
+            .collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        for e in facerig_synth::facs::expressions(&refs) {
+            poses.push(Pose { name: e.name, weights: e.labels.iter().map(|&l| l as f32).collect() });
+        }
+        Ok(Checker { names, lips, teeth, eyes, poses })
+    }
+
+    /// Measures a rig given as a neutral in template vertex order and its blendshapes.
+    pub fn measure(&self, neutral: &[Vec3], shapes: &[Blendshape]) -> Measures {
+        let centres = [0, 1].map(|k| {
+            let pts: Vec<Vec3> = SCLERA[k].clone().map(|i| neutral[i as usize]).collect();
+            fit_sphere(&pts).unwrap_or(Vec3::ZERO)
+        });
+        let pose_points = |w: &[f32]| -> Vec<Vec3> {
+            let mut p = neutral.to_vec();
+            for (s, &wi) in shapes.iter().zip(w) {
+                if wi != 0.0 {
+                    s.add_to(&mut p, wi);
+                }
+            }
+            // Gaze: the eye joints rotate the eyeballs about their centres (Rig).
+            let q = gaze_rotations(&self.names, w, centres);
+            for (k, eye) in self.eyes.iter().enumerate() {
+                if q[k] != glam::Quat::IDENTITY {
+                    for i in eye.eyeball.clone() {
+                        let x = &mut p[i as usize];
+                        *x = centres[k] + q[k] * (*x - centres[k]);
+                    }
+                }
+            }
+            p
+        };
+        let poses: Vec<PoseMeasure> = self
+            .poses
+            .par_iter()
+            .map(|pose| {
+                let p = pose_points(&pose.weights);
+                let lips = self.lips.at(&p, GRID_CELL_CM, QUERY_RADIUS_CM);
+                let (teeth_max, teeth_n) = penetration(self.teeth.iter().map(|&i| p[i as usize]), |x| lips.closest(x, QUERY_RADIUS_CM));
+                let mut eye_max: f32 = 0.0;
+                let mut eye_n = 0;
+                let mut lash_max: f32 = 0.0;
+                let mut lash_sum = 0.0;
+                let mut lash_n = 0;
+                for eye in &self.eyes {
+                    let lid = eye.lid.at(&p, GRID_CELL_CM, QUERY_RADIUS_CM);
+                    let front = Front::new(&eye.skin, &p, GRID_CELL_CM / 2.0);
+                    for i in eye.eyeball.clone() {
+                        if let Some(d) = front.behind(p[i as usize], QUERY_RADIUS_CM) {
+                            eye_max = eye_max.max(d);
+                            if d > PENETRATION_TOL_MM / 10.0 {
+                                eye_n += 1;
+                            }
+                        }
+                    }
+                    for &r in &eye.lash_roots {
+                        // Farther than the query radius counts as the radius: detached.
+                        let d = lid.closest(p[r as usize], QUERY_RADIUS_CM).map_or(QUERY_RADIUS_CM, |c| c.distance);
+                        lash_max = lash_max.max(d);
+                        lash_sum += d;
+                        lash_n += 1;
+                    }
+                }
+                PoseMeasure {
+                    name: pose.name.clone(),
+                    teeth_lips_max_mm: 10.0 * teeth_max,
+                    teeth_lips_points: teeth_n,
+                    eyeballs_lids_max_mm: 10.0 * eye_max,
+                    eyeballs_lids_points: eye_n,
+                    lash_lid_max_mm: 10.0 * lash_max,
+                    lash_lid_mean_mm: 10.0 * lash_sum / lash_n.max(1) as f32,
+                }
+            })
+            .collect();
+        let mut lid_gap_mm = [0.0; 2];
+        let mut lid_eyeball_mm = [0.0; 2];
+        for (k, eye) in self.eyes.iter().enumerate() {
+            let mut w = vec![0.0; self.names.len()];
+            w[eye.blink] = 1.0;
+            let p = pose_points(&w);
+            lid_gap_mm[k] = 10.0 * lid_gap(eye, &p);
+            let sclera: Vec<Vec3> = SCLERA[k].clone().map(|i| neutral[i as usize]).collect();
+            let radius = sclera.iter().map(|x| x.distance(centres[k])).sum::<f32>() / sclera.len() as f32;
+            let margin: Vec<f32> = eye.margin.iter().map(|&i| neutral[i as usize].distance(centres[k]) - radius).collect();
+            lid_eyeball_mm[k] = 10.0 * margin.iter().sum::<f32>() / margin.len() as f32;
+        }
+        Measures { poses, lid_gap_mm, lid_eyeball_mm }
+    }
+}
+
+/// Deepest penetration (cm) and the number of points deeper than the tolerance.
+fn penetration(points: impl Iterator<Item = Vec3>, closest: impl Fn(Vec3) -> Option<crate::surface::Closest>) -> (f32, usize) {
+    let tol = PENETRATION_TOL_MM / 10.0;
+    let mut max: f32 = 0.0;
+    let mut n = 0;
+    for x in points {
+        if let Some(c) = closest(x) {
+            if c.signed < 0.0 && !c.on_boundary {
+                max = max.max(-c.signed);
+                if -c.signed > tol {
+                    n += 1;
+                }
+            }
+        }
+    }
+    (max, n)
+}
+
+/// The opening between the lids seen from the front (cm): along vertical lines x = x₀
+/// over the middle of the eye, the lowest point of the upper lid's skin above the
+/// highest point of the lower lid's, the largest such gap (0 where the lids overlap).
+fn lid_gap(eye: &Eye, p: &[Vec3]) -> f32 {
+    lid_gap_profile(eye, p, GAP_SPAN, 41).into_iter().fold(0.0, f32::max)
+}
+
+/// The gap at `samples` evenly spaced x over `span` (fractions of the corners' span).
+fn lid_gap_profile(eye: &Eye, p: &[Vec3], span: (f32, f32), samples: usize) -> Vec<f32> {
+    let (xa, xb) = (p[eye.corners[0] as usize].x, p[eye.corners[1] as usize].x);
+    // Extreme y where the triangles cross the plane x = x0.
+    let extreme = |tris: &[[u32; 3]], x0: f32, lowest: bool| -> Option<f32> {
+        let mut best: Option<f32> = None;
+        for t in tris {
+            let q = t.map(|i| p[i as usize]);
+            for k in 0..3 {
+                let (a, b) = (q[k], q[(k + 1) % 3]);
+                if (a.x - x0) * (b.x - x0) > 0.0 || a.x == b.x {
+                    continue;
+                }
+                let y = a.y + (b.y - a.y) * (x0 - a.x) / (b.x - a.x);
+                best = Some(match best {
+                    None => y,
+                    Some(v) if lowest => v.min(y),
+                    Some(v) => v.max(y),
+                });
+            }
+        }
+        best
+    };
+    (0..samples)
+        .map(|s| {
+            let t = span.0 + (span.1 - span.0) * s as f32 / (samples - 1).max(1) as f32;
+            let x0 = xa + t * (xb - xa);
+            match (extreme(&eye.upper, x0, true), extreme(&eye.lower, x0, false)) {
+                (Some(u), Some(l)) => (u - l).max(0.0),
+                _ => 0.0,
+            }
+        })
+        .collect()
+}
+
+impl Checker {
+    /// Lid gap (mm) across the whole eye at `eyeBlink` of eye `k` (0 left, 1 right), at
+    /// `samples` points from corner to corner: for inspection and docs.
+    pub fn blink_profile(&self, neutral: &[Vec3], shapes: &[Blendshape], k: usize, samples: usize) -> Vec<f32> {
+        let eye = &self.eyes[k];
+        let mut p = neutral.to_vec();
+        shapes[eye.blink].add_to(&mut p, 1.0);
+        lid_gap_profile(eye, &p, (0.0, 1.0), samples).into_iter().map(|g| 10.0 * g).collect()
+    }
+}
+
+impl Measures {
+    /// The checks against the reference (the template on its generic neutral).
+    pub fn compare(&self, reference: &Measures) -> CheckReport {
+        let pen = |value: &dyn Fn(&PoseMeasure) -> (f32, usize), what: &str, margin: f32, extra: usize| -> CheckSummary {
+            let mut worst = (f32::NEG_INFINITY, String::new(), 0usize, 0.0f32, 0usize);
+            let mut failing = Vec::new();
+            let mut max_points = 0;
+            let mut ref_points = 0;
+            for (m, r) in self.poses.iter().zip(&reference.poses) {
+                let (v, n) = value(m);
+                let (rv, rn) = value(r);
+                max_points = max_points.max(n);
+                ref_points = ref_points.max(rn);
+                if v - rv > worst.0 - worst.3 || worst.1.is_empty() {
+                    worst = (v, m.name.clone(), n, rv, rn);
+                }
+                if v > rv + margin || n > rn + extra {
+                    failing.push(m.name.clone());
+                }
+            }
+            let value_mm = self.poses.iter().map(|m| value(m).0).fold(0.0, f32::max);
+            let reference_mm = reference.poses.iter().map(|m| value(m).0).fold(0.0, f32::max);
+            CheckSummary {
+                value_mm,
+                reference_mm,
+                points: Some(max_points),
+                reference_points: Some(ref_points),
+                worst_pose: worst.1,
+                pass: failing.is_empty(),
+                failing_poses: failing,
+                threshold: format!(
+                    "{what} at every pose: depth ≤ reference + {margin} mm and points (> {PENETRATION_TOL_MM} mm) ≤ reference + {extra}"
+                ),
+            }
+        };
+        let teeth = pen(&|m| (m.teeth_lips_max_mm, m.teeth_lips_points), "teeth inside the lips", TEETH_MARGIN_MM, TEETH_EXTRA_POINTS);
+        let eyes = pen(&|m| (m.eyeballs_lids_max_mm, m.eyeballs_lids_points), "eyeballs in front of the lid skin", EYE_MARGIN_MM, EYE_EXTRA_POINTS);
+
+        let gap_fail: Vec<String> = ["eyeBlink_L", "eyeBlink_R"]
+            .iter()
+            .zip(self.lid_gap_mm)
+            .zip(reference.lid_gap_mm)
+            .filter(|((_, g), r)| !(*g < LID_GAP_MAX_MM || *g <= r + LID_GAP_MARGIN_MM))
+            .map(|(x, _)| x)
+            .map(|(n, _)| n.to_string())
+            .collect();
+        let gap_value = self.lid_gap_mm[0].max(self.lid_gap_mm[1]);
+        let gap = CheckSummary {
+            value_mm: gap_value,
+            reference_mm: reference.lid_gap_mm[0].max(reference.lid_gap_mm[1]),
+            points: None,
+            reference_points: None,
+            worst_pose: if self.lid_gap_mm[0] >= self.lid_gap_mm[1] { "eyeBlink_L" } else { "eyeBlink_R" }.into(),
+            pass: gap_fail.is_empty(),
+            failing_poses: gap_fail,
+            threshold: format!(
+                "largest front-view gap between the lids over the middle {:.0} % of the eye at eyeBlink < {LID_GAP_MAX_MM} mm, or ≤ reference + {LID_GAP_MARGIN_MM} mm",
+                100.0 * (GAP_SPAN.1 - GAP_SPAN.0)
+            ),
+        };
+
+        let mut lash_fail = Vec::new();
+        let mut lash_worst = (f32::NEG_INFINITY, String::new());
+        for (m, r) in self.poses.iter().zip(&reference.poses) {
+            let excess = m.lash_lid_max_mm - r.lash_lid_max_mm;
+            if excess > lash_worst.0 {
+                lash_worst = (excess, m.name.clone());
+            }
+            if excess > LASH_MARGIN_MM {
+                lash_fail.push(m.name.clone());
+            }
+        }
+        let lash = CheckSummary {
+            value_mm: self.poses.iter().map(|m| m.lash_lid_max_mm).fold(0.0, f32::max),
+            reference_mm: reference.poses.iter().map(|m| m.lash_lid_max_mm).fold(0.0, f32::max),
+            points: None,
+            reference_points: None,
+            worst_pose: lash_worst.1,
+            pass: lash_fail.is_empty(),
+            failing_poses: lash_fail,
+            threshold: format!("largest lash-root-to-lid distance ≤ reference + {LASH_MARGIN_MM} mm at every pose"),
+        };
+
+        let contact_dev: Vec<f32> = (0..2).map(|k| self.lid_eyeball_mm[k] - reference.lid_eyeball_mm[k]).collect();
+        let worst_eye = if contact_dev[0].abs() >= contact_dev[1].abs() { 0 } else { 1 };
+        let contact_fail: Vec<String> = (0..2)
+            .filter(|&k| contact_dev[k].abs() > CONTACT_MARGIN_MM)
+            .map(|k| ["neutral (left eye)", "neutral (right eye)"][k].to_string())
+            .collect();
+        let contact = CheckSummary {
+            value_mm: self.lid_eyeball_mm[worst_eye],
+            reference_mm: reference.lid_eyeball_mm[worst_eye],
+            points: None,
+            reference_points: None,
+            worst_pose: ["neutral (left eye)", "neutral (right eye)"][worst_eye].into(),
+            pass: contact_fail.is_empty(),
+            failing_poses: contact_fail,
+            threshold: format!("mean lid-margin-to-eyeball distance at the neutral within ±{CONTACT_MARGIN_MM} mm of the reference"),
+        };
+
+        let mut failed = Vec::new();
+        for (name, c) in [
+            ("teeth_through_lips", &teeth),
+            ("eyeballs_through_lids", &eyes),
+            ("lid_gap_at_blink", &gap),
+            ("lash_to_lid", &lash),
+            ("lid_eyeball_contact", &contact),
+        ] {
+            if !c.pass {
+                failed.push(name);
+            }
+        }
+        let assembly_pass = teeth.pass && eyes.pass && lash.pass && contact.pass;
+        let lids_close = self.lid_gap_mm.iter().all(|g| *g < LID_GAP_MAX_MM);
+        CheckReport {
+            lids_close,
+            assembly_pass,
+            poses: self.poses.len(),
+            teeth_through_lips: teeth,
+            eyeballs_through_lids: eyes,
+            lid_gap_at_blink: gap,
+            lash_to_lid: lash,
+            lid_eyeball_contact: contact,
+            pass: failed.is_empty(),
+            failed,
+            per_pose: self.poses.clone(),
+        }
+    }
+}

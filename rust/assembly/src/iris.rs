@@ -1,0 +1,78 @@
+//! Iris colours for `generate --iris`. The eye textures are generic (the template's UVs
+//! with flat colours); only the iris colour is a choice. Linear RGB, chosen from
+//! photographed iris tones converted from sRGB.
+
+use glam::Vec3;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Iris {
+    #[default]
+    Brown,
+    Hazel,
+    Green,
+    Blue,
+    Grey,
+}
+
+impl Iris {
+    pub const ALL: [Iris; 5] = [Iris::Brown, Iris::Hazel, Iris::Green, Iris::Blue, Iris::Grey];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Iris::Brown => "brown",
+            Iris::Hazel => "hazel",
+            Iris::Green => "green",
+            Iris::Blue => "blue",
+            Iris::Grey => "grey",
+        }
+    }
+
+    /// Linear RGB diffuse colour.
+    pub fn colour(self) -> Vec3 {
+        let srgb = match self {
+            Iris::Brown => [0x63, 0x3a, 0x22],
+            Iris::Hazel => [0x8e, 0x76, 0x3f],
+            Iris::Green => [0x5a, 0x7a, 0x4a],
+            Iris::Blue => [0x4a, 0x6f, 0x98],
+            Iris::Grey => [0x7d, 0x85, 0x8c],
+        };
+        Vec3::from_array(srgb.map(|c| srgb_to_linear(c as f32 / 255.0)))
+    }
+
+    pub fn parse(s: &str) -> Option<Iris> {
+        Iris::ALL.into_iter().find(|i| i.name() == s)
+    }
+}
+
+fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Sets the rig's `Iris` material to `iris`; an error if the rig has no Iris material.
+pub fn set_iris(rig: &mut facerig_core::rig::Rig, iris: Iris) -> Result<(), String> {
+    let m = rig.materials.iter_mut().find(|m| m.name == "Iris").ok_or("the rig has no Iris material")?;
+    m.diffuse = facerig_core::rig::Diffuse::Color(iris.colour());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colours_are_distinct_and_in_range() {
+        for (k, a) in Iris::ALL.iter().enumerate() {
+            let c = a.colour();
+            assert!(c.min_element() >= 0.0 && c.max_element() <= 1.0);
+            assert_eq!(Iris::parse(a.name()), Some(*a));
+            for b in &Iris::ALL[k + 1..] {
+                assert!(c.distance(b.colour()) > 0.02, "{a:?} vs {b:?}");
+            }
+        }
+        assert_eq!(Iris::parse("purple"), None);
+    }
+}

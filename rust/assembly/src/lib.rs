@@ -1,0 +1,25 @@
+//! facerig-assembly: the secondary parts of the template (eyeballs, lacrimal fluid, eye
+//! blend, eye occlusion, lashes, teeth, gums and tongue, mouth and eye sockets) placed
+//! for a subject from its skin alone, driven by its blendshapes, and checked
+//! (DESIGN.md, "Assembly"; docs/assembly.md).
+
+pub mod assemble;
+pub mod checks;
+pub mod iris;
+pub mod linalg;
+pub mod parts;
+pub mod surface;
+
+pub use assemble::{unassembled, Assembler, Assembly, DriveReport, NeutralFit, NeutralReport};
+pub use checks::{CheckReport, Checker, Measures};
+pub use iris::Iris;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AssemblyError {
+    /// The template lacks what assembly relies on (parts, modes).
+    #[error("assembly: template: {0}")]
+    Template(String),
+    /// The neutral or the blendshapes handed to assembly are wrong.
+    #[error("assembly: {0}")]
+    Input(String),
+}

@@ -1,0 +1,424 @@
+//! Signed distance to a patch of the rig's surface (lips, lids), for the penetration
+//! and attachment checks: the closest point on the patch's triangles (found through a
+//! uniform grid, searched ring by ring), signed by the interpolated vertex normal there
+//! (positive on the side the normals point to: out of the flesh). A closest point on
+//! the patch's own boundary has no meaningful sign (the query lies beside the patch,
+//! not in front or behind it), so it is flagged and the penetration checks skip it.
+
+use glam::Vec3;
+use std::cell::RefCell;
+use std::collections::HashMap;
+
+/// A set of template triangles, oriented so their normals point out of the flesh.
+#[derive(Clone, Debug)]
+pub struct Patch {
+    /// Template vertex ids of the local vertices.
+    pub vertices: Vec<u32>,
+    /// Triangles over local vertex indices.
+    pub triangles: Vec<[u32; 3]>,
+    boundary_edges: std::collections::HashSet<(u32, u32)>,
+    boundary_vertex: Vec<bool>,
+}
+
+/// A patch at one pose, ready for queries (one thread).
+pub struct PatchAt<'a> {
+    patch: &'a Patch,
+    points: Vec<Vec3>,
+    normals: Vec<Vec3>,
+    origin: Vec3,
+    cell: f32,
+    dims: [i32; 3],
+    starts: Vec<u32>,
+    items: Vec<u32>,
+    stamp: RefCell<(u32, Vec<u32>)>,
+}
+
+/// The closest point on a patch: its distance, signed by the surface normal.
+#[derive(Clone, Copy, Debug)]
+pub struct Closest {
+    pub signed: f32,
+    pub distance: f32,
+    /// The closest point lies on the patch's boundary.
+    pub on_boundary: bool,
+}
+
+impl Patch {
+    /// From triangles over template vertex ids.
+    pub fn new(template_triangles: &[[u32; 3]]) -> Patch {
+        let mut local: HashMap<u32, u32> = HashMap::new();
+        let mut vertices = Vec::new();
+        let triangles: Vec<[u32; 3]> = template_triangles
+            .iter()
+            .map(|t| {
+                t.map(|v| {
+                    *local.entry(v).or_insert_with(|| {
+                        vertices.push(v);
+                        vertices.len() as u32 - 1
+                    })
+                })
+            })
+            .collect();
+        let mut count: HashMap<(u32, u32), u32> = HashMap::new();
+        for t in &triangles {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                *count.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+        let boundary_edges: std::collections::HashSet<(u32, u32)> = count.into_iter().filter(|(_, n)| *n == 1).map(|(e, _)| e).collect();
+        let mut boundary_vertex = vec![false; vertices.len()];
+        for &(a, b) in &boundary_edges {
+            boundary_vertex[a as usize] = true;
+            boundary_vertex[b as usize] = true;
+        }
+        Patch { vertices, triangles, boundary_edges, boundary_vertex }
+    }
+
+    /// The patch at a pose (`points` indexed by template vertex id), gridded for
+    /// queries up to `radius` away.
+    pub fn at(&self, points: &[Vec3], cell: f32, radius: f32) -> PatchAt<'_> {
+        let pts: Vec<Vec3> = self.vertices.iter().map(|&v| points[v as usize]).collect();
+        let mut normals = vec![Vec3::ZERO; pts.len()];
+        let mut lo = Vec3::INFINITY;
+        let mut hi = Vec3::NEG_INFINITY;
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| pts[i as usize]);
+            let n = (b - a).cross(c - a); // area-weighted
+            for &i in t {
+                normals[i as usize] += n;
+            }
+        }
+        for p in &pts {
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+        }
+        for n in &mut normals {
+            *n = n.normalize_or_zero();
+        }
+        let origin = lo - Vec3::splat(radius + cell);
+        let size = hi - lo + Vec3::splat(2.0 * (radius + cell));
+        let dims = [0, 1, 2].map(|k| ((size[k] / cell).ceil() as i32).max(1));
+        let n_cells = (dims[0] * dims[1] * dims[2]) as usize;
+        let key = |p: Vec3| -> [i32; 3] { [0, 1, 2].map(|k| (((p[k] - origin[k]) / cell).floor() as i32).clamp(0, dims[k] - 1)) };
+        let flat = |c: [i32; 3]| ((c[2] * dims[1] + c[1]) * dims[0] + c[0]) as usize;
+        // Two passes: count, then fill (a CSR layout).
+        let mut counts = vec![0u32; n_cells + 1];
+        let ranges: Vec<([i32; 3], [i32; 3])> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| pts[i as usize]);
+                (key(a.min(b).min(c)), key(a.max(b).max(c)))
+            })
+            .collect();
+        for (l, h) in &ranges {
+            for z in l[2]..=h[2] {
+                for y in l[1]..=h[1] {
+                    for x in l[0]..=h[0] {
+                        counts[flat([x, y, z]) + 1] += 1;
+                    }
+                }
+            }
+        }
+        for k in 1..counts.len() {
+            counts[k] += counts[k - 1];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; *counts.last().unwrap() as usize];
+        for (t, (l, h)) in ranges.iter().enumerate() {
+            for z in l[2]..=h[2] {
+                for y in l[1]..=h[1] {
+                    for x in l[0]..=h[0] {
+                        let c = flat([x, y, z]);
+                        items[fill[c] as usize] = t as u32;
+                        fill[c] += 1;
+                    }
+                }
+            }
+        }
+        PatchAt {
+            patch: self,
+            points: pts,
+            normals,
+            origin,
+            cell,
+            dims,
+            starts: counts,
+            items,
+            stamp: RefCell::new((0, vec![0; self.triangles.len()])),
+        }
+    }
+}
+
+impl PatchAt<'_> {
+    /// The closest point within `radius` (cm), or `None` when the patch is farther.
+    pub fn closest(&self, x: Vec3, radius: f32) -> Option<Closest> {
+        let c = self.cell;
+        let rel = (x - self.origin) / c;
+        let home = [rel.x.floor() as i32, rel.y.floor() as i32, rel.z.floor() as i32];
+        // A point within `radius` lies at most floor(radius / cell) + 1 rings away.
+        let rings = (radius / c).floor() as i32 + 1;
+        // Entirely outside the (padded) grid: farther than the radius.
+        for k in 0..3 {
+            if home[k] < -rings || home[k] >= self.dims[k] + rings {
+                return None;
+            }
+        }
+        let mut stamp = self.stamp.borrow_mut();
+        stamp.0 = stamp.0.wrapping_add(1);
+        if stamp.0 == 0 {
+            stamp.1.iter_mut().for_each(|s| *s = u32::MAX);
+            stamp.0 = 1;
+        }
+        let id = stamp.0;
+        let mut best: Option<(f32, usize, [f32; 3], Vec3)> = None; // (d², triangle, bary, point)
+        for r in 0..=rings {
+            for dz in -r..=r {
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                            continue;
+                        }
+                        let cc = [home[0] + dx, home[1] + dy, home[2] + dz];
+                        if (0..3).any(|k| cc[k] < 0 || cc[k] >= self.dims[k]) {
+                            continue;
+                        }
+                        let f = ((cc[2] * self.dims[1] + cc[1]) * self.dims[0] + cc[0]) as usize;
+                        for &t in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
+                            if stamp.1[t as usize] == id {
+                                continue;
+                            }
+                            stamp.1[t as usize] = id;
+                            let tri = self.patch.triangles[t as usize];
+                            let [a, b, cpt] = tri.map(|i| self.points[i as usize]);
+                            let (q, bary) = closest_on_triangle(x, a, b, cpt);
+                            let d2 = x.distance_squared(q);
+                            if best.is_none_or(|(bd, ..)| d2 < bd) {
+                                best = Some((d2, t as usize, bary, q));
+                            }
+                        }
+                    }
+                }
+            }
+            // Unvisited triangles lie at least r·cell away.
+            if let Some((d2, ..)) = best {
+                if d2 <= (r as f32 * c).powi(2) {
+                    break;
+                }
+            }
+        }
+        let (d2, t, bary, q) = best?;
+        if d2 > radius * radius {
+            return None;
+        }
+        let tri = self.patch.triangles[t];
+        let n: Vec3 = tri.iter().zip(bary).map(|(&i, w)| w * self.normals[i as usize]).sum();
+        let d = d2.sqrt();
+        let s = (x - q).dot(n);
+        Some(Closest { signed: if s < 0.0 { -d } else { d }, distance: d, on_boundary: self.on_boundary(tri, bary) })
+    }
+
+    fn on_boundary(&self, tri: [u32; 3], bary: [f32; 3]) -> bool {
+        const EPS: f32 = 1e-4;
+        let zero: Vec<usize> = (0..3).filter(|&k| bary[k] <= EPS).collect();
+        match zero.len() {
+            0 => false,
+            1 => {
+                // On the edge opposite the zero coordinate.
+                let (a, b) = (tri[(zero[0] + 1) % 3], tri[(zero[0] + 2) % 3]);
+                self.patch.boundary_edges.contains(&(a.min(b), a.max(b)))
+            }
+            _ => {
+                let v = (0..3).find(|k| !zero.contains(k)).map_or(tri[0], |k| tri[k]);
+                self.patch.boundary_vertex[v as usize]
+            }
+        }
+    }
+}
+
+/// Closest point on triangle `abc` to `p` and its barycentric coordinates (Ericson,
+/// "Real-Time Collision Detection", 5.1.5).
+pub fn closest_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> (Vec3, [f32; 3]) {
+    let ab = b - a;
+    let ac = c - a;
+    let ap = p - a;
+    let d1 = ab.dot(ap);
+    let d2 = ac.dot(ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return (a, [1.0, 0.0, 0.0]);
+    }
+    let bp = p - b;
+    let d3 = ab.dot(bp);
+    let d4 = ac.dot(bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return (b, [0.0, 1.0, 0.0]);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return (a + v * ab, [1.0 - v, v, 0.0]);
+    }
+    let cp = p - c;
+    let d5 = ab.dot(cp);
+    let d6 = ac.dot(cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return (c, [0.0, 0.0, 1.0]);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return (a + w * ac, [1.0 - w, 0.0, w]);
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (b + w * (c - b), [0.0, 1.0 - w, w]);
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let v = vb * denom;
+    let w = vc * denom;
+    if !(v.is_finite() && w.is_finite()) {
+        // Degenerate triangle: fall back to its first vertex.
+        return (a, [1.0, 0.0, 0.0]);
+    }
+    (a + ab * v + ac * w, [1.0 - v - w, v, w])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signed_distance_to_a_plane_patch() {
+        // A 2×2 square in z = 0, normals +z.
+        let pts = vec![Vec3::new(-1.0, -1.0, 0.0), Vec3::new(1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(-1.0, 1.0, 0.0)];
+        let patch = Patch::new(&[[0, 1, 2], [0, 2, 3]]);
+        let at = patch.at(&pts, 0.3, 0.6);
+        let c = at.closest(Vec3::new(0.2, 0.1, 0.05), 0.5).unwrap();
+        assert!((c.signed - 0.05).abs() < 1e-6 && !c.on_boundary);
+        let c = at.closest(Vec3::new(0.2, 0.1, -0.07), 0.5).unwrap();
+        assert!((c.signed + 0.07).abs() < 1e-6);
+        assert!(at.closest(Vec3::new(0.0, 0.0, 0.8), 0.5).is_none());
+        assert!(at.closest(Vec3::new(30.0, 0.0, 0.0), 0.5).is_none());
+        // Beyond an edge the distance is to the edge, which is the patch's boundary.
+        let c = at.closest(Vec3::new(1.3, 0.0, 0.4), 0.6).unwrap();
+        assert!((c.distance - 0.5).abs() < 1e-6 && c.on_boundary);
+        // The shared diagonal is not a boundary.
+        let c = at.closest(Vec3::new(0.3, 0.3, -0.1), 0.6).unwrap();
+        assert!(!c.on_boundary && c.signed < 0.0);
+    }
+}
+
+/// Skin seen from the front (+Z, where the face looks): the forward-facing triangles of a
+/// patch at one pose, gridded in x, y. [`Front::behind`] finds the skin straight behind
+/// a point: a point with skin behind it along the view direction is in front of that
+/// skin, i.e. pokes out through it.
+pub struct Front {
+    tris: Vec<[Vec3; 3]>,
+    origin: glam::Vec2,
+    cell: f32,
+    dims: [i32; 2],
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Front {
+    pub fn new(patch: &Patch, points: &[Vec3], cell: f32) -> Front {
+        let tris: Vec<[Vec3; 3]> = patch
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| points[patch.vertices[i as usize] as usize]))
+            .filter(|[a, b, c]| (*b - *a).cross(*c - *a).z > 0.0)
+            .collect();
+        let mut lo = glam::Vec2::splat(f32::INFINITY);
+        let mut hi = glam::Vec2::splat(f32::NEG_INFINITY);
+        for t in &tris {
+            for p in t {
+                lo = lo.min(p.truncate());
+                hi = hi.max(p.truncate());
+            }
+        }
+        if tris.is_empty() {
+            lo = glam::Vec2::ZERO;
+            hi = glam::Vec2::ZERO;
+        }
+        let dims = [((hi.x - lo.x) / cell).floor() as i32 + 1, ((hi.y - lo.y) / cell).floor() as i32 + 1];
+        let key = |p: glam::Vec2| [(((p.x - lo.x) / cell) as i32).clamp(0, dims[0] - 1), (((p.y - lo.y) / cell) as i32).clamp(0, dims[1] - 1)];
+        let mut counts = vec![0u32; (dims[0] * dims[1]) as usize + 1];
+        let ranges: Vec<([i32; 2], [i32; 2])> = tris
+            .iter()
+            .map(|[a, b, c]| (key(a.min(*b).min(*c).truncate()), key(a.max(*b).max(*c).truncate())))
+            .collect();
+        for (l, h) in &ranges {
+            for y in l[1]..=h[1] {
+                for x in l[0]..=h[0] {
+                    counts[(y * dims[0] + x) as usize + 1] += 1;
+                }
+            }
+        }
+        for k in 1..counts.len() {
+            counts[k] += counts[k - 1];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; *counts.last().unwrap() as usize];
+        for (t, (l, h)) in ranges.iter().enumerate() {
+            for y in l[1]..=h[1] {
+                for x in l[0]..=h[0] {
+                    let c = (y * dims[0] + x) as usize;
+                    items[fill[c] as usize] = t as u32;
+                    fill[c] += 1;
+                }
+            }
+        }
+        Front { tris, origin: lo, cell, dims, starts: counts, items }
+    }
+
+    /// How far `x` is in front of the nearest skin straight behind it (cm), looking
+    /// along −Z from `x`, up to `max_depth`; `None` when no skin is behind it.
+    pub fn behind(&self, x: Vec3, max_depth: f32) -> Option<f32> {
+        let g = [((x.x - self.origin.x) / self.cell).floor() as i32, ((x.y - self.origin.y) / self.cell).floor() as i32];
+        if g[0] < 0 || g[1] < 0 || g[0] >= self.dims[0] || g[1] >= self.dims[1] {
+            return None;
+        }
+        let c = (g[1] * self.dims[0] + g[0]) as usize;
+        let mut best: Option<f32> = None;
+        for &t in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
+            let [a, b, cc] = self.tris[t as usize];
+            // Barycentrics of (x, y) in the projected triangle.
+            let (v0, v1, v2) = ((b - a).truncate(), (cc - a).truncate(), (x - a).truncate());
+            let den = v0.perp_dot(v1);
+            if den.abs() < 1e-12 {
+                continue;
+            }
+            let v = v2.perp_dot(v1) / den;
+            let w = v0.perp_dot(v2) / den;
+            if v < 0.0 || w < 0.0 || v + w > 1.0 {
+                continue;
+            }
+            let z = a.z + v * (b.z - a.z) + w * (cc.z - a.z);
+            let depth = x.z - z;
+            if depth >= 0.0 && depth <= max_depth && best.is_none_or(|d| depth < d) {
+                best = Some(depth);
+            }
+        }
+        best
+    }
+}
+
+#[cfg(test)]
+mod front_tests {
+    use super::*;
+
+    #[test]
+    fn skin_behind_a_point() {
+        let pts = vec![Vec3::new(-1.0, -1.0, 0.0), Vec3::new(1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(-1.0, 1.0, 0.0)];
+        let patch = Patch::new(&[[0, 1, 2], [0, 2, 3]]);
+        let front = Front::new(&patch, &pts, 0.25);
+        assert!((front.behind(Vec3::new(0.3, 0.2, 0.1), 1.0).unwrap() - 0.1).abs() < 1e-6);
+        assert!(front.behind(Vec3::new(0.3, 0.2, -0.1), 1.0).is_none());
+        assert!(front.behind(Vec3::new(1.5, 0.2, 0.1), 1.0).is_none());
+        // Backward-facing triangles are not skin seen from the front.
+        let back = Patch::new(&[[0, 2, 1], [0, 3, 2]]);
+        assert!(Front::new(&back, &pts, 0.25).behind(Vec3::new(0.3, 0.2, 0.1), 1.0).is_none());
+    }
+}

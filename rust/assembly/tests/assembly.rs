@@ -1,0 +1,179 @@
+//! Assembly on the real template: fit from the skin alone, drive by the face, and the
+//! checks, which must hold for assembled rigs and fail for unassembled ones.
+
+use facerig_assembly::{unassembled, Assembler, Checker, Measures};
+use facerig_core::identity::sample_identity;
+use facerig_core::template::Blendshape;
+use facerig_core::{LoadOptions, Silent, Template};
+use glam::Vec3;
+use std::sync::OnceLock;
+
+fn template() -> &'static Template {
+    static T: OnceLock<Template> = OnceLock::new();
+    T.get_or_init(|| Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template"))
+}
+
+fn assembler() -> &'static Assembler {
+    static A: OnceLock<Assembler> = OnceLock::new();
+    A.get_or_init(|| Assembler::new(template()).expect("assembler"))
+}
+
+fn checker() -> &'static (Checker, Measures) {
+    static C: OnceLock<(Checker, Measures)> = OnceLock::new();
+    C.get_or_init(|| {
+        let t = template();
+        let c = Checker::new(t).expect("checker");
+        let r = c.measure(&t.neutral.positions, &t.blendshapes);
+        (c, r)
+    })
+}
+
+fn dense(b: &Blendshape, v: usize) -> Vec<Vec3> {
+    b.dense(v)
+}
+
+#[test]
+fn the_template_assembles_to_itself() {
+    let t = template();
+    let a = assembler().assemble(t, &t.neutral.positions, &t.blendshapes).unwrap();
+    let worst = a.neutral.positions.iter().zip(&t.neutral.positions).map(|(p, q)| p.distance(*q)).fold(0.0, f32::max);
+    assert!(worst < 1e-3, "neutral moved by {worst} cm");
+    let v = t.vertex_count();
+    for (s, r) in a.shapes.iter().zip(&t.blendshapes) {
+        let (ds, dr) = (dense(s, v), dense(r, v));
+        let worst = ds.iter().zip(&dr).map(|(p, q)| p.distance(*q)).fold(0.0, f32::max);
+        // Projecting the lower teeth's motion to a rigid one changes jawOpen's (slightly
+        // non-rigid) template offsets by 0.23 mm; everything else stays within µm.
+        assert!(worst < 0.03, "{}: secondary offsets differ by {} mm", s.name, 10.0 * worst);
+    }
+    for d in &a.drive.shapes {
+        for (k, w) in d.own_weight.iter().enumerate() {
+            // A region the shape does not move keeps the prior's 1 too.
+            assert!((w - 1.0).abs() < 0.02, "{}: own weight {w} in region {k}", d.name);
+        }
+    }
+}
+
+#[test]
+fn the_neutral_fit_reads_only_the_skin_and_recovers_a_sampled_identity() {
+    let t = template();
+    let skin = assembler().skin().end as usize;
+    for seed in [3u64, 11] {
+        let (_, mesh) = sample_identity(t, seed, 1.0);
+        let truth = mesh.positions;
+        // A scan whose secondary parts are garbage (far away and non-finite).
+        let mut scan = truth.clone();
+        for (k, p) in scan[skin..].iter_mut().enumerate() {
+            *p = if k % 3 == 0 { Vec3::splat(f32::NAN) } else { *p + Vec3::new(5.0, -3.0, 2.0) };
+        }
+        let fit = assembler().fit_neutral(t, &scan).unwrap();
+        let clean = assembler().fit_neutral(t, &truth).unwrap();
+        assert_eq!(fit.positions[..skin], truth[..skin], "the skin is the scan's");
+        assert!(fit.positions.iter().zip(&clean.positions).all(|(a, b)| a.distance(*b) < 1e-5), "secondary parts depend on the skin only");
+        let err: Vec<f32> = (skin..truth.len()).map(|i| 10.0 * fit.positions[i].distance(truth[i])).collect();
+        let mean = err.iter().sum::<f32>() / err.len() as f32;
+        let max = err.iter().copied().fold(0.0, f32::max);
+        // The PCA identity is recovered from the skin; the rigid parts differ from the
+        // identity's (slightly non-rigid) ones by under a millimetre.
+        assert!(mean < 0.2 && max < 1.5, "seed {seed}: secondary parts {mean:.3} mm mean, {max:.3} mm max from the identity's");
+        assert!(fit.report.skin_residual_rms_mm < 0.05);
+        for b in &fit.report.bodies {
+            assert!((0.8..1.25).contains(&b.scale), "{}: scale {}", b.name, b.scale);
+        }
+    }
+}
+
+#[test]
+fn lashes_and_teeth_follow_the_face() {
+    let t = template();
+    let v = t.vertex_count();
+    let names = t.blendshape_names();
+    let blink = names.iter().position(|n| *n == "eyeBlink_L").unwrap();
+    let jaw = names.iter().position(|n| *n == "jawOpen").unwrap();
+    // Personalized shapes that move the face by half (blink) and 0.7 (jaw) of the
+    // template's; their secondary parts must follow by the same amount.
+    let mut shapes = t.blendshapes.clone();
+    let skin = assembler().skin().end;
+    for (k, f) in [(blink, 0.5f32), (jaw, 0.7)] {
+        let s = &mut shapes[k];
+        for (i, d) in s.indices.iter().zip(s.deltas.iter_mut()) {
+            *d *= if *i < skin { f } else { 0.0 };
+        }
+    }
+    let a = assembler().assemble(t, &t.neutral.positions, &shapes).unwrap();
+    let lashes = t.part("EyelashesLeft").unwrap().vertices.clone();
+    let (got, want) = (dense(&a.shapes[blink], v), dense(&t.blendshapes[blink], v));
+    let ratio: Vec<f32> = lashes.clone().filter(|&i| want[i as usize].length() > 0.05).map(|i| got[i as usize].length() / want[i as usize].length()).collect();
+    assert!(!ratio.is_empty());
+    let mean = ratio.iter().sum::<f32>() / ratio.len() as f32;
+    assert!((mean - 0.5).abs() < 0.03, "lashes follow a half blink by {mean}");
+    let (got, want) = (dense(&a.shapes[jaw], v), dense(&t.blendshapes[jaw], v));
+    let lower = facerig_assembly::parts::TEETH_LOWER;
+    let ratio: f32 = lower.clone().map(|i| got[i as usize].length()).sum::<f32>() / lower.clone().map(|i| want[i as usize].length()).sum::<f32>();
+    assert!((ratio - 0.7).abs() < 0.07, "lower teeth follow the jaw by {ratio}");
+    // The lower teeth move rigidly: pairwise distances are kept.
+    let (i, j) = (lower.start as usize, lower.end as usize - 1);
+    let rest = &t.neutral.positions;
+    let d0 = rest[i].distance(rest[j]);
+    let d1 = (rest[i] + got[i]).distance(rest[j] + got[j]);
+    assert!((d0 - d1).abs() < 1e-3, "{d0} vs {d1}");
+    // Shapes that move no face vertex (pupil dilations) keep the template's own offsets.
+    let pupil = names.iter().position(|n| *n == "PupilDilate_L").unwrap();
+    assert_eq!(a.shapes[pupil].indices, t.blendshapes[pupil].indices);
+}
+
+#[test]
+fn checks_hold_for_assembled_rigs_and_fail_for_unassembled_ones() {
+    let t = template();
+    let (checker, reference) = checker();
+    let own = reference.compare(reference);
+    assert!(own.assembly_pass, "the reference passes against itself: {:?}", own.failed);
+    for seed in [1u64, 5, 7] {
+        let (_, mesh) = sample_identity(t, seed, 1.0);
+        // The subject as a scan whose secondary parts were never placed: the template's.
+        let (scan, shapes) = unassembled(t, &mesh.positions, &t.blendshapes).unwrap();
+        let a = assembler().assemble(t, &scan, &t.blendshapes).unwrap();
+        let assembled = checker.measure(&a.neutral.positions, &a.shapes).compare(reference);
+        assert!(assembled.assembly_pass, "seed {seed}: assembled rig fails {:?}", assembled.failed);
+        let bad = checker.measure(&scan, &shapes).compare(reference);
+        assert!(!bad.assembly_pass, "seed {seed}: the unassembled rig passes");
+        assert!(!bad.lash_to_lid.pass, "seed {seed}: lashes left behind are not detected");
+        assert!(bad.lash_to_lid.value_mm > assembled.lash_to_lid.value_mm + 0.3);
+        assert_eq!(assembled.poses, 55 + 26);
+    }
+}
+
+#[test]
+fn a_blink_that_does_not_close_is_reported() {
+    let t = template();
+    let (checker, reference) = checker();
+    let names = t.blendshape_names();
+    let mut shapes = t.blendshapes.clone();
+    for side in ["eyeBlink_L", "eyeBlink_R"] {
+        let k = names.iter().position(|n| *n == side).unwrap();
+        shapes[k].deltas.iter_mut().for_each(|d| *d *= 0.6);
+    }
+    let r = checker.measure(&t.neutral.positions, &shapes).compare(reference);
+    assert!(!r.lid_gap_at_blink.pass && !r.lids_close, "a 60 % blink: gap {} mm", r.lid_gap_at_blink.value_mm);
+    assert!(r.lid_gap_at_blink.value_mm > 2.0);
+    assert!(r.assembly_pass, "the lid gap is the face's, not assembly's");
+}
+
+#[test]
+fn bad_input_is_an_error_that_says_what() {
+    let t = template();
+    let a = assembler();
+    let e = a.fit_neutral(t, &t.neutral.positions[..100]).unwrap_err().to_string();
+    assert!(e.contains("100 vertices"), "{e}");
+    let mut p = t.neutral.positions.clone();
+    p[42] = Vec3::new(f32::NAN, 0.0, 0.0);
+    let e = a.fit_neutral(t, &p).unwrap_err().to_string();
+    assert!(e.contains("vertex 42"), "{e}");
+    let mut shapes = t.blendshapes.clone();
+    shapes.swap(0, 1);
+    let fit = a.fit_neutral(t, &t.neutral.positions).unwrap();
+    let e = a.drive(t, &fit, &shapes).unwrap_err().to_string();
+    assert!(e.contains("expected"), "{e}");
+    let e = a.drive(t, &fit, &shapes[..3]).unwrap_err().to_string();
+    assert!(e.contains("3 blendshapes"), "{e}");
+}
