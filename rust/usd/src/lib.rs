@@ -23,7 +23,7 @@ use glam::{Mat4, Quat, Vec3};
 use openusd::usd::{self, SchemaBase};
 use openusd::{gf, sdf, sdf::Value};
 use openusd_schemas::geom::{self, BoundableSchema, GprimSchema, Interpolation, MeshSchema, PointBasedSchema, SubsetSchema};
-use openusd_schemas::shade::{self, Connectable};
+use openusd_schemas::shade::{self, Connectable, ConnectionTarget};
 use openusd_schemas::skel::{self, AnimationSchema, BlendShapeSchema, SkeletonSchema};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -407,7 +407,6 @@ fn author_dynamic_network(
     net: &skin::SkinNetwork,
     options: &WriteOptions,
 ) -> Result<(), BoxError> {
-    use skin::{MxValue, Source};
     let path = material.prim().path().to_string();
     let graph_path = format!("{path}/{}", skin::GRAPH);
     let graph = shade::NodeGraph::define(stage, graph_path.as_str())?;
@@ -427,41 +426,66 @@ fn author_dynamic_network(
 
     let mut outputs: HashMap<String, shade::Output> = HashMap::new();
     let mut graph_outputs: HashMap<&str, shade::Output> = HashMap::new();
-    let mut author_node = |parent: &str, n: &skin::Node, graph_outputs: &HashMap<&str, shade::Output>| -> Result<shade::Output, BoxError> {
-        let shader = shade::Shader::define(stage, format!("{parent}/{}", n.name).as_str())?;
-        shader.create_id_attr()?.set(Value::token(n.nodedef.as_str()))?;
-        for i in &n.inputs {
-            let input = shader.create_input(i.name, i.ty.usd())?;
-            match &i.source {
-                Source::Value(MxValue::Float(v)) => drop(input.set(Value::Float(*v))?),
-                Source::Value(MxValue::Integer(v)) => drop(input.set(Value::Int(*v))?),
-                Source::Value(MxValue::Vector4(v)) => drop(input.set(Value::Vec4f(gf::vec4f(v[0], v[1], v[2], v[3])))?),
-                Source::Value(MxValue::File { path, colorspace }) => {
-                    input.into_attribute().set(Value::AssetPath(sdf::AssetPath::new(format!("./{path}"))))?.set_color_space(*colorspace)?;
-                }
-                Source::Node(src) => drop(input.connect_to(outputs.get(src).ok_or_else(|| format!("node {src} is not defined yet"))?)?),
-                Source::Interface(w) => drop(input.connect_to(interface.get(w).ok_or_else(|| format!("no weight input {w}"))?)?),
-                Source::GraphOutput(o) => drop(input.connect_to(graph_outputs.get(o.as_str()).ok_or_else(|| format!("no graph output {o}"))?)?),
-            }
-        }
-        let out = shader.create_output("out", n.ty.usd())?;
-        outputs.insert(n.name.clone(), out.clone());
-        Ok(out)
-    };
     for n in &net.nodes {
-        author_node(&graph_path, n, &graph_outputs)?;
+        author_mx_node(stage, &graph_path, n, &mut outputs, &interface, &graph_outputs)?;
     }
     for o in &net.outputs {
-        let inner = shade::Shader::get(stage, format!("{graph_path}/{}", o.node).as_str())?.ok_or("graph output of a missing node")?.output("out");
-        graph_outputs.insert(o.name, graph.create_output(o.name, o.ty.usd())?.connect_to(&inner)?);
+        let inner = outputs.get(&o.node).ok_or_else(|| format!("graph output {} of a missing node", o.name))?;
+        graph_outputs.insert(o.name, graph.create_output(o.name, o.ty.usd())?.connect_to(inner)?);
     }
     let mut terminals = HashMap::new();
     for s in &net.shaders {
-        terminals.insert(s.name.as_str(), author_node(&path, s, &graph_outputs)?);
+        terminals.insert(s.name.as_str(), author_mx_node(stage, &path, s, &mut outputs, &interface, &graph_outputs)?);
     }
     material.create_surface_output_for("mtlx")?.connect_to(&terminals[skin::SURFACE])?;
     material.create_displacement_output_for("mtlx")?.connect_to(&terminals[skin::DISPLACEMENT])?;
     Ok(())
+}
+
+/// One MaterialX node as a Shader prim under `parent`; its `out` goes into `outputs`.
+fn author_mx_node(
+    stage: &usd::Stage,
+    parent: &str,
+    n: &skin::Node,
+    outputs: &mut HashMap<String, shade::Output>,
+    interface: &HashMap<String, shade::Input>,
+    graph_outputs: &HashMap<&str, shade::Output>,
+) -> Result<shade::Output, BoxError> {
+    use skin::{MxValue, Source};
+    let shader = shade::Shader::define(stage, format!("{parent}/{}", n.name).as_str())?;
+    shader.create_id_attr()?.set(Value::token(n.nodedef.as_str()))?;
+    for i in &n.inputs {
+        let input = shader.create_input(i.name, i.ty.usd())?;
+        // Inside the graph a node reads earlier nodes' `out` or the graph's weight
+        // inputs; outside it (the shaders) the graph's outputs.
+        let source = match &i.source {
+            Source::Value(MxValue::Float(v)) => {
+                input.set(Value::Float(*v))?;
+                continue;
+            }
+            Source::Value(MxValue::Integer(v)) => {
+                input.set(Value::Int(*v))?;
+                continue;
+            }
+            Source::Value(MxValue::Vector4(v)) => {
+                input.set(Value::Vec4f(gf::vec4f(v[0], v[1], v[2], v[3])))?;
+                continue;
+            }
+            Source::Value(MxValue::File { path, colorspace }) => {
+                let file = Value::AssetPath(sdf::AssetPath::new(format!("./{path}")));
+                input.into_attribute().set(file)?.set_color_space(*colorspace)?;
+                continue;
+            }
+            Source::Node(src) => outputs.get(src).map(|o| o.target_path().clone()),
+            Source::Interface(w) => interface.get(w).map(|i| i.target_path().clone()),
+            Source::GraphOutput(o) => graph_outputs.get(o.as_str()).map(|o| o.target_path().clone()),
+        };
+        let source = source.ok_or_else(|| format!("{}.{}: {:?} is not defined yet", n.name, i.name, i.source))?;
+        input.set_connections([source])?;
+    }
+    let out = shader.create_output("out", n.ty.usd())?;
+    outputs.insert(n.name.clone(), out.clone());
+    Ok(out)
 }
 
 fn author_mesh(stage: &usd::Stage, rig: &Rig, m: &RigMesh) -> Result<(), BoxError> {
