@@ -1,0 +1,321 @@
+"""Mitsuba 3 scenes of skin meshes and their textures: meshes from arrays, a principled BSDF
+(albedo, specular map, normal map from displacement), fixed lights and two cameras.
+
+Variant: llvm_ad_rgb (the CPU JIT, 3–4× faster than scalar_rgb here). drjit 1.5 needs LLVM
+19 for it (Debian's libllvm19; 14 is refused, 15/16 abort at the first render), found
+through DRJIT_LIBLLVM_PATH, which `init()` sets when unset. scalar_rgb is the fallback when
+no LLVM 19 library exists (renders then differ from the llvm ones: the variant is
+recorded in every result)."""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+_LLVM_GLOBS = ["/usr/lib/x86_64-linux-gnu/libLLVM-19.so*", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19*",
+               "/usr/lib/llvm-19/lib/libLLVM*.so*", "/usr/lib/aarch64-linux-gnu/libLLVM-19.so*"]
+
+mi = None
+VARIANT = None
+
+
+def llvm19_path():
+    for g in _LLVM_GLOBS:
+        hits = sorted(glob.glob(g))
+        if hits:
+            return hits[0]
+    return None
+
+
+def init(variant=None):
+    """Imports mitsuba with the variant (default: llvm_ad_rgb when LLVM 19 is found, else
+    scalar_rgb). Never calls dr.set_thread_count(1): EXR reads hang after it."""
+    global mi, VARIANT
+    if mi is not None and (variant is None or variant == VARIANT):
+        return mi
+    if variant is None:
+        variant = os.environ.get("VALIDATION_VARIANT")
+    if variant in (None, "", "llvm_ad_rgb"):
+        path = os.environ.get("DRJIT_LIBLLVM_PATH") or llvm19_path()
+        if path:
+            os.environ["DRJIT_LIBLLVM_PATH"] = path
+            variant = "llvm_ad_rgb"
+        elif variant == "llvm_ad_rgb":
+            raise RuntimeError("llvm_ad_rgb needs LLVM 19 (bash scripts/validation-setup.sh installs libllvm19)")
+        else:
+            variant = "scalar_rgb"
+    import mitsuba
+
+    mitsuba.set_variant(variant)
+    mi, VARIANT = mitsuba, variant
+    return mi
+
+
+# ---------------------------------------------------------------- meshes
+
+
+@dataclass
+class TriMesh:
+    """Render-ready arrays: vertices after merging identical (point, UV) pairs, triangles,
+    UVs in the tile's own unit square with v flipped (Mitsuba's bitmap row 0 is v = 0; USD's
+    is v = 1), smooth normals, and for each vertex the USD point it came from."""
+
+    name: str
+    positions: np.ndarray  # (M, 3) float32
+    normals: np.ndarray  # (M, 3) float32
+    uv: np.ndarray  # (M, 2) float32
+    faces: np.ndarray  # (T, 3) uint32
+    source_point: np.ndarray  # (M,) index into the USD points
+    tile: int
+    uv_handedness: float  # +1: cross(n, dp/du) points along +v (USD); -1: along −v
+
+
+def triangulate(part):
+    """Fan triangles (face-vertex slots), in USD's winding made counter-clockwise: USD's
+    rightHanded orientation and Mitsuba's front face agree; leftHanded meshes are flipped."""
+    counts = part.counts
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    tris = []
+    for k in range(3, int(counts.max()) + 1):
+        sel = starts[counts >= k]
+        tris.append(np.stack([sel, sel + k - 2, sel + k - 1], 1))
+    tri = np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)
+    if part.left_handed:
+        tri = tri[:, [0, 2, 1]]
+    return tri
+
+
+def smooth_normals(points, tri_points):
+    """Area-weighted vertex normals, computed over `points` (an array where coincident
+    copies, e.g. seam vertices shared by two parts, were already merged by the caller)."""
+    p0, p1, p2 = (points[tri_points[:, i]].astype(np.float64) for i in range(3))
+    fn = np.cross(p1 - p0, p2 - p0)
+    n = np.zeros((len(points), 3))
+    for i in range(3):
+        np.add.at(n, tri_points[:, i], fn)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
+    return n
+
+
+def to_trimeshes(parts):
+    """Parts (usdrig.Part, already posed) → TriMesh per part. Normals are smooth across the
+    parts: the seam copies coincide bit for bit with their originals (docs/usd.md), so
+    positions are merged across all parts before averaging, and no seam shows."""
+    all_pts = np.concatenate([p.points for p in parts])
+    _, inverse = np.unique(all_pts.view(np.dtype((np.void, 12))).ravel(), return_inverse=True)
+    inverse = inverse.ravel()
+    offsets = np.cumsum([0] + [len(p.points) for p in parts])
+    tris = [triangulate(p) for p in parts]
+    merged_tris = np.concatenate([inverse[offsets[i] + p.indices[t]] for i, (p, t) in enumerate(zip(parts, tris))])
+    uniq_pts = np.zeros((inverse.max() + 1, 3), np.float32)
+    uniq_pts[inverse] = all_pts
+    normals = smooth_normals(uniq_pts, merged_tris)
+    out = []
+    for i, (p, t) in enumerate(zip(parts, tris)):
+        # Mitsuba vertices: one per distinct (point, UV value) pair of the face-vertex slots.
+        pi = p.indices
+        uvv = p.uv[p.uv_indices]
+        key = np.empty(len(pi), dtype=[("p", "<i8"), ("u", "<u4"), ("v", "<u4")])
+        key["p"] = pi
+        key["u"] = uvv[:, 0].view(np.uint32)
+        key["v"] = uvv[:, 1].view(np.uint32)
+        uniq, first, slot_to_vertex = np.unique(key, return_index=True, return_inverse=True)
+        slot_to_vertex = slot_to_vertex.ravel()
+        src = pi[first]
+        uv = uvv[first].astype(np.float64)
+        uv[:, 0] -= p.tile - 1001
+        uv[:, 1] = 1.0 - uv[:, 1]
+        faces = slot_to_vertex[t].astype(np.uint32)
+        tm = TriMesh(p.name, p.points[src].astype(np.float32), normals[inverse[offsets[i] + src]].astype(np.float32),
+                     uv.astype(np.float32), faces, src, p.tile, 1.0)
+        tm.uv_handedness = _uv_handedness(tm)
+        out.append(tm)
+    return out
+
+
+def _uv_handedness(tm):
+    """Sign of (n × dp/du) · dp/dv over the mesh, with u and v in USD's sense (v up), area
+    weighted: Mitsuba's normalmap frame takes t = n × s, so a tile whose UVs are mirrored
+    needs its normal map's green channel flipped."""
+    f = tm.faces
+    p = tm.positions.astype(np.float64)
+    uv = tm.uv.astype(np.float64).copy()
+    uv[:, 1] = 1.0 - uv[:, 1]
+    e1, e2 = p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]
+    d1, d2 = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
+    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return 1.0 if np.sum(np.sign(det) * np.linalg.norm(np.cross(e1, e2), axis=1)) >= 0 else -1.0
+
+
+def cm_per_uv(meshes, tile):
+    """World length per unit of UV on a tile (√ of surface area over UV area): converts a
+    displacement map's texel spacing to millimetres."""
+    area3, area2 = 0.0, 0.0
+    for tm in meshes:
+        if tm.tile != tile:
+            continue
+        f, p, uv = tm.faces, tm.positions.astype(np.float64), tm.uv.astype(np.float64)
+        area3 += 0.5 * np.linalg.norm(np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]), axis=1).sum()
+        d1, d2 = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
+        area2 += 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum()
+    return math.sqrt(area3 / area2)
+
+
+def mi_mesh(tm, bsdf):
+    m = init()
+    props = m.Properties()
+    props["bsdf"] = bsdf
+    mesh = m.Mesh(tm.name, len(tm.positions), len(tm.faces), props=props, has_vertex_normals=True,
+                  has_vertex_texcoords=True)
+    params = m.traverse(mesh)
+    params["vertex_positions"] = m.Float(tm.positions.ravel())
+    params["vertex_normals"] = m.Float(tm.normals.ravel())
+    params["vertex_texcoords"] = m.Float(tm.uv.ravel())
+    params["faces"] = m.UInt(tm.faces.ravel())
+    params.update()
+    return mesh
+
+
+# ---------------------------------------------------------------- textures
+
+
+def read_exr(path):
+    """A one-channel (or first-channel) EXR as float32 (H, W), through Mitsuba's reader."""
+    m = init()
+    b = np.array(m.Bitmap(str(path)), dtype=np.float32)
+    return b[..., 0] if b.ndim == 3 else b
+
+
+def normal_map(disp_mm, cm_per_unit, handedness=1.0):
+    """Tangent-space normals (encoded in [0, 1]) of the height field `disp_mm` (rows from the
+    top, v = 1, as the maps are stored) over a tile of `cm_per_unit` cm per UV unit:
+    n ∝ (−∂h/∂s, −∂h/∂t, 1) with s along +u and t along +v. Rows run towards −v, hence the
+    sign of the row derivative."""
+    h, w = disp_mm.shape
+    du_mm = 10.0 * cm_per_unit / w
+    dv_mm = 10.0 * cm_per_unit / h
+    d_row, d_col = np.gradient(disp_mm.astype(np.float64))
+    dh_ds = d_col / du_mm
+    dh_dt = -d_row / dv_mm
+    n = np.stack([-dh_ds, -dh_dt * handedness, np.ones_like(dh_ds)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return ((n + 1.0) * 0.5).astype(np.float32)
+
+
+def skin_bsdf(albedo, specular, normals, roughness):
+    """albedo: path of an sRGB PNG or an (H, W, 3) linear array; specular: (H, W) intensity in
+    [0, 1] or a number; normals: encoded (H, W, 3) or None. The principled BSDF takes only a
+    number for `specular`, so a map is a blend of two principled BSDFs (specular 0 and 1)
+    weighted by it: linear in the intensity, which is what the map means."""
+    m = init()
+
+    def tex(x, raw):
+        if isinstance(x, (str, Path)):
+            return {"type": "bitmap", "filename": str(x), "raw": raw, "wrap_mode": "clamp"}
+        return {"type": "bitmap", "bitmap": m.Bitmap(np.ascontiguousarray(x, np.float32)), "raw": raw,
+                "wrap_mode": "clamp"}
+
+    base = tex(albedo, False) if isinstance(albedo, (str, Path)) else tex(albedo, True)
+
+    def principled(spec):
+        return {"type": "principled", "base_color": base, "roughness": float(roughness), "metallic": 0.0,
+                "specular": float(spec)}
+
+    if isinstance(specular, np.ndarray):
+        inner = {"type": "blendbsdf", "weight": tex(specular[..., None].repeat(3, -1) if specular.ndim == 2
+                                                    else specular, True),
+                 "bsdf_0": principled(0.0), "bsdf_1": principled(1.0)}
+    else:
+        inner = principled(float(specular))
+    if normals is not None:
+        inner = {"type": "normalmap", "normalmap": tex(normals, True), "bsdf": inner}
+    return m.load_dict(inner)
+
+
+# ---------------------------------------------------------------- scene
+
+
+VIEWS = {"front": 0.0, "three_quarter": 35.0}
+# hide_emitters: camera rays that miss the head see nothing (alpha 0), so alpha is the mask.
+INTEGRATORS = {"path": {"type": "path", "max_depth": 3, "hide_emitters": True},
+               "direct": {"type": "direct", "hide_emitters": True}}
+INTEGRATOR = "direct"  # direct lighting from the environment: enough for skin renders, 1.5× faster
+
+
+def camera_frame(meshes):
+    """Look-at target and distance from the Face part's extent (the same for a rig and its
+    reference: both take the rest pose's Face points)."""
+    face = next(t for t in meshes if t.name == "Face").positions
+    lo, hi = face.min(0), face.max(0)
+    centre = (lo + hi) / 2.0
+    return centre, float(hi[1] - lo[1])
+
+
+def studio_envmap(width=128):
+    """The fixed lighting: one lat-long environment (Mitsuba's envmap frame, +Y up) holding a
+    soft key light upper left of the camera, a weaker fill on the right, a rim from behind
+    and a dim uniform ambient. One importance-sampled emitter instead of several lights keeps
+    noise low at a few spp: with separate emitters, each sample picks one light at random."""
+    h = width // 2
+    theta = (np.arange(h) + 0.5) / h * np.pi  # from +Y down
+    phi = (np.arange(width) + 0.5) / width * 2 * np.pi
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    # Mitsuba's envmap: direction = (sin θ sin φ, cos θ, −sin θ cos φ) (spherical_direction in its frame).
+    d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), -np.sin(th) * np.cos(ph)], -1)
+    env = np.full((h, width, 3), 0.10, np.float32)
+    for direction, radiance, size in [((-0.55, 0.45, 0.70), 60.0, 0.16), ((0.75, 0.15, 0.65), 14.0, 0.25),
+                                      ((-0.1, 0.3, -0.95), 12.0, 0.2)]:
+        v = np.array(direction) / np.linalg.norm(direction)
+        ang = np.arccos(np.clip(d @ v, -1, 1))
+        env += (radiance * np.exp(-0.5 * (ang / size) ** 2))[..., None].astype(np.float32)
+    return env
+
+
+def build_scene(meshes_bsdfs, target, height, view, res, spp, seed):
+    """The fixed studio environment (studio_envmap) and a perspective camera orbiting the target by the view's yaw; box reconstruction filter on the
+    film, which makes renders bitwise repeatable."""
+    m = init()
+    yaw = math.radians(VIEWS[view])
+    fov = 30.0
+    dist = 0.48 * height / math.tan(math.radians(fov / 2))
+    eye = [target[0] + dist * math.sin(yaw), target[1] + 0.05 * height, target[2] + dist * math.cos(yaw)]
+    scene = {
+        "type": "scene",
+        "integrator": INTEGRATORS[INTEGRATOR],
+        "sensor": {
+            "type": "perspective",
+            "fov": fov,
+            "to_world": m.ScalarTransform4f().look_at(origin=eye, target=[float(x) for x in target], up=[0, 1, 0]),
+            "sampler": {"type": "independent", "sample_count": spp, "seed": seed},
+            "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"},
+                     "pixel_format": "rgba"},
+        },
+        "light": {"type": "envmap", "bitmap": m.Bitmap(studio_envmap()), "scale": 1.0},
+    }
+    for i, (tm, bsdf) in enumerate(meshes_bsdfs):
+        scene[f"mesh_{i}_{tm.name}"] = mi_mesh(tm, bsdf)
+    return m.load_dict(scene)
+
+
+def render(scene, spp, seed):
+    """Linear RGBA float32 (H, W, 4)."""
+    m = init()
+    img = m.render(scene, spp=spp, seed=seed)
+    return np.array(img, dtype=np.float32)
+
+
+BACKGROUND = 0.05  # linear grey the subject is composited over (the environment stays unseen)
+
+
+def to_srgb(rgba):
+    """Display image: linear → sRGB (IEC 61966-2-1) in [0, 1], over a fixed grey (the film's
+    RGB is premultiplied by alpha, the environment hidden); alpha is the mask."""
+    a = np.clip(rgba[..., 3:4], 0.0, 1.0)
+    c = np.clip(rgba[..., :3] + BACKGROUND * (1.0 - a), 0.0, 1.0)
+    s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+    return s.astype(np.float32), rgba[..., 3]

@@ -1,0 +1,219 @@
+"""Render validation: real usd-core reads, real Mitsuba renders, a real synthetic subject.
+
+    .venv/bin/python -m pytest validation/tests -q
+
+One synthetic subject (256² textures, no performances) and its learned-compact rig with the
+dynamic set are made once per session (about 5 s)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from validation import config as C  # noqa: E402
+from validation import metrics as M  # noqa: E402
+from validation import render as R  # noqa: E402
+from validation import scene as S  # noqa: E402
+from validation.__main__ import main  # noqa: E402
+from validation.dataset import Dataset, template_ids, template_parts  # noqa: E402
+from validation.run import (BINARY, check_render, reference_maps, reference_parts, run_eval,  # noqa: E402
+                            static_maps)
+from validation.usdrig import open_rig, posed_parts  # noqa: E402
+
+EXPR = "E04_AU6+AU12"
+
+
+@pytest.fixture(scope="session")
+def binary():
+    if os.environ.get("FACERIG_SKIP_CARGO_BUILD") != "1":
+        subprocess.run(["cargo", "build", "--release", "--ignore-rust-version", "--quiet", "-p", "facerig-cli"],
+                       cwd=REPO, check=True)
+    assert BINARY.exists()
+    return BINARY
+
+
+def cli(binary, *args):
+    p = subprocess.run([str(binary), *map(str, args)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return p.stdout.strip()
+
+
+@pytest.fixture(scope="session")
+def subject(binary, tmp_path_factory):
+    base = tmp_path_factory.mktemp("validation")
+    db = base / "db"
+    cli(binary, "synth", "--subjects", "1", "--performances", "0", "--texture-res", "256", "--no-contact-sheet",
+        "--out", db)
+    cli(binary, "textures", "bake", "--dataset", db, "--subject", "S0001", "--out", base / "bake")
+    cli(binary, "generate", "--scan", db / "subjects/S0001/neutral.ply", "--albedo",
+        db / "subjects/S0001/textures/neutral/albedo.<UDIM>.png", "--dynamic-textures", base / "bake",
+        "--out", base / "rig")
+    ds = Dataset(db)
+    rig = open_rig(base / "rig")
+    return ds, rig, base
+
+
+def render_front(parts, maps, rig, res=256, spp=8):
+    out = S.render_views(parts, maps, S.rest_camera(rig.parts), ["front"], res, spp, 1)
+    return out.images["front"]
+
+
+def test_same_rig_renders_identically(subject):
+    ds, rig, _ = subject
+    w = ds.true_weights("S0001", EXPR)
+    a = render_front(posed_parts(rig, w), static_maps(rig), rig, res=96, spp=4)
+    b = render_front(posed_parts(rig, w), static_maps(rig), rig, res=96, spp=4)
+    assert a.shape == (96, 96, 4)
+    assert a[..., 3].sum() > 0.2 * 96 * 96  # the head fills the frame
+    assert np.array_equal(a, b)  # bitwise (box filter, fixed seed)
+
+
+def test_conversion_keeps_positions_and_uvs(subject):
+    """Mitsuba's vertex buffer holds exactly the UsdSkel-evaluated USD points; every face-vertex
+    slot keeps its UV (moved into the unit tile, v flipped); triangles face outward."""
+    ds, rig, _ = subject
+    m = R.init()
+    parts = posed_parts(rig, ds.true_weights("S0001", EXPR))
+    meshes = R.to_trimeshes(list(parts.values()))
+    bsdf = m.load_dict({"type": "diffuse"})
+    for tm in meshes:
+        part = parts[tm.name]
+        params = m.traverse(R.mi_mesh(tm, bsdf))
+        got = np.array(params["vertex_positions"], np.float32).reshape(-1, 3)
+        assert np.array_equal(got, part.points[tm.source_point]), tm.name
+        assert set(tm.source_point) == set(np.unique(part.indices)), tm.name  # every used point is there
+        uv = np.array(params["vertex_texcoords"], np.float32).reshape(-1, 2)
+        assert np.array_equal(np.array(params["faces"], np.uint32).reshape(-1, 3), tm.faces)
+        # Slot by slot: (point, UV) of every face-vertex of the first triangle of each polygon.
+        tri = R.triangulate(part)
+        slots = tri[:, 0]
+        verts = tm.faces[:, 0]
+        assert np.array_equal(tm.source_point[verts], part.indices[slots])
+        want = part.uv[part.uv_indices[slots]].astype(np.float64)
+        assert np.allclose(uv[verts, 0], want[:, 0] - (part.tile - 1001), atol=1e-6)
+        assert np.allclose(uv[verts, 1], 1.0 - want[:, 1], atol=1e-6)
+    # Winding: most of the Face's triangle normals point away from the head's centre (lips,
+    # nostrils and lids curl inwards: 84 % measured; the flipped winding gives 16 %).
+    face = next(t for t in meshes if t.name == "Face")
+    p = face.positions.astype(np.float64)
+    f = face.faces
+    n = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    centre = np.concatenate([t.positions for t in meshes]).mean(0)
+    outward = np.einsum("ij,ij->i", n, p[f].mean(1) - centre)
+    assert (outward > 0).mean() > 0.75
+
+
+def test_reference_mapping(subject, binary):
+    """The reference takes the rig's topology with the true scan's points. Face and HeadNeck
+    rest points are the neutral scan's bit for bit; every part maps to its own template range
+    first, then to the Face vertices its seam copies stand for (equal positions)."""
+    ds, rig, _ = subject
+    neutral = ds.neutral("S0001")
+    ranges = template_parts(binary)
+    for name, part in rig.parts.items():
+        ids = template_ids(part.points, neutral, ranges[name])
+        a, b = ranges[name]
+        assert np.array_equal(ids[: b - a + 1], np.arange(a, b + 1)), name
+        assert np.array_equal(neutral[ids[b - a + 1:]], part.points[b - a + 1:]), name
+        assert (ids[b - a + 1:] < a).all(), name  # copies are of lower parts
+        if name in ("Face", "HeadNeck"):
+            assert np.array_equal(neutral[ids], part.points), name
+    with pytest.raises(ValueError):
+        template_ids(rig.parts["Face"].points + 0.01, neutral)
+
+
+def test_normal_map_from_displacement():
+    flat = R.normal_map(np.zeros((8, 8)), 30.0)
+    assert np.allclose(flat, [0.5, 0.5, 1.0])
+    # Height rising along +u (columns): the normal tilts towards −u; along +v (up the image,
+    # i.e. rising towards row 0): towards −v.
+    ramp_u = R.normal_map(np.tile(np.arange(16.0), (16, 1)), 30.0)
+    assert (ramp_u[..., 0] < 0.5).all() and np.allclose(ramp_u[..., 1], 0.5)
+    ramp_v = R.normal_map(np.tile(np.arange(16.0)[::-1, None], (1, 16)), 30.0)
+    assert (ramp_v[..., 1] < 0.5).all() and np.allclose(ramp_v[..., 0], 0.5)
+    # Slope: 1 mm per texel over a 30 cm tile of 16 texels (18.75 mm per texel).
+    n = ramp_u[4, 4] * 2 - 1
+    assert n[0] / n[2] == pytest.approx(-1 / 18.75, rel=1e-6)
+
+
+def test_thresholds_catch_a_wrong_texture_and_a_wrong_shape(subject, tmp_path):
+    """With the CI config's thresholds (validation/configs/reduced.toml): the rig's own
+    render passes; a wrong albedo (the head tile's map on the face) fails; a wrong shape (jaw
+    opened on top of the expression) fails."""
+    ds, rig, _ = subject
+    cfg = C.load("reduced")
+    w = ds.true_weights("S0001", EXPR)
+    ranges = template_parts(BINARY)
+    ids = {n: template_ids(p.points, ds.neutral("S0001"), ranges[n]) for n, p in rig.parts.items()}
+    ref = R.to_srgb(render_front(reference_parts(rig, ds, "S0001", EXPR, ids),
+                                 reference_maps(ds, "S0001", EXPR, 0.5), rig, cfg.res, cfg.spp))
+
+    def verdict(parts, maps):
+        rgb, a = R.to_srgb(render_front(parts, maps, rig, cfg.res, cfg.spp))
+        m, _ = M.compare(ref[0], ref[1], rgb, a)
+        return m, check_render({"config": "learned-compact/static", **m}, cfg)
+
+    good, fails = verdict(posed_parts(rig, w), static_maps(rig))
+    assert fails == [], good
+    wrong_tex = static_maps(rig)
+    wrong_tex[1001].albedo = rig.textures[1002].albedo
+    m, fails = verdict(posed_parts(rig, w), wrong_tex)
+    assert fails, m
+    assert m["flip"] > good["flip"] * 1.5
+    m, fails = verdict(posed_parts(rig, {**w, "jawOpen": 1.0}), static_maps(rig))
+    assert fails, m
+    assert m["flip"] > good["flip"] * 1.3
+
+
+def test_run_exits_nonzero_when_a_threshold_is_crossed(subject, binary, tmp_path):
+    """The whole command on the session's subject (one expression, 64², 2 spp): passes with
+    lenient thresholds and writes the report; exits 1 naming the crossed one otherwise."""
+    ds, _, _ = subject
+
+    def run(thresholds):
+        cfg = tmp_path / "c.toml"
+        cfg.write_text(f"""[run]
+subjects = 1
+expressions = ["{EXPR}"]
+res = 64
+spp = 2
+views = ["front"]
+methods = ["template"]
+dynamic = []
+[thresholds.render]
+"*" = {thresholds}
+""")
+        out = tmp_path / "out"
+        return main(["run", "--config", str(cfg), "--dataset", str(ds.root), "--out", str(out), "--skip-eval",
+                     "--binary", str(binary)]), out
+
+    rc, out = run("{ flip_max = 0.5, psnr_min = 10.0 }")
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["rows"]) == 1 and res["failures"] == []
+    assert (out / "report.md").read_text().count("PASS") == 1
+    assert (out / "images" / f"S0001_{EXPR}_front.png").exists()
+    rc, out = run("{ psnr_min = 80.0 }")
+    assert rc == 1
+    assert "PSNR" in json.loads((out / "results.json").read_text())["failures"][0]
+
+
+def test_eval_checks(subject, binary, tmp_path):
+    """facerig-usd eval's figures against bounds and orderings: the truth floor lies below
+    the template on the FACS scans; an impossible bound is reported as crossed."""
+    ds, _, _ = subject
+    cfg = C.Config(eval_methods=["template", "truth"], eval_thresholds={"template": {"facs_mm_max": 5.0},
+                                                                        "truth": {"facs_mm_max": 0.001}},
+                   eval_order=[["truth", "<", "template"]])
+    ev = run_eval(cfg, ds, binary, tmp_path)
+    checks = {c["what"]: c for c in ev["checks"]}
+    assert checks["facs_mm: truth < template"]["ok"]
+    assert checks["template facs_mm ≤ 5.0"]["ok"]
+    assert not checks["truth facs_mm ≤ 0.001"]["ok"]
