@@ -58,10 +58,15 @@ def stage(rig):
     return Usd.Stage.Open(str(rig))
 
 
-def node_count(textures):
-    """rust/usd/src/skin.rs node_count: 4 per influence texture (image, combine4, multiply,
-    add; no add for the first), texcoord, 2 dot products, 9 per map."""
-    return 4 * textures - 1 + 1 + 2 + 9 * 3
+def node_count(shapes, textures):
+    """rust/usd/src/skin.rs node_count: a convert per weight, 4 per influence texture
+    (image, combine2, multiply, add; no add for the first), texcoord, 2 dot products, 9 per map."""
+    return shapes + 4 * textures - 1 + 1 + 2 + 9 * 3
+
+
+def node_count_of(stage):
+    f = facerig(stage)
+    return node_count(len([s for s in f["shapes"] if s]), len(f["influence"]))
 
 
 def facerig(stage):
@@ -113,7 +118,7 @@ def test_mtlx_network_shape(mtlx_text, lib, stage, rig):
     assert sorted(i.getName() for i in ng.getInputs()) == sorted(f"bs_{s}" for s in shapes)
     assert all(i.getType() == "float" and i.getValue() == 0.0 for i in ng.getInputs())
     nodes = ng.getNodes()
-    assert len(nodes) == node_count(textures) in (141, 137)  # 2.6 per shape
+    assert len(nodes) == node_count(len(shapes), textures) in (196, 190)  # 3.6 per shape
     images = [n for n in nodes if n.getCategory() == "image"]
     assert len(images) == textures + 9  # samplers
     for n in images:
@@ -166,8 +171,11 @@ def evaluate_graph(doc, images, weights):
         elif cat == "image":
             f = ins["file"]
             out = images[(os.path.normpath(f.getValueString()), f.getColorSpace())]
-        elif cat == "combine4":
-            out = np.concatenate([value(ins[k]) for k in ("in1", "in2", "in3", "in4")])
+        elif cat == "convert":
+            assert n.getNodeDefString() == "ND_convert_float_vector2"
+            out = np.concatenate([value(ins["in"])] * 2)  # float → vector2 replicates
+        elif cat == "combine2":
+            out = np.concatenate([value(ins["in1"]), value(ins["in2"])])
         elif cat in ("multiply", "add", "subtract", "dotproduct"):
             a, b = value(ins["in1"]), value(ins["in2"])
             if cat == "multiply":
@@ -249,10 +257,13 @@ def test_glsl_and_osl_generate_with_weights_as_uniforms(mtlx_text, lib, stage):
                     paths[block[i].getPath()] += 1
                     assert block[i].getType().getName() == "float"
         assert set(paths) == names, generator.getTarget()
+        # One uniform per weight (its weight_<shape> convert node is its only reader), and
+        # in GLSL its variable is named after the shape.
+        assert set(paths.values()) == {1}, generator.getTarget()
         if generator.getTarget() == "genglsl":
-            # The RG and BA inputs of a combine4 are two uniforms with the same path: an
-            # engine binds by path (ShaderPort.getPath()) and sets both.
-            assert set(paths.values()) == {2}
+            variables = {block[i].getVariable(): block[i].getPath() for block in pixel.getUniformBlocks().values()
+                         for i in range(block.size()) if "/bs_" in block[i].getPath()}
+            assert variables == {f"weight_{p.split('/bs_')[1]}_in": p for p in names}
             samplers = re.findall(r"uniform sampler2D (\w+)", pixel.getSourceCode())
             # The material's textures, plus the generator's two environment maps.
             assert len([s for s in samplers if s.endswith("_file")]) == textures + 9
@@ -301,21 +312,27 @@ def test_weight_inputs_are_present_and_connected(stage):
     for i in ng.GetInputs():
         src = i.GetConnectedSources()[0][0]
         assert src.source.GetPath() == Sdf.Path(SKIN) and src.sourceName == i.GetBaseName()
-    # Each weight reaches the nodes that use it: a combine4 input resolves to the Material's.
+    # Each weight reaches the node that reads it: weight_<shape>.inputs:in resolves to the
+    # Material's bs_<shape>, and each combine2 pair to a weight node or to zero.
     used = Counter()
     for p in Usd.PrimRange(ng.GetPrim()):
         sh = UsdShade.Shader(p)
-        if not p.IsA(UsdShade.Shader) or sh.GetIdAttr().Get() != "ND_combine4_vector4":
+        if not p.IsA(UsdShade.Shader):
             continue
-        for i in sh.GetInputs():
-            attrs = i.GetValueProducingAttributes()
-            assert len(attrs) == 1
-            a = attrs[0]
-            if a.GetPrim().GetPath() == Sdf.Path(SKIN):
-                used[a.GetName()] += 1
-            else:
-                assert a.GetPrim() == p and a.Get() == 0.0  # an unused BA pair
-    assert used == Counter({i.GetFullName(): 2 for i in inputs.values()})
+        sid = sh.GetIdAttr().Get()
+        if sid == "ND_convert_float_vector2":
+            attrs = sh.GetInput("in").GetValueProducingAttributes()
+            assert len(attrs) == 1 and attrs[0].GetPrim().GetPath() == Sdf.Path(SKIN)
+            assert attrs[0].GetName() == f"inputs:bs_{p.GetName().removeprefix('weight_')}"
+            used[attrs[0].GetName()] += 1
+        elif sid == "ND_combine2_vector4VV":
+            for i in sh.GetInputs():
+                (a,) = i.GetValueProducingAttributes()
+                if a.GetPrim() == p:
+                    assert tuple(a.Get()) == (0.0, 0.0)  # an unused BA pair
+                else:
+                    assert a.GetPrim().GetName().startswith("weight_") and a.GetBaseName() == "out"
+    assert used == Counter({i.GetFullName(): 1 for i in inputs.values()})
 
 
 def test_every_connection_resolves(stage):
@@ -361,7 +378,7 @@ def test_usd_core_validators_report_only_the_mtlx_shader_ids(stage):
     errors = UsdValidation.ValidationContext(validators).Validate(stage)
     nd = [p for p in Usd.PrimRange(stage.GetPrimAtPath(SKIN))
           if p.IsA(UsdShade.Shader) and UsdShade.Shader(p).GetIdAttr().Get().startswith("ND_")]
-    assert len(nd) == node_count(len(facerig(stage)["influence"])) + 2  # + standard_surface, displacement
+    assert len(nd) == node_count_of(stage) + 2  # + standard_surface, displacement
     assert Counter(e.GetName() for e in errors) == {"MissingShaderIdInRegistry": len(nd)}
     flagged = sorted(re.search(r"shader prim <([^>]+)>", e.GetMessage()).group(1) for e in errors)
     assert flagged == sorted(str(p.GetPath()) for p in nd)
@@ -385,8 +402,8 @@ def test_animated_weights_follow_the_skel_animation(dynamic_fixture_binary, tmp_
         # The ramp of shape k peaks at frame 10k + 5 (the FACS tour).
         assert attr.Get(10 * k + 5) == 1.0 and attr.Get(10 * k + 15) == 0.0
     # The value a renderer reads through the graph is the animated one.
-    combine = UsdShade.Shader(stage.GetPrimAtPath(f"{SKIN}/{GRAPH}/weights_00"))
-    src = combine.GetInput("in1").GetValueProducingAttributes()[0]
+    weight = UsdShade.Shader(stage.GetPrimAtPath(f"{SKIN}/{GRAPH}/weight_{names[0]}"))
+    src = weight.GetInput("in").GetValueProducingAttributes()[0]
     assert src.Get(5) == 1.0 and src.Get(0) == 0.0
 
 
@@ -432,7 +449,7 @@ def test_blender_usd_validators_report_nothing(blender_check):
 
 
 def test_usdmtlx_reads_skin_mtlx_as_the_inline_network(blender_check, stage):
-    assert blender_check["inline_nodes"] == blender_check["mtlx_nodes"] == node_count(len(facerig(stage)["influence"])) + 2
+    assert blender_check["inline_nodes"] == blender_check["mtlx_nodes"] == node_count_of(stage) + 2
     assert blender_check["differences"] == []
 
 

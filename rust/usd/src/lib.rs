@@ -467,6 +467,10 @@ fn author_mx_node(
                 input.set(Value::Int(*v))?;
                 continue;
             }
+            Source::Value(MxValue::Vector2(v)) => {
+                input.set(Value::Vec2f(gf::vec2f(v[0], v[1])))?;
+                continue;
+            }
             Source::Value(MxValue::Vector4(v)) => {
                 input.set(Value::Vec4f(gf::vec4f(v[0], v[1], v[2], v[3])))?;
                 continue;

@@ -16,8 +16,12 @@
 //! T   = T_N + c (T_C − T_N) + s (T_S − T_N)          (per map)
 //! ```
 //!
-//! which is the formula exactly (`Σ_i α_i Ic_i = c`), in 4 nodes per influence texture (2 per
-//! shape) plus 29 (see [`node_count`]), where writing it term by term costs 8 per shape.
+//! which is the formula exactly (`Σ_i α_i Ic_i = c`). Each weight enters through one
+//! `convert` node (`α → (α, α)`, named `weight_<shape>`), its only consumer, so shader
+//! generators make exactly one uniform per weight, `weight_<shape>_in` (a weight read by two
+//! node inputs becomes two uniforms). That is 1 node per shape and 4 per influence texture
+//! (3.6 per shape with two shapes per texture) plus 29 (see [`node_count`]), where writing
+//! the blend term by term costs 8 per shape.
 
 use facerig_core::rig::{DynamicMap, DynamicSkin, InfluenceTexture, Material, Rig, SkinMap};
 use std::collections::BTreeSet;
@@ -83,6 +87,7 @@ impl MxType {
 #[derive(Clone, Debug, PartialEq)]
 pub enum MxValue {
     Float(f32),
+    Vector2([f32; 2]),
     Vector4([f32; 4]),
     Integer(i32),
     /// A texture file relative to the rig folder, and the colour space of its values:
@@ -223,16 +228,23 @@ pub fn skin_network(blendshapes: &[String], material: &Material, dynamic: &Dynam
     for (k, tex) in dynamic.influence.iter().enumerate() {
         let infl = format!("influence_{k:02}");
         nodes.push(image(infl.clone(), Vector4, &tex.file, RAW));
-        let w = format!("weights_{k:02}");
-        let weight = |slot: usize| match &tex.shapes[slot] {
-            Some(s) => Source::Interface(SkinNetwork::weight_input(s)),
-            None => Source::Value(MxValue::Float(0.0)),
+        let mut pair = |slot: usize| match &tex.shapes[slot] {
+            Some(s) => {
+                let name = weight_node(s);
+                nodes.push(node(name.clone(), "convert", "ND_convert_float_vector2".into(), Vector2, vec![input(
+                    "in",
+                    Float,
+                    Source::Interface(SkinNetwork::weight_input(s)),
+                )]));
+                Source::Node(name)
+            }
+            None => Source::Value(MxValue::Vector2([0.0, 0.0])),
         };
-        nodes.push(node(w.clone(), "combine4", "ND_combine4_vector4".into(), Vector4, vec![
-            input("in1", Float, weight(0)),
-            input("in2", Float, weight(0)),
-            input("in3", Float, weight(1)),
-            input("in4", Float, weight(1)),
+        let (rg, ba) = (pair(0), pair(1));
+        let w = format!("weights_{k:02}");
+        nodes.push(node(w.clone(), "combine2", "ND_combine2_vector4VV".into(), Vector4, vec![
+            input("in1", Vector2, rg),
+            input("in2", Vector2, ba),
         ]));
         let weighted = format!("weighted_{k:02}");
         nodes.push(node(weighted.clone(), "multiply", "ND_multiply_vector4".into(), Vector4, vec![
@@ -328,11 +340,17 @@ pub fn skin_network(blendshapes: &[String], material: &Material, dynamic: &Dynam
     Ok(SkinNetwork { material: material.name.clone(), weights, nodes, outputs, shaders })
 }
 
-/// Nodes of the network for `textures` influence textures: per texture an image, a
-/// combine4 of the weights, a multiply and (from the second on) an add; one texcoord, two
-/// dot products, and 9 per map (3 images, 2 subtract, 2 multiply, 2 add).
-pub fn node_count(textures: usize) -> usize {
-    1 + 4 * textures - 1 + 2 + 9 * SkinMap::ALL.len()
+/// Nodes of the network for `shapes` weights in `textures` influence textures: a convert
+/// per weight; per texture an image, a combine2 of the weights, a multiply and (from the
+/// second on) an add; one texcoord, two dot products, and 9 per map (3 images, 2 subtract,
+/// 2 multiply, 2 add).
+pub fn node_count(shapes: usize, textures: usize) -> usize {
+    shapes + 1 + 4 * textures - 1 + 2 + 9 * SkinMap::ALL.len()
+}
+
+/// The node that takes a blendshape's weight into the graph (see the module docs).
+pub fn weight_node(shape: &str) -> String {
+    format!("weight_{shape}")
 }
 
 /// The dynamic skin in the rig folder's file layout (DESIGN.md "Rig output layout"):
@@ -415,6 +433,7 @@ fn fmt_float(v: f32) -> String {
 pub fn mtlx_value(v: &MxValue) -> String {
     match v {
         MxValue::Float(x) => fmt_float(*x),
+        MxValue::Vector2(a) => a.iter().map(|&x| fmt_float(x)).collect::<Vec<_>>().join(", "),
         MxValue::Vector4(a) => a.iter().map(|&x| fmt_float(x)).collect::<Vec<_>>().join(", "),
         MxValue::Integer(i) => i.to_string(),
         MxValue::File { path, .. } => path.clone(),
@@ -517,13 +536,13 @@ mod tests {
     fn node_and_sampler_counts() {
         for (shapes, textures) in [(1, 1), (2, 1), (3, 2), (55, 28)] {
             let net = network(shapes);
-            assert_eq!(net.nodes.len(), node_count(textures), "{shapes} shapes");
+            assert_eq!(net.nodes.len(), node_count(shapes, textures), "{shapes} shapes");
             assert_eq!(net.weights.len(), shapes);
             assert_eq!(net.sampler_count(), 9 + textures);
             assert_eq!(net.shaders.len(), 2);
         }
-        // 55 shapes: 141 nodes, ~2.6 per shape (the term-by-term blend would be 8 per shape).
-        assert_eq!(node_count(28), 141);
+        // 55 shapes: 196 nodes, ~3.6 per shape (the term-by-term blend would be 8 per shape).
+        assert_eq!(node_count(55, 28), 196);
     }
 
     #[test]
@@ -556,8 +575,8 @@ mod tests {
                 }
             }
         }
-        // Every weight is used exactly twice (its RG or BA pair), and every node but the
-        // graph's outputs feeds another node.
+        // Every weight is read exactly once (so one uniform per weight), and every node but
+        // the graph's outputs feeds another node.
         let mut uses: HashMap<String, usize> = HashMap::new();
         for i in net.nodes.iter().flat_map(|n| &n.inputs) {
             match &i.source {
@@ -566,7 +585,7 @@ mod tests {
             }
         }
         for w in &weights {
-            assert_eq!(uses.get(w), Some(&2), "{w}");
+            assert_eq!(uses.get(w), Some(&1), "{w}");
         }
         for n in &net.nodes {
             assert!(uses.contains_key(&n.name) || net.outputs.iter().any(|o| o.node == n.name), "{} is unused", n.name);
@@ -594,6 +613,7 @@ mod tests {
                     Source::Node(s) => v[s].clone(),
                     Source::Interface(w) => vec![alpha[w.strip_prefix(WEIGHT_PREFIX).unwrap()]],
                     Source::Value(MxValue::Float(x)) => vec![*x as f64],
+                    Source::Value(MxValue::Vector2(x)) => x.iter().map(|&c| c as f64).collect(),
                     Source::Value(MxValue::Vector4(x)) => x.iter().map(|&c| c as f64).collect(),
                     Source::Value(MxValue::Integer(x)) => vec![*x as f64],
                     Source::Value(MxValue::File { path, .. }) => texel(path, n.ty),
@@ -608,7 +628,8 @@ mod tests {
             let out = match n.category {
                 "texcoord" => vec![0.5, 0.5],
                 "image" => get("file"),
-                "combine4" => ["in1", "in2", "in3", "in4"].iter().map(|i| get(i)[0]).collect(),
+                "convert" => vec![get("in")[0]; 2], // float → vector2 replicates
+                "combine2" => [get("in1"), get("in2")].concat(),
                 "multiply" => zip(|a, b| a * b),
                 "add" => zip(|a, b| a + b),
                 "subtract" => zip(|a, b| a - b),
@@ -674,7 +695,8 @@ mod tests {
             assert_eq!(line.contains("colorspace=\"srgb_texture\""), srgb, "{line}");
             assert_eq!(line.contains("colorspace=\"lin_rec709\""), !srgb, "{line}");
         }
-        assert_eq!(doc.matches("interfacename=\"bs_shape3\"").count(), 2);
+        assert_eq!(doc.matches("interfacename=\"bs_shape3\"").count(), 1);
+        assert_eq!(doc.matches("nodename=\"weight_shape3\"").count(), 1);
         assert!(doc.contains("<input name=\"scale\" type=\"float\" value=\"0.1\" />"));
     }
 

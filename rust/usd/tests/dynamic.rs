@@ -61,7 +61,7 @@ fn the_inline_network_reads_back_with_every_connection_defined() {
         }
     }
     // 3 influence textures; + standard_surface, displacement; + the 4 PreviewSurface prims.
-    assert_eq!(shaders, node_count(3) + 2 + 4);
+    assert_eq!(shaders, node_count(5, 3) + 2 + 4);
     assert!(connections > 60, "{connections}");
 
     let material = stage.prim("/FaceRig/Looks/Skin").unwrap();
@@ -75,7 +75,12 @@ fn the_inline_network_reads_back_with_every_connection_defined() {
     assert_eq!(surface.len(), 1);
     assert_eq!(surface[0].to_string(), "/FaceRig/Looks/Skin/SR_skin.outputs:out");
     let id = stage.prim("/FaceRig/Looks/Skin/NG_skin_dynamic/weights_02").unwrap().attribute("info:id");
-    assert_eq!(id.get::<openusd::sdf::Value>().unwrap(), Some(openusd::sdf::Value::token("ND_combine4_vector4")));
+    assert_eq!(id.get::<openusd::sdf::Value>().unwrap(), Some(openusd::sdf::Value::token("ND_combine2_vector4VV")));
+    let weight = stage.prim(format!("/FaceRig/Looks/Skin/NG_skin_dynamic/weight_{}", rig.blendshape_names[4]).as_str()).unwrap();
+    assert_eq!(
+        weight.attribute("inputs:in").connections().unwrap()[0].to_string(),
+        format!("/FaceRig/Looks/Skin/NG_skin_dynamic.inputs:bs_{}", rig.blendshape_names[4])
+    );
 
     let root = stage.prim("/FaceRig").unwrap();
     let shapes = root.attribute("faceRig:influenceShapes").get::<openusd::sdf::Value>().unwrap();
