@@ -267,9 +267,9 @@ def studio_envmap(width=128):
     th, ph = np.meshgrid(theta, phi, indexing="ij")
     # Mitsuba's envmap: direction = (sin θ sin φ, cos θ, −sin θ cos φ) (spherical_direction in its frame).
     d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), -np.sin(th) * np.cos(ph)], -1)
-    env = np.full((h, width, 3), 0.10, np.float32)
-    for direction, radiance, size in [((-0.55, 0.45, 0.70), 60.0, 0.16), ((0.75, 0.15, 0.65), 14.0, 0.25),
-                                      ((-0.1, 0.3, -0.95), 12.0, 0.2)]:
+    env = np.full((h, width, 3), 0.06, np.float32)
+    for direction, radiance, size in [((-0.65, 0.45, 0.60), 20.0, 0.16), ((0.8, 0.1, 0.6), 3.0, 0.3),
+                                      ((0.2, 0.4, -0.9), 3.0, 0.2)]:
         v = np.array(direction) / np.linalg.norm(direction)
         ang = np.arccos(np.clip(d @ v, -1, 1))
         env += (radiance * np.exp(-0.5 * (ang / size) ** 2))[..., None].astype(np.float32)

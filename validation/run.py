@@ -114,9 +114,17 @@ def save_png(path, rgb):
     Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path)
 
 
+TRUTH_SHAPE = "truth-shape"
+
+
 def labels(cfg):
+    """Configurations: each method's rig with its static maps, the dynamic ones with blended
+    maps, and 'truth-shape' — the reference geometry with the rig's static and dynamic maps.
+    The last two isolate the textures: with the same geometry and seed every sample path is
+    the reference's, so noise cancels and only the maps differ (a tight, sensitive check)."""
     out = [f"{m}/static" for m in cfg.methods]
     out += [f"{m}/dynamic" for m in cfg.dynamic if m in cfg.methods]
+    out += [f"{TRUTH_SHAPE}/static"] + ([f"{TRUTH_SHAPE}/dynamic"] if cfg.dynamic else [])
     return out
 
 
@@ -151,7 +159,8 @@ def run_renders(cfg: Config, ds: Dataset, binary, out: Path, subjects=None):
         exprs = [e for e in exprs if e in set(ds.expressions(subject))]
         for expression in exprs:
             weights = ds.true_weights(subject, expression)
-            ref = S.render_views(reference_parts(first, ds, subject, expression, ids),
+            ref_parts = reference_parts(first, ds, subject, expression, ids)
+            ref = S.render_views(ref_parts,
                                  reference_maps(ds, subject, expression, first.textures[1001].roughness),
                                  camera, cfg.views, cfg.res, cfg.spp, cfg.seed)
             timings.append({"what": "reference", "subject": subject, "expression": expression, **ref.seconds})
@@ -161,9 +170,11 @@ def run_renders(cfg: Config, ds: Dataset, binary, out: Path, subjects=None):
                 save_png(case_dir / f"{v}_reference.png", rgb)
             for label in labels(cfg):
                 method, tex = label.split("/")
-                rig = rigs[method]
-                maps = static_maps(rig) if tex == "static" else dynamic_maps(binary, rig, weights, work / subject / expression / method)
-                rr = S.render_views(posed_parts(rig, weights), maps, camera, cfg.views, cfg.res, cfg.spp, cfg.seed)
+                texture_rig = rigs[(cfg.dynamic or cfg.methods)[0]] if method == TRUTH_SHAPE else rigs[method]
+                maps = static_maps(texture_rig) if tex == "static" else dynamic_maps(
+                    binary, texture_rig, weights, work / subject / expression / method)
+                parts = ref_parts if method == TRUTH_SHAPE else posed_parts(rigs[method], weights)
+                rr = S.render_views(parts, maps, camera, cfg.views, cfg.res, cfg.spp, cfg.seed)
                 timings.append({"what": label, "subject": subject, "expression": expression, **rr.seconds})
                 for v, img in rr.images.items():
                     rgb, alpha = R.to_srgb(img)

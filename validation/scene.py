@@ -15,10 +15,11 @@ from . import render as R
 
 @dataclass
 class TileMaps:
-    """One tile's maps as the renderer takes them. albedo: path of an sRGB PNG; specular:
+    """One tile's maps as the renderer takes them. albedo: path of an sRGB PNG (or a linear
+    (H, W, 3) array); specular:
     (H, W) array or a number; displacement: (H, W) mm or None."""
 
-    albedo: Path
+    albedo: object
     specular: object
     displacement: np.ndarray | None
     roughness: float = 0.5
@@ -34,7 +35,7 @@ class Renders:
 def maps_from_files(albedo, specular=None, displacement=None, roughness=0.5, specular_default=0.5):
     spec = R.read_exr(specular) if specular is not None else float(specular_default)
     disp = R.read_exr(displacement) if displacement is not None else None
-    return TileMaps(Path(albedo), spec, disp, roughness)
+    return TileMaps(Path(albedo), spec, disp, roughness)  # noqa: the PNG is decoded by Mitsuba (sRGB)
 
 
 def render_views(parts, maps_by_tile, camera, views, res, spp, seed):

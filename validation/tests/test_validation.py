@@ -145,8 +145,10 @@ def test_normal_map_from_displacement():
 
 def test_thresholds_catch_a_wrong_texture_and_a_wrong_shape(subject, tmp_path):
     """With the CI config's thresholds (validation/configs/reduced.toml): the rig's own
-    render passes; a wrong albedo (the head tile's map on the face) fails; a wrong shape (jaw
-    opened on top of the expression) fails."""
+    render passes; a wrong albedo (the sRGB face map read as linear data, the mistake of
+    decoding a colour map with raw: True) fails; a wrong shape (jaw opened on top of the expression) fails."""
+    from PIL import Image
+
     ds, rig, _ = subject
     cfg = C.load("reduced")
     w = ds.true_weights("S0001", EXPR)
@@ -155,19 +157,25 @@ def test_thresholds_catch_a_wrong_texture_and_a_wrong_shape(subject, tmp_path):
     ref = R.to_srgb(render_front(reference_parts(rig, ds, "S0001", EXPR, ids),
                                  reference_maps(ds, "S0001", EXPR, 0.5), rig, cfg.res, cfg.spp))
 
-    def verdict(parts, maps):
+    def verdict(parts, maps, config="learned-compact/static"):
         rgb, a = R.to_srgb(render_front(parts, maps, rig, cfg.res, cfg.spp))
         m, _ = M.compare(ref[0], ref[1], rgb, a)
-        return m, check_render({"config": "learned-compact/static", **m}, cfg)
+        return m, check_render({"config": config, **m}, cfg)
 
+    true_shape = reference_parts(rig, ds, "S0001", EXPR, ids)
+    good_tex, fails = verdict(true_shape, static_maps(rig), "truth-shape/static")
+    assert fails == [], good_tex
     good, fails = verdict(posed_parts(rig, w), static_maps(rig))
     assert fails == [], good
     wrong_tex = static_maps(rig)
-    wrong_tex[1001].albedo = rig.textures[1002].albedo
-    m, fails = verdict(posed_parts(rig, w), wrong_tex)
+    # An array is taken as linear values: the sRGB codes / 255 without decoding.
+    wrong_tex[1001].albedo = np.asarray(Image.open(rig.textures[1001].albedo).convert("RGB"), np.float32) / 255.0
+    m, fails = verdict(true_shape, wrong_tex, "truth-shape/static")
+    print("good", good_tex, "wrong texture", m)
     assert fails, m
-    assert m["flip"] > good["flip"] * 1.5
+    assert m["flip"] > good_tex["flip"] * 1.5
     m, fails = verdict(posed_parts(rig, {**w, "jawOpen": 1.0}), static_maps(rig))
+    print("wrong shape", m)
     assert fails, m
     assert m["flip"] > good["flip"] * 1.3
 
@@ -197,7 +205,8 @@ dynamic = []
     rc, out = run("{ flip_max = 0.5, psnr_min = 10.0 }")
     assert rc == 0
     res = json.loads((out / "results.json").read_text())
-    assert len(res["rows"]) == 1 and res["failures"] == []
+    assert [r["config"] for r in res["rows"]] == ["template/static", "truth-shape/static"]
+    assert res["failures"] == []
     assert (out / "report.md").read_text().count("PASS") == 1
     assert (out / "images" / f"S0001_{EXPR}_front.png").exists()
     rc, out = run("{ psnr_min = 80.0 }")
