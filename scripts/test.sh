@@ -15,4 +15,10 @@ if compgen -G "tests/test_*.py" >/dev/null; then
   bash scripts/python-env.sh
   cargo build --release --locked --ignore-rust-version --workspace
   .venv/bin/python -m pytest tests -q
+  # Render validation (docs/validation.md): its tests, then the reduced run (2 subjects,
+  # 3 expressions, 256², 16 spp; thresholds in validation/configs/reduced.toml).
+  echo "==> Render validation" >&2
+  bash scripts/validation-setup.sh
+  FACERIG_SKIP_CARGO_BUILD=1 .venv/bin/python -m pytest validation/tests -q
+  .venv/bin/python -m validation run --config reduced --out out/validation-ci
 fi
