@@ -1,20 +1,23 @@
 //! Run-time blend benchmark (docs/dynamic-textures.md): the template's 55 blendshapes'
 //! real influence maps at each resolution given, random neutral/compress/stretch maps
-//! (albedo RGB, specular, displacement), every weight 0.5; median of the runs. Prints one
-//! JSON line per resolution with each shape's bounding box (rows, columns), which `scripts/bench_blend.py`
-//! gives the NumPy version of the same equation, so both do the same work.
+//! (albedo RGB, specular, displacement), every weight 0.5. Per resolution it prints one
+//! JSON line with each shape's bounding box (rows, columns), which `scripts/bench_blend.py`
+//! gives the NumPy version of the same equation so both do the same work; then, for each
+//! line `blend` on stdin, it blends once and prints the milliseconds, and `next` moves on
+//! to the next resolution. The script alternates Rust and NumPy runs, so both see the
+//! same machine load (this machine is shared and noisy).
 //!
-//! cargo run --release --ignore-rust-version -p facerig-textures --example blend_bench -- 1024 4096
+//! .venv/bin/python scripts/bench_blend.py 1024 4096
 
 use facerig_core::template::{LoadOptions, Template};
 use facerig_core::Silent;
 use facerig_textures::dynamic::{normalized_influence, BlendMap, Blender, FaceRegion, ShapeInfluence, Units};
 use facerig_textures::Texture;
+use std::io::{BufRead, Write};
 use std::time::Instant;
 
 fn main() {
     let resolutions: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("a resolution")).collect();
-    let runs: usize = std::env::var("RUNS").ok().and_then(|r| r.parse().ok()).unwrap_or(7);
     let template = Template::load(&LoadOptions::default(), &Silent).expect("template");
     for res in resolutions {
         let t0 = Instant::now();
@@ -45,24 +48,26 @@ fn main() {
         let blender = Blender::new(maps, shapes);
         let setup_s = t0.elapsed().as_secs_f64();
         let weights = vec![0.5f32; blender.shapes.len()];
-        let mut times = Vec::new();
-        for _ in 0..runs {
-            let t = Instant::now();
-            let out = blender.blend(&weights);
-            times.push(t.elapsed().as_secs_f64() * 1e3);
-            std::hint::black_box(out);
-        }
-        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let line = serde_json::json!({
             "resolution": res,
             "shapes": blender.shapes.len(),
             "threads": rayon::current_num_threads(),
-            "median_ms": times[times.len() / 2],
-            "min_ms": times[0],
-            "runs": runs,
             "setup_s": setup_s,
             "extents": extents,
         });
         println!("{line}");
+        std::io::stdout().flush().unwrap();
+        for command in std::io::stdin().lock().lines() {
+            match command.expect("stdin").trim() {
+                "blend" => {
+                    let t = Instant::now();
+                    let out = blender.blend(&weights);
+                    println!("{}", t.elapsed().as_secs_f64() * 1e3);
+                    std::io::stdout().flush().unwrap();
+                    std::hint::black_box(out);
+                }
+                _ => break,
+            }
+        }
     }
 }

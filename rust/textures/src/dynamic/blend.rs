@@ -50,9 +50,18 @@ pub struct ShapeInfluence {
     /// Rows and columns held (0 × 0 for a shape that strains nothing).
     pub rows: usize,
     pub cols: usize,
-    /// `rows × cols × 2` values (compress, stretch), row-major.
-    pub data: Vec<f32>,
+    /// `rows × cols × 2` values (compress, stretch), row-major, as 16-bit codes of
+    /// [0, 1] (`v / 65535`): what the rig's influence PNGs hold, and half the memory
+    /// traffic of `f32` for a blend that is bound by it (a 4K rig holds ≈ 1.7 GB of codes).
+    pub data: Vec<u16>,
 }
+
+/// The 16-bit code of a normalized influence value in [0, 1].
+pub fn influence_code(v: f32) -> u16 {
+    (v.clamp(0.0, 1.0) * 65535.0).round() as u16
+}
+
+const CODE_SCALE: f32 = 1.0 / 65535.0;
 
 impl ShapeInfluence {
     /// Crops a full 2-channel map to its non-zero bounding box.
@@ -73,7 +82,7 @@ impl ShapeInfluence {
         }
         let mut data = Vec::with_capacity((y1 - y0) * (x1 - x0) * 2);
         for y in y0..y1 {
-            data.extend_from_slice(&map.data[2 * (y * w + x0)..2 * (y * w + x1)]);
+            data.extend(map.data[2 * (y * w + x0)..2 * (y * w + x1)].iter().map(|&v| influence_code(v)));
         }
         ShapeInfluence { name: name.into(), row0: y0, col0: x0, rows: y1 - y0, cols: x1 - x0, data }
     }
@@ -84,7 +93,7 @@ impl ShapeInfluence {
             return [0.0, 0.0];
         }
         let i = 2 * ((y - self.row0) * self.cols + x - self.col0);
-        [self.data[i], self.data[i + 1]]
+        [self.data[i] as f32 * CODE_SCALE, self.data[i + 1] as f32 * CODE_SCALE]
     }
 }
 
@@ -137,7 +146,9 @@ impl Blender {
         // Rows per task: enough to amortize the per-task shape loop.
         const BAND: usize = 16;
         let mut out: Vec<Texture> = self.maps.iter().map(|m| m.neutral.clone()).collect();
-        let active: Vec<(&ShapeInfluence, f32)> = self.shapes.iter().zip(weights).filter(|(s, &a)| a != 0.0 && !s.data.is_empty()).map(|(s, &a)| (s, a)).collect();
+        // Weights scaled to the 16-bit codes, so the inner loop is one multiply-add.
+        let active: Vec<(&ShapeInfluence, f32)> =
+            self.shapes.iter().zip(weights).filter(|(s, &a)| a != 0.0 && !s.data.is_empty()).map(|(s, &a)| (s, a * CODE_SCALE)).collect();
         if active.is_empty() {
             return out;
         }
@@ -155,8 +166,8 @@ impl Blender {
                     for y in lo..hi {
                         let src = &s.data[2 * (y - s.row0) * s.cols..2 * (y - s.row0 + 1) * s.cols];
                         let start = 2 * ((y - y0) * w + s.col0);
-                        for (d, v) in acc[start..start + 2 * s.cols].iter_mut().zip(src) {
-                            *d += a * v;
+                        for (d, &v) in acc[start..start + 2 * s.cols].iter_mut().zip(src) {
+                            *d += a * v as f32;
                         }
                     }
                 }
