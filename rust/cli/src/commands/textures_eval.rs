@@ -218,10 +218,10 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
         .collect();
 
     let mut md = format!(
-        "Dynamic vs static textures: {} subjects of the {} split × {} FACS expressions, {r}×{r}, region threshold {} ({:.0} s)\n\n",
+        "Dynamic vs static textures: {} subjects of the {} split, {} FACS expression scans, {r}×{r}, region threshold {} ({:.0} s)\n\n",
         subjects.len(),
         a.split,
-        ds.facs_expressions(&subjects[0]).len(),
+        subjects.iter().map(|s| ds.facs_expressions(s).len()).sum::<usize>(),
         a.region_threshold,
         started.elapsed().as_secs_f64(),
         r = resolution
