@@ -43,6 +43,47 @@ fn excess(m: &facerig_assembly::Measures, r: &facerig_assembly::Measures) -> Str
     format!("excess: teeth {:5.2} mm {:4} pts | eyes {:5.2} mm {:4} pts | lash {:5.2} mm | contact {:5.2} mm | gap {:4.2} {:4.2}", e[0], e[1], e[2], e[3], e[4], c, m.lid_gap_mm[0], m.lid_gap_mm[1])
 }
 
+const CHECKS: [&str; 5] = ["teeth_through_lips", "eyeballs_through_lids", "lid_gap_at_blink", "lash_to_lid", "lid_eyeball_contact"];
+
+fn summary(r: &facerig_assembly::CheckReport, k: usize) -> &facerig_assembly::checks::CheckSummary {
+    match k {
+        0 => &r.teeth_through_lips,
+        1 => &r.eyeballs_through_lids,
+        2 => &r.lid_gap_at_blink,
+        3 => &r.lash_to_lid,
+        _ => &r.lid_eyeball_contact,
+    }
+}
+
+/// One markdown row over subjects: per check the largest excess over the reference at
+/// any pose (penetration depth / points, lash distance), the largest lid gap, the largest
+/// contact deviation, each with the subjects passing; then the subjects passing all
+/// assembly checks.
+fn row(label: &str, rows: &[(facerig_assembly::Measures, facerig_assembly::CheckReport)], reference: &facerig_assembly::Measures) {
+    let mut cells = vec![label.to_string()];
+    let n = rows.len();
+    let pass = |k: usize| rows.iter().filter(|(_, r)| summary(r, k).pass).count();
+    let mut e = [f32::NEG_INFINITY; 7];
+    for (m, _) in rows {
+        for (a, b) in m.poses.iter().zip(&reference.poses) {
+            e[0] = e[0].max(a.teeth_lips_max_mm - b.teeth_lips_max_mm);
+            e[1] = e[1].max(a.teeth_lips_points as f32 - b.teeth_lips_points as f32);
+            e[2] = e[2].max(a.eyeballs_lids_max_mm - b.eyeballs_lids_max_mm);
+            e[3] = e[3].max(a.eyeballs_lids_points as f32 - b.eyeballs_lids_points as f32);
+            e[4] = e[4].max(a.lash_lid_max_mm - b.lash_lid_max_mm);
+        }
+        e[5] = e[5].max(m.lid_gap_mm[0].max(m.lid_gap_mm[1]));
+        e[6] = e[6].max((0..2).map(|k| (m.lid_eyeball_mm[k] - reference.lid_eyeball_mm[k]).abs()).fold(0.0, f32::max));
+    }
+    cells.push(format!("{:+.2} mm / {:+.0} pts ({}/{n})", e[0], e[1], pass(0)));
+    cells.push(format!("{:+.2} mm / {:+.0} pts ({}/{n})", e[2], e[3], pass(1)));
+    cells.push(format!("{:.2} mm ({}/{n})", e[5], pass(2)));
+    cells.push(format!("{:+.2} mm ({}/{n})", e[4], pass(3)));
+    cells.push(format!("{:.2} mm ({}/{n})", e[6], pass(4)));
+    cells.push(format!("{}/{n}", rows.iter().filter(|(_, r)| r.assembly_pass).count()));
+    println!("| {} |", cells.join(" | "));
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let synth = args.iter().any(|a| a == "--synth");
@@ -64,6 +105,7 @@ fn main() {
     let self_report = reference.compare(&reference);
     line("template (reference)", &self_report);
     println!("reference lid gap {:?} contact {:?}", reference.lid_gap_mm, reference.lid_eyeball_mm);
+    let mut tables: [Vec<(facerig_assembly::Measures, facerig_assembly::CheckReport)>; 3] = [Vec::new(), Vec::new(), Vec::new()];
     let pop = synth.then(|| facerig_synth::Population::new(&template));
     for seed in seeds {
         let (neutral, shapes) = if let Some(pop) = &pop {
@@ -103,6 +145,15 @@ fn main() {
                 }
             }
         }
+        {
+            let u = checker.measure(&un_neutral, &un_shapes);
+            let (_, own_shapes) = unassembled(&template, &neutral, &shapes).unwrap();
+            let o = checker.measure(&neutral, &own_shapes);
+            let (uc, oc) = (u.compare(&reference), o.compare(&reference));
+            tables[0].push((m.clone(), m.compare(&reference)));
+            tables[1].push((o, oc));
+            tables[2].push((u, uc));
+        }
         if std::env::var("EXCESS").is_ok() {
             let u = checker.measure(&un_neutral, &un_shapes);
             let (_, own_shapes) = unassembled(&template, &neutral, &shapes).unwrap();
@@ -119,4 +170,10 @@ fn main() {
         let o = checker.measure(&neutral, &own_shapes);
         line(&format!("  seed {seed} own parts"), &o.compare(&reference));
     }
+    println!("\n| rig | {} | assembly checks pass |", CHECKS.join(" | "));
+    println!("|---|{}---|", "---|".repeat(CHECKS.len()));
+    row("template on its neutral (reference)", &[(reference.clone(), self_report)], &reference);
+    row("assembled", &tables[0], &reference);
+    row("identity's own parts, template secondary deltas", &tables[1], &reference);
+    row("unassembled (template's parts and deltas)", &tables[2], &reference);
 }

@@ -9,13 +9,18 @@
 //! best similarity onto those target points (Umeyama).
 //!
 //! Expressions: for blendshape `B_i` and each drive region `r` (left eye, right eye,
-//! mouth), weights `w = argmin ‖G_r w − B_i‖² + λ Σ_j (G_rᵀG_r)_jj (w_j − δ_ij)²` over the
-//! region's face vertices, `G_r` the template's 55 deltas there. The prior pulls towards
-//! "shape i is template shape i", so a shape that does not move a region keeps the
-//! template's own secondary motion there (the pupil dilations), and the per-column scale
-//! makes λ unit-free. The region's secondary parts then move by `Σ_j w_j T_j` (template
-//! deltas), mapped by the body's similarity for rigid parts, and projected to the best
-//! rigid motion for the teeth.
+//! mouth), weights over the template shapes that move the region (RMS ≥ 0.3 mm there),
+//! `w = argmin ‖G_r w − B_i‖² + Σ_j λ_j (G_rᵀG_r)_jj (w_j − δ_ij)²` over the region's face
+//! vertices, `G_r` the template's deltas there, λ_i = 0.01 on the shape's own template
+//! shape and λ_j = 1 on the others. The prior pulls towards "shape i is template shape
+//! i"; the per-column scale makes λ unit-free; the stronger prior on the others keeps a
+//! generated shape's small motion elsewhere (personalization, network noise) from
+//! swinging, say, the jaw. A shape whose template shape does not move a region keeps the
+//! template's secondary motion there (`w = e_i`: the pupil dilations). The region's
+//! secondary parts then move by `Σ_j w_j T_j` (template deltas) plus, on the non-rigid
+//! parts, the skin's fitting residual `B_i − G w` carried as at the neutral (lashes stay
+//! on a lid that moves in a way no combination of template shapes does); rigid parts
+//! map the motion by their similarity, and the teeth project it to the best rigid one.
 
 use crate::linalg::{cholesky, cholesky_solve, fit_similarity, Similarity};
 use crate::parts::{bodies, region_of_part, skin_range, Body, Region};
@@ -35,9 +40,18 @@ pub const PCA_RESIDUAL_SD_CM: f64 = 0.05;
 /// which it fades (a part 1 cm from the nearest skin keeps 1/e of it).
 pub const RESIDUAL_NEIGHBOURS: usize = 8;
 pub const RESIDUAL_FALLOFF_CM: f32 = 1.0;
-/// Relative weight of the drive prior (see the module docs): a personalized shape is
-/// pulled towards its template shape by λ/(1 + λ) of their difference, 1 %.
+/// Relative weight of the drive prior on the shape's own template shape (see the module
+/// docs): a personalized shape is pulled towards it by λ/(1 + λ) of their difference, 1 %.
 pub const DRIVE_LAMBDA: f64 = 0.01;
+/// The prior on the other template shapes is stronger: a generated shape's small motion
+/// elsewhere in the region (personalization, or network noise) is explained by other
+/// shapes at half strength, so noise on the lips does not swing the jaw and the teeth.
+pub const DRIVE_LAMBDA_OTHER: f64 = 1.0;
+/// A template shape takes part in a region's fit when its RMS motion over the region's
+/// face vertices is at least this (mm); a generated shape whose template shape moves a
+/// region less keeps the template's secondary motion there (its motion in the region is
+/// personalization noise, not a pose of the region).
+pub const ACTIVE_RMS_MM: f64 = 0.3;
 
 /// What assembly precomputes from the template (≈ 0.5 s): the PCA normal matrix on the
 /// skin, the residual carriers of every secondary vertex and each drive region's system.
@@ -52,6 +66,12 @@ pub struct Assembler {
     regions: Vec<DriveRegion>,
     /// Drive region of every vertex (`None` on the skin).
     region_of: Vec<Option<usize>>,
+    /// The skin vertices that carry residuals (sorted), and each vertex's slot among
+    /// them (`u32::MAX` if none).
+    carrier_slots: Vec<u32>,
+    carrier_slot: Vec<u32>,
+    /// Per secondary vertex: whether it belongs to a rigid body (no carried residual).
+    in_body: Vec<bool>,
 }
 
 struct DriveRegion {
@@ -59,9 +79,11 @@ struct DriveRegion {
     face_vertices: Vec<u32>,
     /// `55 × n` template deltas on `face_vertices`, shape-major.
     columns: Vec<Vec3>,
-    /// Cholesky factor of `GᵀG + λ diag(GᵀG) + ε I`, and that prior diagonal.
-    chol: Vec<f64>,
-    prior: Vec<f64>,
+    /// `GᵀG` over the active shapes (row-major, `active.len()²`), the active shapes'
+    /// indices, and the diagonal of the full `GᵀG`.
+    gram: Vec<f64>,
+    active: Vec<usize>,
+    diag: Vec<f64>,
 }
 
 /// The subject's neutral with its secondary parts assembled.
@@ -100,6 +122,7 @@ pub struct BodyReport {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct DriveReport {
     pub lambda: f64,
+    pub lambda_other: f64,
     pub regions: Vec<RegionInfo>,
     pub shapes: Vec<ShapeDrive>,
 }
@@ -108,6 +131,8 @@ pub struct DriveReport {
 pub struct RegionInfo {
     pub name: &'static str,
     pub face_vertices: usize,
+    /// Template shapes that move the region (RMS ≥ ACTIVE_RMS_MM) and take part in its fit.
+    pub active_shapes: usize,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -231,17 +256,23 @@ impl Assembler {
                     gram[b * n_shapes + a] = s;
                 }
             }
-            let mean_diag = (0..n_shapes).map(|a| gram[a * n_shapes + a]).sum::<f64>() / n_shapes as f64;
-            let eps = 1e-6 * mean_diag.max(1e-12);
-            let prior: Vec<f64> = (0..n_shapes).map(|a| DRIVE_LAMBDA * gram[a * n_shapes + a] + eps).collect();
-            for a in 0..n_shapes {
-                gram[a * n_shapes + a] += prior[a];
-            }
-            let chol = cholesky(&gram, n_shapes)
-                .ok_or_else(|| AssemblyError::Template(format!("drive region {}: singular system", region.name())))?;
-            regions.push(DriveRegion { region: *region, face_vertices, columns, chol, prior });
+            let diag: Vec<f64> = (0..n_shapes).map(|a| gram[a * n_shapes + a]).collect();
+            let active: Vec<usize> = (0..n_shapes).filter(|&a| 10.0 * (diag[a] / n.max(1) as f64).sqrt() >= ACTIVE_RMS_MM).collect();
+            let na = active.len();
+            let sub: Vec<f64> = active.iter().flat_map(|&a| active.iter().map(move |&b| (a, b))).map(|(a, b)| gram[a * n_shapes + b]).collect();
+            debug_assert_eq!(sub.len(), na * na);
+            regions.push(DriveRegion { region: *region, face_vertices, columns, gram: sub, active, diag });
         }
-        Ok(Assembler { vertex_count: v, skin, modes: k, pca_chol, carriers, bodies: bodies(), regions, region_of })
+        let mut carrier_slots: Vec<u32> = carriers.iter().flatten().map(|&(x, _)| x).collect();
+        carrier_slots.sort_unstable();
+        carrier_slots.dedup();
+        let mut carrier_slot = vec![u32::MAX; v];
+        for (k, &x) in carrier_slots.iter().enumerate() {
+            carrier_slot[x as usize] = k as u32;
+        }
+        let bodies = bodies();
+        let in_body = (skin.end..v as u32).map(|y| bodies.iter().any(|b| b.vertices.contains(&y))).collect();
+        Ok(Assembler { vertex_count: v, skin, modes: k, pca_chol, carriers, bodies, regions, region_of, carrier_slots, carrier_slot, in_body })
     }
 
     /// The skin vertex range a scan must measure (everything else is recomputed).
@@ -343,10 +374,7 @@ impl Assembler {
                 for r in &self.regions {
                     let n = r.face_vertices.len();
                     let b: Vec<Vec3> = r.face_vertices.iter().map(|&x| dense_face[x as usize]).collect();
-                    let mut rhs: Vec<f64> =
-                        (0..n_shapes).map(|j| (0..n).map(|k| r.columns[j * n + k].dot(b[k]) as f64).sum()).collect();
-                    rhs[i] += r.prior[i];
-                    let w = cholesky_solve(&r.chol, n_shapes, &rhs);
+                    let w = r.solve(i, &b, n_shapes);
                     let bnorm: f64 = b.iter().map(|x| x.length_squared() as f64).sum::<f64>().sqrt();
                     let res: f64 = (0..n)
                         .map(|k| {
@@ -362,16 +390,40 @@ impl Assembler {
                 // Secondary offsets Σ_j w_j T_j, template frame, per region.
                 let start = self.skin.end as usize;
                 let mut offsets = vec![Vec3::ZERO; self.vertex_count - start];
+                // The fitted motion at the residual carriers, per region.
+                let mut fitted = vec![vec![Vec3::ZERO; self.carrier_slots.len()]; self.regions.len()];
                 for (j, t) in template.blendshapes.iter().enumerate() {
                     for (&y, &d) in t.indices.iter().zip(&t.deltas) {
                         let y = y as usize;
                         if y < start {
+                            let slot = self.carrier_slot[y];
+                            if slot != u32::MAX {
+                                for (ri, f) in fitted.iter_mut().enumerate() {
+                                    f[slot as usize] += weights[ri][j] as f32 * d;
+                                }
+                            }
                             continue;
                         }
                         if let Some(ri) = self.region_of[y] {
                             offsets[y - start] += weights[ri][j] as f32 * d;
                         }
                     }
+                }
+                // What the fit misses of the skin's motion is carried to the non-rigid
+                // parts as at the neutral, so the lashes, occlusion and sockets stay on a
+                // lid or lip that moves in a way no template shape combination does.
+                for (k, carriers) in self.carriers.iter().enumerate() {
+                    let y = start + k;
+                    let Some(ri) = self.region_of[y] else { continue };
+                    if self.in_body[k] {
+                        continue;
+                    }
+                    let mut r = Vec3::ZERO;
+                    for &(x, wt) in carriers {
+                        let slot = self.carrier_slot[x as usize] as usize;
+                        r += wt * (dense_face[x as usize] - fitted[ri][slot]);
+                    }
+                    offsets[k] += r;
                 }
                 for (b, (_, sim)) in self.bodies.iter().zip(&fit.bodies) {
                     let r = b.vertices.start as usize..b.vertices.end as usize;
@@ -417,7 +469,8 @@ impl Assembler {
         let (out, reports) = results.into_iter().unzip();
         let report = DriveReport {
             lambda: DRIVE_LAMBDA,
-            regions: self.regions.iter().map(|r| RegionInfo { name: r.region.name(), face_vertices: r.face_vertices.len() }).collect(),
+            lambda_other: DRIVE_LAMBDA_OTHER,
+            regions: self.regions.iter().map(|r| RegionInfo { name: r.region.name(), face_vertices: r.face_vertices.len(), active_shapes: r.active.len() }).collect(),
             shapes: reports,
         };
         Ok((out, report))
@@ -428,6 +481,43 @@ impl Assembler {
         let neutral = self.fit_neutral(template, scan)?;
         let (shapes, drive) = self.drive(template, &neutral, shapes)?;
         Ok(Assembly { neutral, shapes, drive })
+    }
+}
+
+impl DriveRegion {
+    /// Weights of the template shapes for generated shape `i` whose motion on the
+    /// region's face vertices is `b`: `e_i` when template shape `i` does not move the
+    /// region; else the regularized fit over the active shapes (the rest stay 0).
+    fn solve(&self, i: usize, b: &[Vec3], n_shapes: usize) -> Vec<f64> {
+        let mut w = vec![0.0; n_shapes];
+        let Some(own) = self.active.iter().position(|&a| a == i) else {
+            w[i] = 1.0;
+            return w;
+        };
+        let n = self.face_vertices.len();
+        let na = self.active.len();
+        let mut a = self.gram.clone();
+        let mut rhs: Vec<f64> = self
+            .active
+            .iter()
+            .map(|&j| (0..n).map(|k| self.columns[j * n + k].dot(b[k]) as f64).sum())
+            .collect();
+        for (k, &j) in self.active.iter().enumerate() {
+            let lambda = if k == own { DRIVE_LAMBDA } else { DRIVE_LAMBDA_OTHER };
+            a[k * na + k] += lambda * self.diag[j];
+        }
+        rhs[own] += DRIVE_LAMBDA * self.diag[i];
+        match cholesky(&a, na) {
+            Some(l) => {
+                for (k, x) in cholesky_solve(&l, na, &rhs).into_iter().enumerate() {
+                    w[self.active[k]] = x;
+                }
+            }
+            // Positive definite by construction (λ > 0 on a non-zero diagonal); if not,
+            // fall back to the template shape rather than fail.
+            None => w[i] = 1.0,
+        }
+        w
     }
 }
 

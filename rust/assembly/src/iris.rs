@@ -76,3 +76,14 @@ mod tests {
         assert_eq!(Iris::parse("purple"), None);
     }
 }
+
+#[cfg(test)]
+mod default_tests {
+    #[test]
+    fn the_rig_default_is_brown() {
+        // facerig-core's materials() cannot name this crate; keep the two in step.
+        let c = super::Iris::Brown.colour();
+        let want = glam::Vec3::new(0.125, 0.042, 0.016);
+        assert!(c.abs_diff_eq(want, 1.5e-3), "{c}");
+    }
+}

@@ -8,11 +8,13 @@ pub mod checks;
 pub mod iris;
 pub mod linalg;
 pub mod parts;
+pub mod report;
 pub mod surface;
 
 pub use assemble::{unassembled, Assembler, Assembly, DriveReport, NeutralFit, NeutralReport};
 pub use checks::{CheckReport, Checker, Measures};
 pub use iris::Iris;
+pub use report::{assemble_and_check, Assembled};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AssemblyError {

@@ -514,7 +514,8 @@ fn materials() -> Vec<Material> {
         m("GumsTongue", c(0.30, 0.03, 0.06), 0.35, 1.0, 0.0),
         m("Teeth", c(0.80, 0.80, 0.80), 0.3, 1.0, 0.0),
         m("Sclera", c(0.80, 0.78, 0.75), 0.25, 1.0, 1.0),
-        m("Iris", c(0.20, 0.20, 0.20), 0.25, 1.0, 1.0),
+        // Brown, the default of `generate --iris` (facerig_assembly::Iris, which sets the others).
+        m("Iris", c(0.125, 0.042, 0.016), 0.25, 1.0, 1.0),
         m("LacrimalFluid", c(0.50, 0.50, 0.50), 0.05, 0.1, 0.0),
         m("EyeBlend", c(0.50, 0.50, 0.50), 0.5, 0.2, 0.0),
         m("EyeOcclusion", c(0.0, 0.0, 0.0), 1.0, 0.25, 0.0),

@@ -81,6 +81,16 @@ pub struct SubjectArgs {
     /// repository].
     #[arg(long, value_name = "DIR")]
     pub models: Option<PathBuf>,
+    /// Iris colour (the eye textures are generic): brown, hazel, green, blue or grey.
+    #[arg(long, default_value = "brown", value_parser = parse_iris)]
+    pub iris: facerig_assembly::Iris,
+}
+
+fn parse_iris(s: &str) -> Result<facerig_assembly::Iris, String> {
+    facerig_assembly::Iris::parse(s).ok_or_else(|| {
+        let all: Vec<&str> = facerig_assembly::Iris::ALL.iter().map(|i| i.name()).collect();
+        format!("unknown iris colour '{s}' (one of: {})", all.join(", "))
+    })
 }
 
 #[derive(Args)]
@@ -117,6 +127,8 @@ fn parse_format(s: &str) -> Result<Format, String> {
 /// The subject's rig, built in memory, and what it was made from.
 pub struct Subject {
     pub rig: Rig,
+    /// report.json["assembly"]: the secondary parts' fit, drive and checks.
+    pub assembly: serde_json::Value,
     /// Layer `inputs` (strings) and the report's view of them.
     pub inputs: BTreeMap<String, String>,
     pub inputs_json: serde_json::Value,
@@ -172,7 +184,10 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
         }
     };
     timings.insert("blendshapes_s", t0.elapsed().as_secs_f64());
-    finish_subject(template, &neutral, shapes, args.blendshapes.name(), &what, inputs, subject_json, timings)
+    let mut subject = finish_subject(template, &neutral, shapes, args.blendshapes.name(), &what, inputs, subject_json, timings)?;
+    facerig_assembly::iris::set_iris(&mut subject.rig, args.iris).map_err(anyhow::Error::msg)?;
+    subject.assembly["iris"] = args.iris.name().into();
+    Ok(subject)
 }
 
 /// Reads a neutral scan and checks it is in the template's topology.
@@ -204,6 +219,16 @@ pub fn finish_subject(
     subject_json: serde_json::Value,
     mut timings: BTreeMap<&'static str, f64>,
 ) -> Result<Subject> {
+    // Assembly: the secondary parts are recomputed from the neutral's skin (a scan's
+    // own secondary parts may be anything) and driven by each shape's face motion,
+    // replacing whatever the blendshape method put on them (docs/assembly.md).
+    let t0 = Instant::now();
+    let assembled = facerig_assembly::assemble_and_check(template, neutral, shapes).with_context(|| what.to_owned())?;
+    timings.insert("assembly_s", t0.elapsed().as_secs_f64());
+    for w in &assembled.warnings {
+        eprintln!("warning: {what}: {w}");
+    }
+    let (neutral, shapes) = (&assembled.assembly.neutral.positions, &assembled.assembly.shapes);
     let t0 = Instant::now();
     let rig = Rig::build(template, neutral, shapes, method).with_context(|| what.to_owned())?;
     timings.insert("rig_s", t0.elapsed().as_secs_f64());
@@ -214,7 +239,7 @@ pub fn finish_subject(
         "template": { "id": rig.template_id, "digest": template.digest },
         "blendshapes": method,
     });
-    Ok(Subject { rig, inputs, inputs_json, timings })
+    Ok(Subject { rig, assembly: assembled.report, inputs, inputs_json, timings })
 }
 
 pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
@@ -305,6 +330,7 @@ pub fn write_output(
         "textures": tiles,
         "files_bytes": files,
         "timings": subject.timings,
+        "assembly": subject.assembly,
     });
     let report_path = out.tmp.path().join(REPORT);
     std::fs::write(&report_path, serde_json::to_string_pretty(&report)? + "\n")

@@ -1,0 +1,88 @@
+//! Assembly as `generate` runs it: fit, drive and check one subject, with the report
+//! section (`report.json["assembly"]`). The template's precomputation and its reference
+//! measurements are kept for the process (a manifest of subjects pays them once).
+
+use crate::{AssemblyError, Assembler, Assembly, Checker, Measures};
+use facerig_core::template::Blendshape;
+use facerig_core::Template;
+use glam::Vec3;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+struct Prepared {
+    digest: String,
+    assembler: Arc<Assembler>,
+    checker: Arc<Checker>,
+    reference: Arc<Measures>,
+}
+
+fn prepared(template: &Template) -> Result<(Arc<Assembler>, Arc<Checker>, Arc<Measures>, f64), AssemblyError> {
+    static CACHE: Mutex<Option<Prepared>> = Mutex::new(None);
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = cache.as_ref().filter(|p| p.digest == template.digest) {
+        return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), 0.0));
+    }
+    let t0 = Instant::now();
+    let assembler = Arc::new(Assembler::new(template)?);
+    let checker = Arc::new(Checker::new(template).map_err(AssemblyError::Template)?);
+    let reference = Arc::new(checker.measure(&template.neutral.positions, &template.blendshapes));
+    *cache = Some(Prepared {
+        digest: template.digest.clone(),
+        assembler: assembler.clone(),
+        checker: checker.clone(),
+        reference: reference.clone(),
+    });
+    Ok((assembler, checker, reference, t0.elapsed().as_secs_f64()))
+}
+
+/// The assembled subject, the report section and one warning line per failed check.
+pub struct Assembled {
+    pub assembly: Assembly,
+    pub report: serde_json::Value,
+    pub warnings: Vec<String>,
+}
+
+/// Fits the secondary parts to `neutral` (its skin only), rebuilds every shape's
+/// secondary offsets from its face motion, and checks the result against the template.
+pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blendshape]) -> Result<Assembled, AssemblyError> {
+    let shapes_in = shapes;
+    let (assembler, checker, reference, prepare_s) = prepared(template)?;
+    let t0 = Instant::now();
+    let fit = assembler.fit_neutral(template, neutral)?;
+    let fit_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let (shapes, drive) = assembler.drive(template, &fit, shapes)?;
+    let drive_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let checks = checker.measure(&fit.positions, &shapes).compare(&reference);
+    let checks_s = t0.elapsed().as_secs_f64();
+    // For measurements (docs/assembly.md): the same checks on the input as given, e.g.
+    // a sampled identity's own parts with the method's secondary offsets.
+    let input_checks = std::env::var_os("FACERIG_ASSEMBLY_INPUT_CHECKS")
+        .map(|_| serde_json::to_value(checker.measure(neutral, shapes_in).compare(&reference)).unwrap_or_default());
+    let mut warnings = Vec::new();
+    for name in &checks.failed {
+        let c = match *name {
+            "teeth_through_lips" => &checks.teeth_through_lips,
+            "eyeballs_through_lids" => &checks.eyeballs_through_lids,
+            "lid_gap_at_blink" => &checks.lid_gap_at_blink,
+            "lash_to_lid" => &checks.lash_to_lid,
+            _ => &checks.lid_eyeball_contact,
+        };
+        warnings.push(format!(
+            "assembly check {name} fails: {:.2} mm (template reference {:.2} mm) at {}; {}",
+            c.value_mm, c.reference_mm, c.worst_pose, c.threshold
+        ));
+    }
+    let mut report = serde_json::json!({
+        "method": "identity PCA ridge fit on the skin (Face + HeadNeck); secondary parts from the fitted identity plus the carried skin residual; eyeballs and teeth placed by a similarity; offsets from per-region regularized least squares of the template shapes on the face (docs/assembly.md)",
+        "neutral": &fit.report,
+        "drive": &drive,
+        "checks": &checks,
+        "timings": { "prepare_s": prepare_s, "fit_s": fit_s, "drive_s": drive_s, "checks_s": checks_s },
+    });
+    if let Some(c) = input_checks {
+        report["input_checks"] = c;
+    }
+    Ok(Assembled { assembly: Assembly { neutral: fit, shapes, drive }, report, warnings })
+}

@@ -1,0 +1,82 @@
+//! `generate` assembles the secondary parts (docs/assembly.md): report section, a scan
+//! whose secondary parts are wrong gives the same rig as the clean sample, `--iris`.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_facerig-usd")).args(args).output().expect("run facerig-usd")
+}
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn generate_assembles_secondary_parts_from_the_skin_and_reports_the_checks() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    // A sampled identity, and the same identity as a scan whose secondary parts (every
+    // vertex from 11248 on: sockets, teeth, eyes, lashes) are 3 cm off.
+    let obj = t.join("s.obj");
+    let o = run(&["sample", "--seed", "3", "--out", obj.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&obj).unwrap();
+    let mut v = 0;
+    let moved: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if let Some(rest) = l.strip_prefix("v ") {
+                v += 1;
+                if v > 11248 {
+                    let xyz: Vec<f32> = rest.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                    return format!("v {} {} {}", xyz[0] + 3.0, xyz[1], xyz[2] - 1.0);
+                }
+            }
+            l.to_string()
+        })
+        .collect();
+    let bad = t.join("bad.obj");
+    std::fs::write(&bad, moved.join("\n") + "\n").unwrap();
+
+    let (a, b) = (t.join("a"), t.join("b"));
+    let o = run(&["generate", "--seed", "3", "--blendshapes", "template", "--format", "usda", "--iris", "blue", "--out", a.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = run(&["generate", "--scan", bad.to_str().unwrap(), "--blendshapes", "template", "--format", "usda", "--out", b.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (ra, rb) = (report(&a), report(&b));
+    let (sa, sb) = (&ra["assembly"], &rb["assembly"]);
+    assert_eq!(sa["iris"], "blue");
+    assert_eq!(sb["iris"], "brown");
+    assert_eq!(sa["checks"]["poses"], 81);
+    assert_eq!(sa["drive"]["shapes"].as_array().unwrap().len(), 55);
+    assert!(ra["timings"]["assembly_s"].as_f64().unwrap() > 0.0);
+    // The sample's own parts are already placed: assembly moves them little; the bad
+    // scan's by the 3.2 cm they were off.
+    assert!(sa["neutral"]["secondary_moved_mean_mm"].as_f64().unwrap() < 0.5, "{}", sa["neutral"]);
+    assert!(sb["neutral"]["secondary_moved_mean_mm"].as_f64().unwrap() > 25.0, "{}", sb["neutral"]);
+    // Both give the same placement (it reads only the skin).
+    for (x, y) in sa["neutral"]["bodies"].as_array().unwrap().iter().zip(sb["neutral"]["bodies"].as_array().unwrap()) {
+        for k in 0..3 {
+            let (p, q) = (x["translation_mm"][k].as_f64().unwrap(), y["translation_mm"][k].as_f64().unwrap());
+            assert!((p - q).abs() < 0.01, "{}: {p} vs {q}", x["name"]);
+        }
+    }
+    for r in [sa, sb] {
+        let c = &r["checks"];
+        assert_eq!(c["assembly_pass"], true, "{}", c["failed"]);
+        for k in ["teeth_through_lips", "eyeballs_through_lids", "lid_gap_at_blink", "lash_to_lid", "lid_eyeball_contact"] {
+            assert!(c[k]["value_mm"].is_number() && c[k]["reference_mm"].is_number(), "{k}: {}", c[k]);
+        }
+    }
+    // The rig file carries the chosen iris colour (linear blue).
+    let usda = std::fs::read_to_string(a.join("rig.usda")).unwrap();
+    let iris = &usda[usda.find("def Material \"Iris\"").expect("an Iris material")..];
+    let line = iris.lines().find(|l| l.contains("inputs:diffuseColor")).unwrap();
+    assert!(line.contains("(0.0684"), "{line}");
+
+    let o = run(&["generate", "--iris", "purple", "--out", t.join("c").to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("one of: brown, hazel, green, blue, grey"));
+    assert!(!t.join("c").exists());
+}
