@@ -6,7 +6,8 @@
 //! carried over from the nearest skin vertices with a distance falloff (so lashes and
 //! lid-side parts stay on a scan's own lids, which the PCA does not reproduce exactly).
 //! Eyeballs and the upper and lower teeth are rigid: the template's part placed by the
-//! best similarity onto those target points (Umeyama).
+//! best similarity onto those target points (Umeyama); the eyeballs by scale and
+//! translation only, so they still look straight ahead at rest.
 //!
 //! Expressions: for blendshape `B_i` and each drive region `r` (left eye, right eye,
 //! mouth), weights over the template shapes that move the region (RMS ≥ 0.3 mm there),
@@ -22,7 +23,7 @@
 //! on a lid that moves in a way no combination of template shapes does); rigid parts
 //! map the motion by their similarity, and the teeth project it to the best rigid one.
 
-use crate::linalg::{cholesky, cholesky_solve, fit_similarity, Similarity};
+use crate::linalg::{cholesky, cholesky_solve, fit_scale_translation, fit_similarity, Similarity};
 use crate::parts::{bodies, region_of_part, skin_range, Body, Region};
 use crate::AssemblyError;
 use facerig_core::template::{Blendshape, DELTA_THRESHOLD_CM};
@@ -320,7 +321,12 @@ impl Assembler {
         let mut body_reports = Vec::new();
         for b in &self.bodies {
             let r = b.vertices.start as usize..b.vertices.end as usize;
-            let sim = fit_similarity(&rest[r.clone()], &positions[r.clone()], true)
+            let fitted_part = match (&b.sphere, b.rotates) {
+                (_, true) => fit_similarity(&rest[r.clone()], &positions[r.clone()], true),
+                (Some(sphere), false) => place_sphere(rest, &positions, sphere.clone()),
+                (None, false) => fit_scale_translation(&rest[r.clone()], &positions[r.clone()]),
+            };
+            let sim = fitted_part
                 .ok_or_else(|| AssemblyError::Input(format!("cannot place {}: degenerate target", b.name)))?;
             let mut sq = 0.0f64;
             for y in r.clone() {
@@ -482,6 +488,17 @@ impl Assembler {
         let (shapes, drive) = self.drive(template, &neutral, shapes)?;
         Ok(Assembly { neutral, shapes, drive })
     }
+}
+
+/// Scale and translation that map the template's sphere (centre, mean radius of the
+/// `sphere` vertices) onto the target's.
+fn place_sphere(rest: &[Vec3], target: &[Vec3], sphere: Range<u32>) -> Option<Similarity> {
+    let pick = |p: &[Vec3]| -> Vec<Vec3> { sphere.clone().map(|i| p[i as usize]).collect() };
+    let (a, b) = (pick(rest), pick(target));
+    let (ca, cb) = (facerig_core::rig::fit_sphere(&a)?, facerig_core::rig::fit_sphere(&b)?);
+    let radius = |p: &[Vec3], c: Vec3| p.iter().map(|x| x.distance(c)).sum::<f32>() / p.len() as f32;
+    let s = radius(&b, cb) / radius(&a, ca);
+    (s.is_finite() && s > 0.0).then(|| Similarity { scale: s, rotation: glam::Mat3::IDENTITY, translation: cb - s * ca })
 }
 
 impl DriveRegion {

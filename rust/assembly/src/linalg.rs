@@ -107,6 +107,29 @@ pub fn fit_similarity(a: &[Vec3], b: &[Vec3], with_scale: bool) -> Option<Simila
     (sim.scale.is_finite() && sim.scale > 0.0 && sim.translation.is_finite()).then_some(sim)
 }
 
+/// Least-squares `argmin Σ ‖s a_i + t − b_i‖²`: a uniform scale and a translation, no
+/// rotation. `None` for an empty or single-point set.
+pub fn fit_scale_translation(a: &[Vec3], b: &[Vec3]) -> Option<Similarity> {
+    let n = a.len();
+    if n < 2 || b.len() != n {
+        return None;
+    }
+    let ma = a.iter().fold(DVec3::ZERO, |s, p| s + p.as_dvec3()) / n as f64;
+    let mb = b.iter().fold(DVec3::ZERO, |s, p| s + p.as_dvec3()) / n as f64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for (p, q) in a.iter().zip(b) {
+        let pa = p.as_dvec3() - ma;
+        num += pa.dot(q.as_dvec3() - mb);
+        den += pa.length_squared();
+    }
+    if den <= 1e-18 || num <= 0.0 {
+        return None;
+    }
+    let s = num / den;
+    let t = mb - s * ma;
+    Some(Similarity { scale: s as f32, rotation: Mat3::IDENTITY, translation: t.as_vec3() })
+}
+
 /// SVD of a 3×3 matrix, `M = U diag(σ) Vᵀ`, from the symmetric eigenproblem of `MᵀM`
 /// (Jacobi sweeps): accurate enough for point-set registration.
 fn svd3(m: DMat3) -> Option<(DMat3, DVec3, DMat3)> {
@@ -218,5 +241,9 @@ mod tests {
         let mirrored: Vec<Vec3> = a.iter().map(|p| Vec3::new(-p.x, p.y, p.z)).collect();
         assert!(fit_similarity(&a, &mirrored, true).unwrap().rotation.determinant() > 0.0);
         assert!(fit_similarity(&a[..2], &b[..2], true).is_none());
+        let st: Vec<Vec3> = a.iter().map(|&p| 0.9 * p + Vec3::new(1.0, 2.0, 3.0)).collect();
+        let f = fit_scale_translation(&a, &st).unwrap();
+        assert!((f.scale - 0.9).abs() < 1e-5 && f.rotation == Mat3::IDENTITY);
+        assert!((f.translation - Vec3::new(1.0, 2.0, 3.0)).length() < 1e-4);
     }
 }

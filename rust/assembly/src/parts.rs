@@ -68,14 +68,21 @@ pub struct Body {
     /// jaw carries the lower teeth rigidly). Eyeballs: no, the pupil dilations deform
     /// the iris; gaze is the eye joint's rotation, not a blendshape.
     pub rigid_offsets: bool,
+    /// Whether the neutral placement may rotate the part. Eyeballs: no; the eye joints
+    /// rotate them for gaze about a rest pose that looks straight ahead (+Z), and the
+    /// identity modes turn them by up to ~10° as a side effect of moving the sockets.
+    pub rotates: bool,
+    /// For parts that do not rotate: vertices on a sphere (the sclera) whose centre and
+    /// radius place the part (the eye joint pivots about that centre).
+    pub sphere: Option<Range<u32>>,
 }
 
 pub fn bodies() -> Vec<Body> {
     vec![
-        Body { name: "EyeballLeft", vertices: 21451..23021, rigid_offsets: false },
-        Body { name: "EyeballRight", vertices: 23021..24591, rigid_offsets: false },
-        Body { name: "TeethUpper", vertices: TEETH_UPPER, rigid_offsets: true },
-        Body { name: "TeethLower", vertices: TEETH_LOWER, rigid_offsets: true },
+        Body { name: "EyeballLeft", vertices: 21451..23021, rigid_offsets: false, rotates: false, sphere: Some(SCLERA[0].clone()) },
+        Body { name: "EyeballRight", vertices: 23021..24591, rigid_offsets: false, rotates: false, sphere: Some(SCLERA[1].clone()) },
+        Body { name: "TeethUpper", vertices: TEETH_UPPER, rigid_offsets: true, rotates: true, sphere: None },
+        Body { name: "TeethLower", vertices: TEETH_LOWER, rigid_offsets: true, rotates: true, sphere: None },
     ]
 }
 

@@ -70,15 +70,31 @@ fn the_neutral_fit_reads_only_the_skin_and_recovers_a_sampled_identity() {
         let clean = assembler().fit_neutral(t, &truth).unwrap();
         assert_eq!(fit.positions[..skin], truth[..skin], "the skin is the scan's");
         assert!(fit.positions.iter().zip(&clean.positions).all(|(a, b)| a.distance(*b) < 1e-5), "secondary parts depend on the skin only");
-        let err: Vec<f32> = (skin..truth.len()).map(|i| 10.0 * fit.positions[i].distance(truth[i])).collect();
+        let eyeballs = 21451..24591;
+        let err: Vec<f32> = (skin..truth.len()).filter(|i| !eyeballs.contains(i)).map(|i| 10.0 * fit.positions[i].distance(truth[i])).collect();
         let mean = err.iter().sum::<f32>() / err.len() as f32;
         let max = err.iter().copied().fold(0.0, f32::max);
-        // The PCA identity is recovered from the skin; the rigid parts differ from the
-        // identity's (slightly non-rigid) ones by under a millimetre.
+        // The PCA identity is recovered from the skin; the teeth differ from the
+        // identity's (slightly non-rigid) ones by well under a millimetre.
         assert!(mean < 0.2 && max < 1.5, "seed {seed}: secondary parts {mean:.3} mm mean, {max:.3} mm max from the identity's");
+        // The eyeballs sit where the identity's do (they are not turned with them).
+        for sclera in facerig_assembly::parts::SCLERA {
+            let centre = |p: &[Vec3]| facerig_core::rig::fit_sphere(&sclera.clone().map(|i| p[i as usize]).collect::<Vec<_>>()).unwrap();
+            let d = 10.0 * centre(&fit.positions).distance(centre(&truth));
+            assert!(d < 0.3, "seed {seed}: eyeball centre {d:.3} mm from the identity's");
+        }
         assert!(fit.report.skin_residual_rms_mm < 0.05);
         for b in &fit.report.bodies {
             assert!((0.8..1.25).contains(&b.scale), "{}: scale {}", b.name, b.scale);
+        }
+        // The eyeballs keep looking straight ahead (the eye joints turn them for gaze):
+        // the iris centre lies in the same direction from the eyeball centre.
+        let rest = &t.neutral.positions;
+        for (eyeball, iris) in [(21451usize..23021, 22221usize..23021), (23021..24591, 23791..24591)] {
+            let mean = |p: &[Vec3], r: std::ops::Range<usize>| r.clone().map(|i| p[i]).sum::<Vec3>() / r.len() as f32;
+            let dir = |p: &[Vec3]| (mean(p, iris.clone()) - mean(p, eyeball.clone())).normalize();
+            let angle = dir(&fit.positions).angle_between(dir(rest)).to_degrees();
+            assert!(angle < 0.1, "seed {seed}: the eyeball turned by {angle}°");
         }
     }
 }
