@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod fsutil;
 pub mod geometry_image;
 pub mod identity;
+pub mod linalg;
 pub mod mesh;
 pub mod progress;
 pub mod rig;

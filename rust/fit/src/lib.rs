@@ -48,3 +48,9 @@ pub enum FitError {
     #[error("invalid input: {0}")]
     Invalid(String),
 }
+
+impl From<facerig_core::linalg::NotPositiveDefinite> for FitError {
+    fn from(e: facerig_core::linalg::NotPositiveDefinite) -> Self {
+        FitError::NotPositiveDefinite(e.to_string())
+    }
+}

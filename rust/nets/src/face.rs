@@ -7,6 +7,7 @@
 //! network's inputs and the sampling of its outputs match exactly.
 
 use facerig_core::geometry_image::UvLayout;
+use facerig_core::linalg::DenseCholesky;
 use facerig_core::template::Blendshape;
 use facerig_core::Template;
 use glam::{Vec2, Vec3};
@@ -327,8 +328,8 @@ pub fn personalize(
 pub struct IdentityProjector {
     face: Range<u32>,
     modes: usize,
-    /// Cholesky factor (lower, row-major `K × K`) of `MᵀM`.
-    chol: Vec<f64>,
+    /// Cholesky factorization of `MᵀM`.
+    chol: DenseCholesky,
 }
 
 impl IdentityProjector {
@@ -349,25 +350,13 @@ impl IdentityProjector {
                 gram[b * k + a] = s;
             }
         }
-        // Cholesky (the modes are linearly independent on the face region).
-        let mut l = vec![0.0f64; k * k];
-        for i in 0..k {
-            for j in 0..=i {
-                let mut s = gram[i * k + j];
-                for p in 0..j {
-                    s -= l[i * k + p] * l[j * k + p];
-                }
-                l[i * k + j] = if i == j {
-                    s.max(1e-12).sqrt()
-                } else {
-                    s / l[j * k + j]
-                };
-            }
-        }
+        // The modes are linearly independent on the face region, so the Gram matrix is
+        // positive definite; a failure means a broken template.
+        let chol = DenseCholesky::of(&gram, k).expect("identity modes are independent on the face region");
         IdentityProjector {
             face,
             modes: k,
-            chol: l,
+            chol,
         }
     }
 
@@ -392,21 +381,7 @@ impl IdentityProjector {
                     .sum()
             })
             .collect();
-        let l = &self.chol;
-        for i in 0..k {
-            let mut s = rhs[i];
-            for p in 0..i {
-                s -= l[i * k + p] * rhs[p];
-            }
-            rhs[i] = s / l[i * k + i];
-        }
-        for i in (0..k).rev() {
-            let mut s = rhs[i];
-            for p in i + 1..k {
-                s -= l[p * k + i] * rhs[p];
-            }
-            rhs[i] = s / l[i * k + i];
-        }
+        self.chol.solve(&mut rhs);
         rhs.into_iter().map(|x| x as f32).collect()
     }
 }
