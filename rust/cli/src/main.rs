@@ -41,6 +41,8 @@ enum Command {
     Dataset(commands::dataset::DatasetCommand),
     /// Reconstruction benchmark (the paper's Table 2) of blendshape methods on a database.
     Eval(commands::eval::EvalArgs),
+    /// Register a raw scan (any topology, units, orientation) into the template's topology, with its albedo.
+    Register(commands::register::RegisterArgs),
     /// Generate a face rig (USD) from a neutral scan, or from a sampled identity.
     Generate(commands::generate::GenerateArgs),
     /// Fit a rig to a subject's own expression scans (example-based facial rigging).
@@ -74,6 +76,7 @@ fn main() -> ExitCode {
         Command::Synth(a) => commands::synth::run(a, &cli.template),
         Command::Dataset(c) => commands::dataset::run(c, &cli.template),
         Command::Eval(a) => commands::eval::run(a, &cli.template),
+        Command::Register(a) => commands::register::run(a, &cli.template),
         Command::Generate(a) => commands::generate::run(a, &cli.template),
         Command::Fit(a) => commands::fit::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),

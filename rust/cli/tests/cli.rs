@@ -254,3 +254,63 @@ fn dynamic_textures_bake_generate_blend_and_eval() {
     let face = rows.iter().find(|r| r["map"] == "albedo" && r["region"] == "face").unwrap();
     assert!(face["rmse_dynamic"].as_f64().unwrap() < face["rmse_static"].as_f64().unwrap(), "{face}");
 }
+
+/// `register`: a synthetic scan in mm with its own UVs, albedo and landmarks → the
+/// template-topology neutral, albedo tiles, mask, heat map and report; bad inputs leave
+/// no output; `generate --scan` registers a foreign-topology scan (and `--register off`
+/// refuses it).
+#[test]
+fn register_scan_and_generate_from_it() {
+    use facerig_register::synthetic::{make_scan, motion, truth_neutral, ScanOptions};
+    let template = facerig_core::Template::load(&facerig_core::LoadOptions::default(), &facerig_core::Silent).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = |s: &str| dir.path().join(s).to_string_lossy().into_owned();
+    let truth = truth_neutral(&template, 5, 4);
+    let rot = glam::DMat3::from_rotation_x(std::f64::consts::FRAC_PI_2);
+    let s = make_scan(
+        &template,
+        &truth,
+        &ScanOptions { subdivision: 2, holes: 2, noise_mm: 0.1, units: facerig_register::Units::Mm, motion: motion(rot, glam::DVec3::ZERO), albedo_size: Some(512), ..Default::default() },
+    );
+    facerig_core::mesh::write_mesh(&s.mesh, &dir.path().join("scan.obj")).unwrap();
+    facerig_textures::io::write_png(&dir.path().join("tex.png"), s.albedo.as_ref().unwrap(), facerig_textures::io::PngOptions::SRGB8).unwrap();
+    let lm: Vec<[f32; 3]> = s.landmarks.iter().map(|p| p.to_array()).collect();
+    std::fs::write(dir.path().join("lm.json"), serde_json::json!({ "points": lm }).to_string()).unwrap();
+
+    let o = run(&["register", "--scan", &p("scan.obj"), "--albedo", &p("tex.png"), "--landmarks", &p("lm.json"), "--texture-size", "128", "--out", &p("reg")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["neutral.obj", "albedo.png", "albedo.1001.png", "albedo.1002.png", "albedo_mask.1001.png", "residual.png", "report.json"] {
+        assert!(dir.path().join("reg").join(f).is_file(), "{f} missing");
+    }
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("reg/report.json")).unwrap()).unwrap();
+    assert_eq!(report["units"]["found"], "mm", "{report}");
+    assert_eq!(report["orientation"]["upAxis"], "+z", "{report}");
+    assert!(report["stages"].as_array().unwrap().iter().any(|s| s["stage"] == "non-rigid ICP"));
+    let neutral = facerig_core::mesh::read_mesh(&dir.path().join("reg/neutral.obj")).unwrap();
+    assert!(neutral.topology_mismatch(&template.neutral).is_none());
+
+    // Bad inputs: wrong landmark count, unreadable texture, NaN in the scan.
+    std::fs::write(dir.path().join("lm10.json"), serde_json::json!({ "points": lm[..10] }).to_string()).unwrap();
+    let o = run(&["register", "--scan", &p("scan.obj"), "--landmarks", &p("lm10.json"), "--out", &p("bad1")]);
+    assert!(!o.status.success() && stderr(&o).contains("lm10.json") && stderr(&o).contains("68"), "{}", stderr(&o));
+    std::fs::write(dir.path().join("broken.png"), b"not a png").unwrap();
+    let o = run(&["register", "--scan", &p("scan.obj"), "--albedo", &p("broken.png"), "--out", &p("bad2")]);
+    assert!(!o.status.success() && stderr(&o).contains("broken.png"), "{}", stderr(&o));
+    std::fs::write(dir.path().join("nan.obj"), "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n").unwrap();
+    let o = run(&["register", "--scan", &p("nan.obj"), "--out", &p("bad3")]);
+    assert!(!o.status.success() && stderr(&o).contains("nan.obj"), "{}", stderr(&o));
+    std::fs::write(dir.path().join("empty.obj"), "# nothing\n").unwrap();
+    let o = run(&["register", "--scan", &p("empty.obj"), "--out", &p("bad4")]);
+    assert!(!o.status.success() && stderr(&o).contains("empty.obj"), "{}", stderr(&o));
+    for d in ["bad1", "bad2", "bad3", "bad4"] {
+        assert!(!dir.path().join(d).exists(), "{d}: partial output");
+    }
+
+    // generate: refused with --register off, registered by default.
+    let o = run(&["generate", "--scan", &p("scan.obj"), "--register", "off", "--blendshapes", "template", "--out", &p("rig0")]);
+    assert!(!o.status.success() && stderr(&o).contains("not in the template's topology"), "{}", stderr(&o));
+    let o = run(&["generate", "--scan", &p("scan.obj"), "--blendshapes", "template", "--out", &p("rig")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rig = std::fs::read_to_string(dir.path().join("rig/report.json")).unwrap();
+    assert!(rig.contains("\"registration\"") && rig.contains("non-rigid ICP"), "the rig's report records the registration");
+}

@@ -68,6 +68,10 @@ pub struct SubjectArgs {
     /// identity of the template's PCA (see --seed) is the subject.
     #[arg(long, value_name = "NEUTRAL")]
     pub scan: Option<PathBuf>,
+    /// A --scan not in the template's topology: register it automatically (auto) or
+    /// refuse it (off).
+    #[arg(long, value_enum, default_value_t = super::register::RegisterMode::Auto)]
+    pub register: super::register::RegisterMode,
     /// Seed of the sampled identity used when no --scan is given.
     #[arg(long, default_value_t = 7, conflicts_with = "scan")]
     pub seed: u64,
@@ -143,7 +147,7 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
     let subject_json;
     let neutral = match &args.scan {
         Some(path) => {
-            let (points, scan_inputs, json) = read_neutral(template, path)?;
+            let (points, scan_inputs, json) = read_neutral_with(template, path, args.register)?;
             inputs.extend(scan_inputs);
             subject_json = json;
             points
@@ -190,20 +194,33 @@ pub fn build_subject(template: &Template, args: &SubjectArgs) -> Result<Subject>
     Ok(subject)
 }
 
-/// Reads a neutral scan and checks it is in the template's topology.
+/// Reads a neutral scan; one not in the template's topology is registered into it
+/// (`--register auto`, docs/registration.md) and the report records how.
 pub fn read_neutral(template: &Template, path: &Path) -> Result<(Vec<Vec3>, BTreeMap<String, String>, serde_json::Value)> {
+    read_neutral_with(template, path, super::register::RegisterMode::Auto)
+}
+
+/// [`read_neutral`] with the `--register` choice.
+pub fn read_neutral_with(template: &Template, path: &Path, mode: super::register::RegisterMode) -> Result<(Vec<Vec3>, BTreeMap<String, String>, serde_json::Value)> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the scan", path.display()))?;
     let mesh = read_mesh(path)?;
-    if let Some(why) = mesh.topology_mismatch(&template.neutral) {
-        bail!(
-            "{}: the scan is not in the template's topology: {why} (generate takes scans in \
-             ICT-FaceKit topology; registration of other scans comes later)",
-            path.display()
-        );
-    }
     let sha = hex(&Sha256::digest(&bytes));
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let inputs = BTreeMap::from([("scan".to_owned(), name), ("scanSha256".to_owned(), sha.clone())]);
+    let mut inputs = BTreeMap::from([("scan".to_owned(), name), ("scanSha256".to_owned(), sha.clone())]);
+    if let Some(why) = mesh.topology_mismatch(&template.neutral) {
+        if mode == super::register::RegisterMode::Off || mesh.faces.is_empty() {
+            bail!(
+                "{}: the scan is not in the template's topology: {why} (pass --register auto, or register it \
+                 first with `facerig-usd register`)",
+                path.display()
+            );
+        }
+        let r = super::register::register_scan(template, path, None, &Default::default())
+            .with_context(|| format!("{}: automatic registration ({why})", path.display()))?;
+        inputs.insert("registered".to_owned(), "auto".to_owned());
+        let json = serde_json::json!({ "scan": { "file": path, "sha256": sha, "registration": r.report } });
+        return Ok((r.registration.positions, inputs, json));
+    }
     Ok((mesh.positions, inputs, serde_json::json!({ "scan": { "file": path, "sha256": sha } })))
 }
 

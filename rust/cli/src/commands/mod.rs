@@ -4,6 +4,7 @@ pub mod fit;
 pub mod generate;
 pub mod generate_dynamic;
 pub mod mesh;
+pub mod register;
 pub mod rig;
 pub mod sample;
 pub mod synth;
