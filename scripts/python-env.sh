@@ -2,6 +2,8 @@
 # Creates (idempotently) the two Python environments the tests use, at the repo root:
 #   .venv          usd-core, numpy 2, pytest, pillow   (requirements.txt)
 #                  + mitsuba, drjit, flip, scikit-image (requirements-validation.txt)
+#                  + maturin, to build the facerig package (requirements-python-api.txt;
+#                    scripts/python-api.sh builds and installs it)
 #   .venv-blender  bpy 5.0.1, numpy 1.26.4             (requirements-blender.txt)
 # An environment is only (re)installed when its requirements file changed since the last
 # successful install. PYTHON picks the interpreter (default: python3; bpy 5.0.1 needs 3.11).
@@ -25,4 +27,5 @@ make_env() { # DIR REQUIREMENTS [STAMP: a second requirements file in the same D
 
 make_env .venv requirements.txt
 make_env .venv requirements-validation.txt .requirements-validation.sha256
+make_env .venv requirements-python-api.txt .requirements-python-api.sha256
 make_env .venv-blender requirements-blender.txt

@@ -14,6 +14,7 @@ if compgen -G "tests/test_*.py" >/dev/null; then
   echo "==> Python tests" >&2
   bash scripts/python-env.sh
   cargo build --release --locked --ignore-rust-version --workspace
+  bash scripts/python-api.sh  # the facerig package for tests/test_python_api.py
   .venv/bin/python -m pytest tests -q
   # Render validation (docs/validation.md): its tests, then the reduced run (2 subjects,
   # 3 expressions, 256², 16 spp; thresholds in validation/configs/reduced.toml).

@@ -1,7 +1,7 @@
 //! `facerig-usd`: face rigs from a single neutral scan, written as OpenUSD.
 
-mod commands;
-mod progress;
+// The commands are the library target (src/lib.rs), shared with the Python bindings.
+use facerig_cli::commands;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
