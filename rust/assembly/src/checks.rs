@@ -66,21 +66,21 @@ pub struct Pose {
     pub weights: Vec<f32>,
 }
 
-struct Eye {
+pub(crate) struct Eye {
     /// Face and EyeSocket triangles around the opening (lash attachment).
-    lid: Patch,
+    pub(crate) lid: Patch,
     /// The Face's lid skin alone (poke-through seen from the front).
-    skin: Patch,
-    eyeball: std::ops::Range<u32>,
+    pub(crate) skin: Patch,
+    pub(crate) eyeball: std::ops::Range<u32>,
     /// Face triangles of the upper and the lower lid (template vertex ids).
-    upper: Vec<[u32; 3]>,
-    lower: Vec<[u32; 3]>,
+    pub(crate) upper: Vec<[u32; 3]>,
+    pub(crate) lower: Vec<[u32; 3]>,
     /// The eye's corner vertices (least and greatest x of the opening).
-    corners: [u32; 2],
+    pub(crate) corners: [u32; 2],
     /// Face vertices on the seam with the eye socket (the lids' inner rim).
-    margin: Vec<u32>,
-    lash_roots: Vec<u32>,
-    blink: usize,
+    pub(crate) margin: Vec<u32>,
+    pub(crate) lash_roots: Vec<u32>,
+    pub(crate) blink: usize,
 }
 
 /// Everything the checks precompute from the template.
@@ -88,7 +88,7 @@ pub struct Checker {
     names: Vec<String>,
     lips: Patch,
     teeth: Vec<u32>,
-    eyes: [Eye; 2],
+    pub(crate) eyes: [Eye; 2],
     pub poses: Vec<Pose>,
 }
 
@@ -370,11 +370,23 @@ fn penetration(points: impl Iterator<Item = Vec3>, closest: impl Fn(Vec3) -> Opt
 /// over the middle of the eye, the lowest point of the upper lid's skin above the
 /// highest point of the lower lid's, the largest such gap (0 where the lids overlap).
 fn lid_gap(eye: &Eye, p: &[Vec3]) -> f32 {
+    lid_gap_middle(eye, p)
+}
+
+/// What the lid-gap check measures (cm): the largest gap over the middle of the eye.
+pub(crate) fn lid_gap_middle(eye: &Eye, p: &[Vec3]) -> f32 {
     lid_gap_profile(eye, p, GAP_SPAN, 41).into_iter().fold(0.0, f32::max)
 }
 
 /// The gap at `samples` evenly spaced x over `span` (fractions of the corners' span).
 fn lid_gap_profile(eye: &Eye, p: &[Vec3], span: (f32, f32), samples: usize) -> Vec<f32> {
+    lid_lines(eye, p, span, samples).into_iter().map(|l| l.map_or(0.0, |(u, l)| (u - l).max(0.0))).collect()
+}
+
+/// Along `samples` vertical lines x = x₀ evenly spaced over `span` (fractions of the
+/// corners' span): the lowest y of the upper lid's skin and the highest of the lower
+/// lid's, where both cross the line.
+pub(crate) fn lid_lines(eye: &Eye, p: &[Vec3], span: (f32, f32), samples: usize) -> Vec<Option<(f32, f32)>> {
     let (xa, xb) = (p[eye.corners[0] as usize].x, p[eye.corners[1] as usize].x);
     // Extreme y where the triangles cross the plane x = x0.
     let extreme = |tris: &[[u32; 3]], x0: f32, lowest: bool| -> Option<f32> {
@@ -401,8 +413,8 @@ fn lid_gap_profile(eye: &Eye, p: &[Vec3], span: (f32, f32), samples: usize) -> V
             let t = span.0 + (span.1 - span.0) * s as f32 / (samples - 1).max(1) as f32;
             let x0 = xa + t * (xb - xa);
             match (extreme(&eye.upper, x0, true), extreme(&eye.lower, x0, false)) {
-                (Some(u), Some(l)) => (u - l).max(0.0),
-                _ => 0.0,
+                (Some(u), Some(l)) => Some((u, l)),
+                _ => None,
             }
         })
         .collect()

@@ -4,6 +4,7 @@
 //! (DESIGN.md, "Assembly"; docs/assembly.md).
 
 pub mod assemble;
+pub mod blink;
 pub mod checks;
 pub mod iris;
 pub mod linalg;
@@ -12,6 +13,7 @@ pub mod report;
 pub mod surface;
 
 pub use assemble::{unassembled, Assembler, Assembly, DriveReport, NeutralFit, NeutralReport};
+pub use blink::BlinkClosure;
 pub use checks::{CheckReport, Checker, Measures};
 pub use iris::Iris;
 pub use report::{assemble_and_check, Assembled};

@@ -50,8 +50,13 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
     let t0 = Instant::now();
     let fit = assembler.fit_neutral(template, neutral)?;
     let fit_s = t0.elapsed().as_secs_f64();
+    // The blinks close on the subject's own lids before the parts follow them.
     let t0 = Instant::now();
-    let (shapes, drive) = assembler.drive(template, &fit, shapes)?;
+    let mut closed = shapes.to_vec();
+    let blinks = checker.close_blinks(&fit.positions, &mut closed);
+    let blink_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let (shapes, drive) = assembler.drive(template, &fit, &closed)?;
     let drive_s = t0.elapsed().as_secs_f64();
     let t0 = Instant::now();
     let checks = checker.measure(&fit.positions, &shapes).compare(&reference);
@@ -77,9 +82,10 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
     let mut report = serde_json::json!({
         "method": "identity PCA ridge fit on the skin (Face + HeadNeck); secondary parts from the fitted identity plus the carried skin residual; eyeballs and teeth placed by a similarity; offsets from per-region regularized least squares of the template shapes on the face (docs/assembly.md)",
         "neutral": &fit.report,
+        "blink_closure": &blinks,
         "drive": &drive,
         "checks": &checks,
-        "timings": { "prepare_s": prepare_s, "fit_s": fit_s, "drive_s": drive_s, "checks_s": checks_s },
+        "timings": { "prepare_s": prepare_s, "fit_s": fit_s, "blink_s": blink_s, "drive_s": drive_s, "checks_s": checks_s },
     });
     if let Some(c) = input_checks {
         report["input_checks"] = c;

@@ -193,3 +193,30 @@ fn bad_input_is_an_error_that_says_what() {
     let e = a.drive(t, &fit, &shapes[..3]).unwrap_err().to_string();
     assert!(e.contains("3 blendshapes"), "{e}");
 }
+
+/// The blink closure shortens the slit a blink carried to another face leaves, touches
+/// only the two blinks, and on the template's own face closes its 0.9 mm slit.
+#[test]
+fn blinks_close_on_sampled_faces_and_nothing_else_changes() {
+    let t = template();
+    let (checker, _) = checker();
+    for seed in [2u64, 4] {
+        let (_, mesh) = sample_identity(t, seed, 1.0);
+        let mut shapes = t.blendshapes.clone();
+        let before: Vec<f32> = [0, 1].map(|k| checker.blink_profile(&mesh.positions, &shapes, k, 41).into_iter().fold(0.0, f32::max)).to_vec();
+        let closed = checker.close_blinks(&mesh.positions, &mut shapes);
+        for (k, c) in closed.iter().enumerate() {
+            assert!(c.gap_after_mm < 0.5, "seed {seed} {}: {} mm left (was {} mm)", c.shape, c.gap_after_mm, c.gap_before_mm);
+            assert!(c.gap_after_mm <= c.gap_before_mm && before[k] >= 0.0);
+            assert!(c.max_scale >= 1.0 && c.max_scale <= 3.0);
+        }
+        for (a, b) in shapes.iter().zip(&t.blendshapes) {
+            if !a.name.starts_with("eyeBlink_") {
+                assert_eq!(a, b, "{} changed", a.name);
+            }
+        }
+    }
+    let mut own = t.blendshapes.clone();
+    let c = checker.close_blinks(&t.neutral.positions, &mut own);
+    assert!(c.iter().all(|c| c.gap_before_mm > 0.5 && c.gap_after_mm < 0.5), "{c:?}");
+}

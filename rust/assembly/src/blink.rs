@@ -1,0 +1,119 @@
+//! Closing the blinks: `eyeBlink_L/R` must shut the eye (the lid gap over the eye below
+//! 0.5 mm, issue 10), but the template's own blink leaves a 0.9 mm slit and a blink
+//! carried to another face (template deltas, deformation transfer, the networks) leaves
+//! up to ~3 mm. So before the secondary parts are driven (the lashes then follow the
+//! corrected lid), each blink's downward motion is lengthened where the lids still part.
+//!
+//! Along vertical lines over the eye, `g(x)` is the gap left at weight 1 and `t(x)` how
+//! far the upper lid's lowest point travels; the shape's downward-moving vertices are
+//! scaled by `1 + ρ (g + overlap)/t`, interpolated in x, with `ρ = |d| / max |d|` so the
+//! lid margin (which moves most) gets the full correction and the brow-side skin, which
+//! barely moves, almost none: the shape stays smooth. Two or three passes converge, since
+//! the margin's `ρ` is close to 1.
+
+use crate::checks::{lid_lines, Checker, Eye};
+use facerig_core::template::Blendshape;
+use glam::Vec3;
+
+/// The lids are made to meet with this much overlap (cm), so that rounding and the
+/// lines between samples leave no slit.
+const OVERLAP_CM: f32 = 0.005;
+/// Vertical lines sampled over the eye, corner to corner.
+const LINES: usize = 41;
+/// No correction lengthens a blink by more than this factor (a failed measurement must
+/// not fling the lid).
+const MAX_SCALE: f32 = 3.0;
+const PASSES: usize = 6;
+/// Stop when the largest gap over the middle of the eye is below this (cm).
+const DONE_CM: f32 = 0.002;
+
+/// What closing one eye's blink did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct BlinkClosure {
+    pub shape: String,
+    pub gap_before_mm: f32,
+    pub gap_after_mm: f32,
+    /// Largest factor applied to a vertex's motion.
+    pub max_scale: f32,
+    pub passes: usize,
+}
+
+impl Checker {
+    /// Lengthens `eyeBlink_L/R` in `shapes` until the lids meet at weight 1 on `neutral`.
+    pub fn close_blinks(&self, neutral: &[Vec3], shapes: &mut [Blendshape]) -> [BlinkClosure; 2] {
+        [0, 1].map(|k| close(&self.eyes[k], neutral, &mut shapes[self.eyes[k].blink]))
+    }
+}
+
+fn posed(neutral: &[Vec3], shape: &Blendshape) -> Vec<Vec3> {
+    let mut p = neutral.to_vec();
+    shape.add_to(&mut p, 1.0);
+    p
+}
+
+/// The largest gap over the middle of the eye (the check's span), cm.
+fn middle_gap(eye: &Eye, neutral: &[Vec3], shape: &Blendshape) -> f32 {
+    crate::checks::lid_gap_middle(eye, &posed(neutral, shape))
+}
+
+fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
+    let mut out = BlinkClosure { shape: shape.name.clone(), gap_before_mm: 10.0 * middle_gap(eye, neutral, shape), ..Default::default() };
+    out.max_scale = 1.0;
+    let rest = lid_lines(eye, neutral, (0.0, 1.0), LINES);
+    let (xa, xb) = (neutral[eye.corners[0] as usize].x, neutral[eye.corners[1] as usize].x);
+    let mut cumulative = vec![1.0f32; shape.indices.len()];
+    for pass in 0..PASSES {
+        if middle_gap(eye, neutral, shape) < DONE_CM {
+            break;
+        }
+        out.passes = pass + 1;
+        let closed = lid_lines(eye, &posed(neutral, shape), (0.0, 1.0), LINES);
+        // Per line: the relative lengthening of the upper lid's travel that closes it.
+        let gain: Vec<f32> = rest
+            .iter()
+            .zip(&closed)
+            .map(|(r, c)| match (r, c) {
+                (Some((u0, _)), Some((u1, l1))) => {
+                    let (gap, travel) = (u1 - l1, u0 - u1);
+                    if gap > -OVERLAP_CM && travel > 1e-3 {
+                        ((gap + OVERLAP_CM) / travel).clamp(0.0, MAX_SCALE - 1.0)
+                    } else {
+                        0.0
+                    }
+                }
+                _ => 0.0,
+            })
+            .collect();
+        let line = |v: u32| -> (usize, f32) {
+            let t = ((neutral[v as usize].x - xa) / (xb - xa)).clamp(0.0, 1.0) * (LINES - 1) as f32;
+            (t.floor() as usize, t.fract())
+        };
+        let lerp = |a: &[f32], (i, f): (usize, f32)| a[i] * (1.0 - f) + a[(i + 1).min(LINES - 1)] * f;
+        // ρ relative to the largest downward motion near each line (the margin there), so
+        // the margin gets the whole correction near the corners too, where it moves less.
+        let mut local = vec![0.0f32; LINES];
+        for (&v, d) in shape.indices.iter().zip(&shape.deltas) {
+            if d.y < 0.0 {
+                let (i, f) = line(v);
+                let j = if f < 0.5 { i } else { (i + 1).min(LINES - 1) };
+                local[j] = local[j].max(d.length());
+            }
+        }
+        let local: Vec<f32> =
+            (0..LINES).map(|i| local[i.saturating_sub(1)..(i + 2).min(LINES)].iter().copied().fold(0.0, f32::max).max(1e-6)).collect();
+        for (k, (&v, d)) in shape.indices.iter().zip(shape.deltas.iter_mut()).enumerate() {
+            if d.y >= 0.0 {
+                continue; // only the lid coming down; the lower lid's rise stays as it is
+            }
+            let at = line(v);
+            let rho = (d.length() / lerp(&local, at)).min(1.0);
+            let factor = 1.0 + lerp(&gain, at) * rho;
+            let factor = factor.min(MAX_SCALE / cumulative[k]).max(1.0);
+            *d *= factor;
+            cumulative[k] *= factor;
+        }
+    }
+    out.max_scale = cumulative.iter().copied().fold(1.0, f32::max);
+    out.gap_after_mm = 10.0 * middle_gap(eye, neutral, shape);
+    out
+}
