@@ -23,7 +23,8 @@
 //! on a lid that moves in a way no combination of template shapes does); rigid parts
 //! map the motion by their similarity, and the teeth project it to the best rigid one.
 
-use crate::linalg::{cholesky, cholesky_solve, fit_scale_translation, fit_similarity, Similarity};
+use crate::linalg::{fit_scale_translation, fit_similarity, Similarity};
+use facerig_core::linalg::DenseCholesky;
 use crate::parts::{bodies, region_of_part, skin_range, Body, Region};
 use crate::AssemblyError;
 use facerig_core::template::{Blendshape, DELTA_THRESHOLD_CM};
@@ -60,7 +61,7 @@ pub struct Assembler {
     vertex_count: usize,
     skin: Range<u32>,
     modes: usize,
-    pca_chol: Vec<f64>,
+    pca_chol: DenseCholesky,
     /// Per secondary vertex (`skin.end..V`): skin vertices and weights (falloff included).
     carriers: Vec<Vec<(u32, f32)>>,
     bodies: Vec<Body>,
@@ -180,7 +181,7 @@ impl Assembler {
             }
             gram[a * k + a] += PCA_RESIDUAL_SD_CM * PCA_RESIDUAL_SD_CM;
         }
-        let pca_chol = cholesky(&gram, k).ok_or_else(|| AssemblyError::Template("identity modes are degenerate on the skin".into()))?;
+        let pca_chol = DenseCholesky::of(&gram, k).map_err(|e| AssemblyError::Template(format!("identity modes are degenerate on the skin: {e}")))?;
 
         // Residual carriers: nearest skin vertices of every secondary vertex.
         let skin_pts = &rest[s.clone()];
@@ -304,7 +305,9 @@ impl Assembler {
             .into_par_iter()
             .map(|i| template.identity_mode(i)[s.clone()].iter().zip(&d).map(|(m, x)| m.dot(*x) as f64).sum())
             .collect();
-        let c: Vec<f32> = cholesky_solve(&self.pca_chol, k, &rhs).into_iter().map(|x| x as f32).collect();
+        let mut rhs = rhs;
+        self.pca_chol.solve(&mut rhs);
+        let c: Vec<f32> = rhs.into_iter().map(|x| x as f32).collect();
         let fitted = facerig_core::identity::neutral_from_coefficients(template, &c);
 
         let residual: Vec<Vec3> = scan[s.clone()].iter().zip(&fitted[s.clone()]).map(|(p, q)| *p - *q).collect();
@@ -524,15 +527,16 @@ impl DriveRegion {
             a[k * na + k] += lambda * self.diag[j];
         }
         rhs[own] += DRIVE_LAMBDA * self.diag[i];
-        match cholesky(&a, na) {
-            Some(l) => {
-                for (k, x) in cholesky_solve(&l, na, &rhs).into_iter().enumerate() {
+        match DenseCholesky::of(&a, na) {
+            Ok(l) => {
+                l.solve(&mut rhs);
+                for (k, x) in rhs.into_iter().enumerate() {
                     w[self.active[k]] = x;
                 }
             }
             // Positive definite by construction (λ > 0 on a non-zero diagonal); if not,
             // fall back to the template shape rather than fail.
-            None => w[i] = 1.0,
+            Err(_) => w[i] = 1.0,
         }
         w
     }

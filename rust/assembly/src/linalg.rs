@@ -1,50 +1,7 @@
-//! The small dense algebra assembly needs: symmetric positive-definite solves (≤ 100
-//! unknowns, f64) and the similarity/rigid fit of two point sets (Umeyama 1991).
+//! The small dense algebra assembly needs beside `facerig_core::linalg` (its symmetric
+//! positive-definite solves): the similarity/rigid fit of two point sets (Umeyama 1991).
 
 use glam::{DMat3, DVec3, Mat3, Vec3};
-
-/// Cholesky factor (lower, row-major `n × n`) of a symmetric positive-definite matrix.
-/// `None` when a pivot is not positive (the caller's regularization should prevent it).
-pub fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut l = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..=i {
-            let mut s = a[i * n + j];
-            for p in 0..j {
-                s -= l[i * n + p] * l[j * n + p];
-            }
-            if i == j {
-                if !(s > 0.0) {
-                    return None;
-                }
-                l[i * n + i] = s.sqrt();
-            } else {
-                l[i * n + j] = s / l[j * n + j];
-            }
-        }
-    }
-    Some(l)
-}
-
-/// Solves `L Lᵀ x = b` with the factor from [`cholesky`].
-pub fn cholesky_solve(l: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
-    let mut x = b.to_vec();
-    for i in 0..n {
-        let mut s = x[i];
-        for p in 0..i {
-            s -= l[i * n + p] * x[p];
-        }
-        x[i] = s / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = x[i];
-        for p in i + 1..n {
-            s -= l[p * n + i] * x[p];
-        }
-        x[i] = s / l[i * n + i];
-    }
-    x
-}
 
 /// `x ↦ s R x + t`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -210,18 +167,6 @@ fn jacobi_eigen(a: DMat3) -> (DVec3, DMat3) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn cholesky_solves() {
-        let a = [4.0, 2.0, 0.6, 2.0, 5.0, 1.0, 0.6, 1.0, 3.0];
-        let l = cholesky(&a, 3).unwrap();
-        let x = cholesky_solve(&l, 3, &[1.0, 2.0, 3.0]);
-        for i in 0..3 {
-            let r: f64 = (0..3).map(|j| a[i * 3 + j] * x[j]).sum();
-            assert!((r - [1.0, 2.0, 3.0][i]).abs() < 1e-12);
-        }
-        assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_none());
-    }
 
     #[test]
     fn similarity_is_recovered() {

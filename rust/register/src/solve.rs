@@ -2,45 +2,17 @@
 //! fit) and faer's sparse Cholesky for the per-vertex systems, as rust/fit uses it.
 
 use crate::RegisterError;
+use facerig_core::linalg::DenseCholesky;
 use faer::sparse::linalg::solvers::Llt;
 use faer::sparse::{SparseColMat, Triplet};
 use faer::Side;
 
-/// Solves `H x = g` for a symmetric positive definite `n × n` row-major `h`.
+/// Solves `H x = g` for a symmetric positive definite `n × n` `h`.
 pub fn dense_spd_solve(h: &[f64], g: &[f64], n: usize) -> Result<Vec<f64>, RegisterError> {
-    let mut l = vec![0.0f64; n * n];
-    for i in 0..n {
-        for j in 0..=i {
-            let mut s = h[i * n + j];
-            for k in 0..j {
-                s -= l[i * n + k] * l[j * n + k];
-            }
-            if i == j {
-                if s <= 0.0 || !s.is_finite() {
-                    return Err(RegisterError::Failed(format!("identity fit: normal equations not positive definite (pivot {i})")));
-                }
-                l[i * n + i] = s.sqrt();
-            } else {
-                l[i * n + j] = s / l[j * n + j];
-            }
-        }
-    }
-    let mut y = g.to_vec();
-    for i in 0..n {
-        let mut s = y[i];
-        for k in 0..i {
-            s -= l[i * n + k] * y[k];
-        }
-        y[i] = s / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = y[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * y[k];
-        }
-        y[i] = s / l[i * n + i];
-    }
-    Ok(y)
+    let chol = DenseCholesky::of(h, n).map_err(|e| RegisterError::Failed(format!("identity fit: normal equations: {e}")))?;
+    let mut x = g.to_vec();
+    chol.solve(&mut x);
+    Ok(x)
 }
 
 /// A factored sparse symmetric positive definite matrix.
