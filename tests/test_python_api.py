@@ -189,6 +189,21 @@ def test_generate_array_equals_the_cli_on_its_ply(binary, template, tmp_path):
     assert rig.inputs["scan"] == "neutral.ply"
 
 
+def test_generate_dynamic_textures_equals_the_cli(generated_dynamic_rig, tmp_path, template):
+    """With a baked dynamic texture set (conftest: synth → textures bake → generate
+    --dynamic-textures): the same rig file and skin.mtlx, the same texture files."""
+    cli = generated_dynamic_rig.parent
+    bake = cli.parent / "bake"
+    rig = facerig.generate(None, template=template, dynamic_textures=bake, out=tmp_path / "py")
+    py = Path(rig.path).parent
+    assert Path(rig.path).read_bytes() == generated_dynamic_rig.read_bytes()
+    assert (py / "skin.mtlx").read_bytes() == (cli / "skin.mtlx").read_bytes()
+    files = lambda d: sorted(str(p.relative_to(d)) for p in d.rglob("*") if p.is_file() and p.name != "report.json")
+    assert files(py) == files(cli)
+    with pytest.raises(facerig.InputError, match="dynamic_textures needs out="):
+        facerig.generate(None, template=template, dynamic_textures=bake)
+
+
 def test_every_cli_method_is_accepted(binary):
     help_text = run(binary, "generate", "--help").stdout
     for m in facerig.BLENDSHAPE_METHODS:

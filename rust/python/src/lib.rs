@@ -431,6 +431,19 @@ enum Neutral {
     Points(CoreMesh),
 }
 
+/// `facerig-usd generate` from Python: the rig of a neutral.
+///
+/// neutral: a scan path (OBJ/PLY in ICT-FaceKit topology), a Mesh, or (N, 3) float32
+///   points; None rigs a sampled identity (`seed`, default 7; `sigma`, default 1), as the
+///   CLI without --scan. An edited Mesh or an array is rigged as the PLY `neutral.ply`
+///   that `Mesh.write` makes of it (docs/python-api.md).
+/// template: a loaded Template (default: the default template, loaded once).
+/// albedo, blendshapes, iris, models, format, force, dynamic_textures: the CLI's options
+///   (blendshapes: one of BLENDSHAPE_METHODS; default learned-compact).
+/// out: write the CLI's output folder there (rig.<format>, textures/, report.json,
+///   skin.mtlx); without it nothing is written (Rig.write_usd writes the layer).
+///
+/// Returns a Rig. Raises InputError / FileError with the CLI's messages.
 #[pyfunction]
 #[pyo3(signature = (neutral=None, *, template=None, albedo=None, blendshapes="learned-compact", out=None, format="usdc",
                     force=false, iris="brown", models=None, seed=None, sigma=None, dynamic_textures=None))]

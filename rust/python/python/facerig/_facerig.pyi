@@ -1,6 +1,7 @@
 """Type stubs of the native module (rust/python/src/lib.rs); see facerig/__init__.py."""
 
 import os
+from pathlib import Path
 from typing import Any, Dict, List, Literal, Mapping, Optional, Sequence, Union, overload
 
 import numpy as np
@@ -92,7 +93,7 @@ class Rig:
     @property
     def assembly(self) -> Dict[str, Any]: ...
     @property
-    def path(self) -> Optional[str]:
+    def path(self) -> Optional[Path]:
         """The rig file ``generate(out=...)`` wrote, else None."""
     @overload
     def evaluate(self, weights: Mapping[str, float]) -> Points: ...
@@ -100,7 +101,7 @@ class Rig:
     def evaluate(self, weights: npt.ArrayLike) -> npt.NDArray[np.float32]: ...
     def evaluate(self, weights: Any) -> npt.NDArray[np.float32]:
         """neutral + Σ w deltas: (55,) → (N, 3); (K, 55) → (K, N, 3); a dict by name."""
-    def write_usd(self, path: PathLike, format: Optional[UsdFormat] = None) -> str:
+    def write_usd(self, path: PathLike, format: Optional[UsdFormat] = None) -> Path:
         """Writes the USD layer with generate's layer metadata (same bytes as the CLI's
         rig file of the same name)."""
 
