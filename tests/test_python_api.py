@@ -302,3 +302,31 @@ def test_eval_equals_the_clis_eval_json(binary, tmp_path, template):
         facerig.eval(ds, ["nope"], template=template)
     with pytest.raises(facerig.InputError):
         facerig.eval(ds, ["template"], splits=["validation"], template=template)
+
+
+# ---------------------------------------------------------------- example
+
+
+def test_preview_example(sampled, tmp_path):
+    """scripts/python_api_preview.py renders the neutral and three expressions, and the
+    expressions differ from the neutral."""
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    from conftest import REPO
+
+    out = tmp_path / "preview.png"
+    p = subprocess.run(
+        [sys.executable, REPO / "scripts" / "python_api_preview.py", sampled, "--out", out, "--size", "96",
+         "--blendshapes", FAST],
+        capture_output=True, text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    image = np.asarray(Image.open(out).convert("L"), dtype=np.float32)
+    assert image.shape == (96 + 28, 4 * 96)
+    panels = [image[28:, k * 96:(k + 1) * 96] for k in range(4)]
+    assert panels[0].std() > 10  # a face, not an empty frame
+    for k in (1, 2, 3):
+        assert np.abs(panels[k] - panels[0]).mean() > 0.5, k
