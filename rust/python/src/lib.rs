@@ -6,7 +6,7 @@
 //! (assembly, registration, dynamic textures). Long calls release the GIL; arrays cross
 //! the boundary without copies where the memory layouts allow it.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clap::{Args, FromArgMatches, ValueEnum};
 use facerig_cli::commands::generate::{self as gen, Method, Output, SubjectArgs};
 use facerig_core::mesh::{Mesh as CoreMesh, MeshError, Polygons};
@@ -771,22 +771,6 @@ fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> Result<Bound<'py, 
 
 // ---------------------------------------------------------------- eval
 
-/// The generator's ground truth (as `facerig-usd eval`'s `truth`).
-struct TruthMethod {
-    truth: facerig_synth::truth::Truth,
-}
-
-impl facerig_fit::table::Method for TruthMethod {
-    fn name(&self) -> &str {
-        "truth"
-    }
-    fn shapes(&self, template: &CoreTemplate, s: &facerig_fit::table::SubjectData) -> std::result::Result<facerig_fit::table::MethodShapes, String> {
-        let t = self.truth.subject(&s.meta.id).map_err(|e| e.to_string())?;
-        let v = template.vertex_count();
-        Ok(facerig_fit::table::MethodShapes { neutral: t.neutral, deltas: t.blendshapes.iter().map(|b| b.dense(v)).collect() })
-    }
-}
-
 /// The reconstruction benchmark (Table 2) on a capture database: `{split: {method:
 /// row}}`, the content of the CLI's eval.json.
 #[pyfunction]
@@ -800,7 +784,7 @@ fn eval_table<'py>(
     models: Option<PathBuf>,
     template: Option<PyRef<'_, Template>>,
 ) -> Result<Bound<'py, PyAny>> {
-    use facerig_fit::table::{DtMethod, EbfrMethod, Method as TableMethod, TableOptions, TemplateMethod};
+    use facerig_fit::table::{Method as TableMethod, TableOptions};
     let methods = methods.unwrap_or_else(|| ["template", "dt", "ebfr", "truth"].map(String::from).to_vec());
     let splits = splits.unwrap_or_else(|| vec!["train".into(), "test".into()]);
     let splits = splits
@@ -814,32 +798,7 @@ fn eval_table<'py>(
     };
     let table = py.detach(move || -> anyhow::Result<facerig_fit::table::Table> {
         let data = facerig_core::dataset::Dataset::open(&dataset)?;
-        let mut owned: Vec<Box<dyn TableMethod>> = Vec::new();
-        let mut predictor: Option<Arc<facerig_nets::Predictor>> = None;
-        for m in &methods {
-            if m.starts_with("learned") {
-                if predictor.is_none() {
-                    let dir = facerig_nets::models_dir(models.as_deref())?;
-                    predictor = Some(Arc::new(facerig_nets::Predictor::load(&template, &dir)?));
-                }
-                let p = predictor.clone().expect("loaded");
-                match facerig_nets::eval::LearnedMethod::named(p.clone(), m) {
-                    Some(l) if p.has(l.stage) => owned.push(Box::new(l)),
-                    Some(_) => bail!("method '{m}': its network is not in {}", p.dir.display()),
-                    None => bail!("unknown method '{m}' (learned, learned-estimation, learned-single-branch, learned-compact)"),
-                }
-                continue;
-            }
-            owned.push(match m.as_str() {
-                "template" => Box::new(TemplateMethod),
-                "dt" => Box::new(DtMethod),
-                "ebfr" => Box::new(EbfrMethod(Default::default())),
-                "truth" => Box::new(TruthMethod { truth: facerig_synth::truth::Truth::open(&dataset)? }),
-                other => bail!(
-                    "unknown method '{other}' (template, dt, ebfr, truth, learned, learned-estimation, learned-single-branch, learned-compact)"
-                ),
-            });
-        }
+        let owned = facerig_cli::commands::eval::methods_by_name(&template, &dataset, &methods, models.as_deref())?;
         let refs: Vec<&dyn TableMethod> = owned.iter().map(|m| m.as_ref()).collect();
         let options = TableOptions { splits, max_subjects: subjects, heatmap: None };
         Ok(facerig_fit::table::evaluate(&template, &data, &refs, &options, &Silent)?)

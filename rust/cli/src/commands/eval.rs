@@ -61,16 +61,16 @@ impl Method for TruthMethod {
     }
 }
 
-pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
-    let template = t.load()?;
-    let dataset = Dataset::open(&a.dataset)?;
+/// The Table 2 methods named `names` (template, dt, ebfr, truth, learned…), for
+/// `dataset_root` (truth reads its `truth/`); the CLI and the Python API share it.
+pub fn methods_by_name(template: &Template, dataset_root: &Path, names: &[String], models: Option<&Path>) -> Result<Vec<Box<dyn Method>>> {
     let mut owned: Vec<Box<dyn Method>> = Vec::new();
     let mut predictor: Option<std::sync::Arc<facerig_nets::Predictor>> = None;
-    for m in &a.methods {
+    for m in names {
         if m.starts_with("learned") {
             if predictor.is_none() {
-                let dir = facerig_nets::models_dir(a.models.as_deref())?;
-                predictor = Some(std::sync::Arc::new(facerig_nets::Predictor::load(&template, &dir)?));
+                let dir = facerig_nets::models_dir(models)?;
+                predictor = Some(std::sync::Arc::new(facerig_nets::Predictor::load(template, &dir)?));
             }
             let p = predictor.clone().expect("loaded");
             match facerig_nets::eval::LearnedMethod::named(p.clone(), m) {
@@ -84,10 +84,17 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
             "template" => Box::new(TemplateMethod),
             "dt" => Box::new(DtMethod),
             "ebfr" => Box::new(EbfrMethod(EbfrParams::default())),
-            "truth" => Box::new(TruthMethod { truth: facerig_synth::truth::Truth::open(&a.dataset)? }),
+            "truth" => Box::new(TruthMethod { truth: facerig_synth::truth::Truth::open(dataset_root)? }),
             other => bail!("unknown method '{other}' (template, dt, ebfr, truth, learned, learned-estimation, learned-single-branch, learned-compact)"),
         });
     }
+    Ok(owned)
+}
+
+pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
+    let template = t.load()?;
+    let dataset = Dataset::open(&a.dataset)?;
+    let owned = methods_by_name(&template, &a.dataset, &a.methods, a.models.as_deref())?;
     let methods: Vec<&dyn Method> = owned.iter().map(|m| m.as_ref()).collect();
     let first = a.split.first().and_then(|s| dataset.subjects_in(*s).next()).map(|s| s.id.clone());
     let heat_subject = a.heatmap_subject.clone().or(first);
