@@ -9,7 +9,9 @@
 //! scaled by `1 + ρ (g + overlap)/t`, interpolated in x, with `ρ = |d| / max |d|` so the
 //! lid margin (which moves most) gets the full correction and the brow-side skin, which
 //! barely moves, almost none: the shape stays smooth. Two or three passes converge, since
-//! the margin's `ρ` is close to 1.
+//! the margin's `ρ` is close to 1. Where that cannot close the lids (the lowest point of
+//! the upper lid is a vertex the shape does not bring down), the upper lid's vertices are
+//! pushed down by the gap left, fading over 3 mm above its lowest point.
 
 use crate::checks::{lid_lines, Checker, Eye};
 use facerig_core::template::Blendshape;
@@ -22,8 +24,8 @@ const OVERLAP_CM: f32 = 0.005;
 const LINES: usize = 41;
 /// No correction lengthens a blink by more than this factor (a failed measurement must
 /// not fling the lid).
-const MAX_SCALE: f32 = 3.0;
-const PASSES: usize = 6;
+const MAX_SCALE: f32 = 6.0;
+const PASSES: usize = 8;
 /// Stop when the largest gap over the middle of the eye is below this (cm).
 const DONE_CM: f32 = 0.002;
 
@@ -36,6 +38,8 @@ pub struct BlinkClosure {
     /// Largest factor applied to a vertex's motion.
     pub max_scale: f32,
     pub passes: usize,
+    /// Whether the upper lid also had to be pushed down where scaling could not close it.
+    pub pushed: bool,
 }
 
 impl Checker {
@@ -114,6 +118,48 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
         }
     }
     out.max_scale = cumulative.iter().copied().fold(1.0, f32::max);
+    // Where scaling cannot close the lids (the upper lid's lowest point there is a vertex
+    // the shape does not bring down), the upper lid is pushed down by what is left.
+    for _ in 0..2 {
+        if middle_gap(eye, neutral, shape) < DONE_CM {
+            break;
+        }
+        push_down(eye, neutral, shape, &rest, xa, xb);
+        out.pushed = true;
+    }
     out.gap_after_mm = 10.0 * middle_gap(eye, neutral, shape);
     out
+}
+
+/// Falloff height of the push above the upper lid's lowest point (cm).
+const PUSH_SIGMA_CM: f32 = 0.3;
+
+fn push_down(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape, rest: &[Option<(f32, f32)>], xa: f32, xb: f32) {
+    let closed = lid_lines(eye, &posed(neutral, shape), (0.0, 1.0), LINES);
+    let left: Vec<f32> = closed.iter().map(|c| c.map_or(0.0, |(u, l)| (u - l + OVERLAP_CM).max(0.0))).collect();
+    let low: Vec<f32> = rest.iter().map(|r| r.map_or(f32::NAN, |(u, _)| u)).collect();
+    let mut upper: Vec<u32> = eye.upper.iter().flatten().copied().collect();
+    upper.sort_unstable();
+    upper.dedup();
+    let mut add: Vec<(u32, Vec3)> = Vec::new();
+    for v in upper {
+        let x = neutral[v as usize];
+        let t = ((x.x - xa) / (xb - xa)).clamp(0.0, 1.0) * (LINES - 1) as f32;
+        let (i, f) = (t.floor() as usize, t.fract());
+        let j = (i + 1).min(LINES - 1);
+        let r = left[i] * (1.0 - f) + left[j] * f;
+        let y0 = if low[i].is_nan() { low[j] } else if low[j].is_nan() { low[i] } else { low[i] * (1.0 - f) + low[j] * f };
+        if r <= 0.0 || y0.is_nan() {
+            continue;
+        }
+        let h = (x.y - y0).max(0.0);
+        add.push((v, Vec3::new(0.0, -r * (-(h / PUSH_SIGMA_CM).powi(2)).exp(), 0.0)));
+    }
+    // Merge into the sparse shape, keeping its indices strictly increasing.
+    let mut dense: std::collections::BTreeMap<u32, Vec3> = shape.indices.iter().copied().zip(shape.deltas.iter().copied()).collect();
+    for (v, d) in add {
+        *dense.entry(v).or_insert(Vec3::ZERO) += d;
+    }
+    shape.indices = dense.keys().copied().collect();
+    shape.deltas = dense.values().copied().collect();
 }

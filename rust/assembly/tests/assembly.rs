@@ -208,7 +208,7 @@ fn blinks_close_on_sampled_faces_and_nothing_else_changes() {
         for (k, c) in closed.iter().enumerate() {
             assert!(c.gap_after_mm < 0.5, "seed {seed} {}: {} mm left (was {} mm)", c.shape, c.gap_after_mm, c.gap_before_mm);
             assert!(c.gap_after_mm <= c.gap_before_mm && before[k] >= 0.0);
-            assert!(c.max_scale >= 1.0 && c.max_scale <= 3.0);
+            assert!(c.max_scale >= 1.0 && c.max_scale <= 6.0);
         }
         for (a, b) in shapes.iter().zip(&t.blendshapes) {
             if !a.name.starts_with("eyeBlink_") {
