@@ -1,6 +1,7 @@
 """Damaged inputs give a clear error (the file and what is wrong), a non-zero exit, no
 panic, and no partial rig: --out is left as it was and no temporary folder remains."""
 
+import json
 import os
 from pathlib import Path
 
@@ -54,7 +55,13 @@ def test_wrong_faces(binary, scan, tmp_path):
     lines[k] = "f " + " ".join([b, a, c, *rest])  # flip one face
     bad = tmp_path / "flipped.obj"
     bad.write_text("\n".join(lines) + "\n")
-    fails(binary, tmp_path / "rig", "--scan", bad, expect=[str(bad), "topology", "face 1"])
+    # With registration off, a scan not in the template's topology is refused by name.
+    fails(binary, tmp_path / "rig", "--scan", bad, "--register", "off", expect=[str(bad), "topology", "face 1"])
+    assert not (tmp_path / "rig").exists()
+    # By default (--register auto) it is registered, and the report says so.
+    run(binary, "generate", "--scan", bad, "--out", tmp_path / "registered")
+    report = json.loads((tmp_path / "registered" / "report.json").read_text())
+    assert "registration" in report["inputs"]["subject"]["scan"], report["inputs"]["subject"]
 
 
 def test_nan_point(binary, scan, tmp_path):
