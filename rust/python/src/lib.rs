@@ -398,14 +398,8 @@ fn layer_inputs(subject_inputs: &BTreeMap<String, String>, albedo: &gen::Albedo)
             inputs.insert(format!("albedo{tile}Sha256"), sha);
         }
     }
-    let mut h = Sha256::new();
-    for (k, v) in &inputs {
-        h.update(k.as_bytes());
-        h.update([0]);
-        h.update(v.as_bytes());
-        h.update([0]);
-    }
-    inputs.insert("digest".into(), gen::hex(&h.finalize()));
+    let digest = gen::inputs_digest(&inputs);
+    inputs.insert("digest".into(), digest);
     Ok(inputs)
 }
 

@@ -307,16 +307,7 @@ pub fn write_output(
             albedo_json.push(serde_json::json!({ "tile": tile, "file": path, "sha256": sha }));
         }
     }
-    let digest = {
-        let mut h = Sha256::new();
-        for (k, v) in &inputs {
-            h.update(k.as_bytes());
-            h.update([0]);
-            h.update(v.as_bytes());
-            h.update([0]);
-        }
-        hex(&h.finalize())
-    };
+    let digest = inputs_digest(&inputs);
     inputs.insert("digest".into(), digest.clone());
 
     let t0 = Instant::now();
@@ -449,6 +440,18 @@ fn list_files(root: &Path, dir: &Path, files: &mut BTreeMap<String, u64>) {
             files.insert(name, e.metadata().map(|m| m.len()).unwrap_or(0));
         }
     }
+}
+
+/// The layer's `inputs` digest: SHA-256 over every `key\0value\0` in key order.
+pub fn inputs_digest(inputs: &BTreeMap<String, String>) -> String {
+    let mut h = Sha256::new();
+    for (k, v) in inputs {
+        h.update(k.as_bytes());
+        h.update([0]);
+        h.update(v.as_bytes());
+        h.update([0]);
+    }
+    hex(&h.finalize())
 }
 
 pub fn hex(bytes: &[u8]) -> String {
