@@ -216,15 +216,7 @@ impl Region {
     }
 
     pub fn normals(&self, positions: &[Vec3]) -> Vec<Vec3> {
-        let mut n = vec![Vec3::ZERO; self.count];
-        for t in &self.triangles {
-            let p = t.map(|i| positions[i as usize]);
-            let f = (p[1] - p[0]).cross(p[2] - p[0]);
-            for &i in t {
-                n[i as usize] += f;
-            }
-        }
-        n.iter().map(|v| v.normalize_or_zero()).collect()
+        crate::scan::area_weighted_normals(&self.triangles, positions, self.count)
     }
 }
 

@@ -241,15 +241,7 @@ impl Scan {
 
     /// Area-weighted vertex normals of `positions` (the scan's vertices in some frame).
     pub fn vertex_normals(&self, positions: &[Vec3]) -> Vec<Vec3> {
-        let mut n = vec![Vec3::ZERO; positions.len()];
-        for t in &self.triangles {
-            let p = t.map(|i| positions[i as usize]);
-            let f = (p[1] - p[0]).cross(p[2] - p[0]);
-            for &i in t {
-                n[i as usize] += f;
-            }
-        }
-        n.iter().map(|v| v.normalize_or_zero()).collect()
+        area_weighted_normals(&self.triangles, positions, positions.len())
     }
 
     /// Whether a closest point on triangle `t` at `feature` lies on the scan's boundary.
@@ -260,4 +252,18 @@ impl Scan {
             crate::bvh::Feature::Vertex(k) => self.boundary_vertex[self.triangles[t as usize][k as usize] as usize],
         }
     }
+}
+
+/// Area-weighted normals of `count` vertices over `triangles` (vertices no triangle uses
+/// get zero).
+pub fn area_weighted_normals(triangles: &[[u32; 3]], positions: &[Vec3], count: usize) -> Vec<Vec3> {
+    let mut n = vec![Vec3::ZERO; count];
+    for t in triangles {
+        let p = t.map(|i| positions[i as usize]);
+        let f = (p[1] - p[0]).cross(p[2] - p[0]);
+        for &i in t {
+            n[i as usize] += f;
+        }
+    }
+    n.iter().map(|v| v.normalize_or_zero()).collect()
 }
