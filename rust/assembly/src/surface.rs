@@ -5,6 +5,7 @@
 //! the patch's own boundary has no meaningful sign (the query lies beside the patch,
 //! not in front or behind it), so it is flagged and the penetration checks skip it.
 
+use facerig_core::triangle::closest_on_triangle;
 use glam::Vec3;
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -191,7 +192,7 @@ impl PatchAt<'_> {
                             stamp.1[t as usize] = id;
                             let tri = self.patch.triangles[t as usize];
                             let [a, b, cpt] = tri.map(|i| self.points[i as usize]);
-                            let (q, bary) = closest_on_triangle(x, a, b, cpt);
+                            let (q, bary, _) = closest_on_triangle(x, &[a, b, cpt]);
                             let d2 = x.distance_squared(q);
                             if best.is_none_or(|(bd, ..)| d2 < bd) {
                                 best = Some((d2, t as usize, bary, q));
@@ -234,54 +235,6 @@ impl PatchAt<'_> {
             }
         }
     }
-}
-
-/// Closest point on triangle `abc` to `p` and its barycentric coordinates (Ericson,
-/// "Real-Time Collision Detection", 5.1.5).
-pub fn closest_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> (Vec3, [f32; 3]) {
-    let ab = b - a;
-    let ac = c - a;
-    let ap = p - a;
-    let d1 = ab.dot(ap);
-    let d2 = ac.dot(ap);
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return (a, [1.0, 0.0, 0.0]);
-    }
-    let bp = p - b;
-    let d3 = ab.dot(bp);
-    let d4 = ac.dot(bp);
-    if d3 >= 0.0 && d4 <= d3 {
-        return (b, [0.0, 1.0, 0.0]);
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        let v = d1 / (d1 - d3);
-        return (a + v * ab, [1.0 - v, v, 0.0]);
-    }
-    let cp = p - c;
-    let d5 = ab.dot(cp);
-    let d6 = ac.dot(cp);
-    if d6 >= 0.0 && d5 <= d6 {
-        return (c, [0.0, 0.0, 1.0]);
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        let w = d2 / (d2 - d6);
-        return (a + w * ac, [1.0 - w, 0.0, w]);
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return (b + w * (c - b), [0.0, 1.0 - w, w]);
-    }
-    let denom = 1.0 / (va + vb + vc);
-    let v = vb * denom;
-    let w = vc * denom;
-    if !(v.is_finite() && w.is_finite()) {
-        // Degenerate triangle: fall back to its first vertex.
-        return (a, [1.0, 0.0, 0.0]);
-    }
-    (a + ab * v + ac * w, [1.0 - v - w, v, w])
 }
 
 #[cfg(test)]

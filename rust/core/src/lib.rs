@@ -10,6 +10,7 @@ pub mod mesh;
 pub mod progress;
 pub mod rig;
 pub mod template;
+pub mod triangle;
 
 pub use mesh::{Mesh, MeshError};
 pub use progress::{Progress, Silent};
