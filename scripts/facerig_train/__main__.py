@@ -126,12 +126,18 @@ def bench(argv):
     main(argv)
 
 
-COMMANDS = {"blendshapes": blendshapes, "fixture": fixture, "bench": bench}
+def textures(argv):
+    from .texture import main
+
+    main(argv)
+
+
+COMMANDS = {"blendshapes": blendshapes, "fixture": fixture, "bench": bench, "textures": textures}
 
 
 def main():
     if len(sys.argv) < 2 or sys.argv[1] not in COMMANDS:
-        sys.exit("usage: python -m facerig_train {blendshapes|fixture|bench} [--help]")
+        sys.exit("usage: python -m facerig_train {blendshapes|fixture|bench|textures} [--help]")
     try:
         COMMANDS[sys.argv[1]](sys.argv[2:])
     except KeyboardInterrupt as e:

@@ -251,6 +251,10 @@ def build(config: dict) -> nn.Module:
         return Generator(config)
     if config["kind"] == "weight_predictor":
         return WeightPredictor(config)
+    if config["kind"] in ("texture_net", "super_res"):
+        from .texture import build as build_texture
+
+        return build_texture(config)
     raise ValueError(f"unknown network kind {config['kind']!r}")
 
 

@@ -50,6 +50,9 @@ enum Command {
     /// Dynamic textures: bake compress/stretch sets, blend a rig's maps, measure them.
     #[command(subcommand)]
     Textures(commands::textures::TexturesCommand),
+    /// Texture networks: their training pack and their evaluation (docs/texture-nets.md).
+    #[command(subcommand)]
+    TextureNets(commands::texture_nets::TextureNetsCommand),
     /// Rig tools for checking a generated rig (evaluate weights in Rust).
     #[command(subcommand)]
     Rig(commands::rig::RigCommand),
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Command::Fit(a) => commands::fit::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),
         Command::Textures(c) => commands::textures::run(c, &cli.template),
+        Command::TextureNets(c) => commands::texture_nets::run(c, &cli.template),
         Command::TrainData(a) => commands::train::run_data(a, &cli.template),
         Command::Train(a) => commands::train::run_train(a),
     };

@@ -13,6 +13,8 @@ pub mod face;
 pub mod model;
 pub mod pack;
 pub mod predictor;
+pub mod resample;
+pub mod texture;
 
 pub use model::{Generator, UpsampleImpl, WeightPredictor};
 pub use predictor::{models_dir, Predictor, Stage};

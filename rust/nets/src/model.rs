@@ -53,7 +53,7 @@ pub enum UpsampleImpl {
     Native,
 }
 
-struct Conv {
+pub(crate) struct Conv {
     weight: Tensor,
     bias: Tensor,
     stride: usize,
@@ -61,7 +61,7 @@ struct Conv {
 }
 
 impl Conv {
-    fn load(
+    pub(crate) fn load(
         vb: VarBuilder,
         c_in: usize,
         c_out: usize,
@@ -78,14 +78,14 @@ impl Conv {
             padding,
         })
     }
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+    pub(crate) fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
             .broadcast_add(&self.bias)
     }
 }
 
 /// `ConvTranspose2d(c_in, c_out, 4, stride 2, padding 1)`.
-struct ConvT {
+pub(crate) struct ConvT {
     /// PyTorch layout `[c_in, c_out, 4, 4]`.
     weight: Tensor,
     /// Per output phase (py, px): a `[c_out, c_in, 2, 2]` convolution kernel.
@@ -95,7 +95,7 @@ struct ConvT {
 }
 
 impl ConvT {
-    fn load(
+    pub(crate) fn load(
         vb: VarBuilder,
         c_in: usize,
         c_out: usize,
@@ -140,7 +140,7 @@ impl ConvT {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+    pub(crate) fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         match self.imp {
             UpsampleImpl::Native => x
                 .conv_transpose2d(&self.weight, 1, 0, 2, 1)?
@@ -166,7 +166,7 @@ impl ConvT {
     }
 }
 
-struct ResBlock {
+pub(crate) struct ResBlock {
     conv1: Conv,
     norm1: candle_nn::GroupNorm,
     conv2: Conv,
@@ -174,7 +174,7 @@ struct ResBlock {
 }
 
 impl ResBlock {
-    fn load(vb: VarBuilder, ch: usize) -> candle_core::Result<ResBlock> {
+    pub(crate) fn load(vb: VarBuilder, ch: usize) -> candle_core::Result<ResBlock> {
         Ok(ResBlock {
             conv1: Conv::load(vb.pp("conv1"), ch, ch, 3, 1, 1)?,
             norm1: candle_nn::group_norm(ch, ch, NORM_EPS, vb.pp("norm1"))?,
@@ -182,7 +182,7 @@ impl ResBlock {
             norm2: candle_nn::group_norm(ch, ch, NORM_EPS, vb.pp("norm2"))?,
         })
     }
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+    pub(crate) fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let h = self.norm1.forward(&self.conv1.forward(x)?)?.relu()?;
         x + self.norm2.forward(&self.conv2.forward(&h)?)?
     }
@@ -529,7 +529,7 @@ impl NetworkFile {
     }
 }
 
-fn with_path(e: NetsError, path: &Path) -> NetsError {
+pub(crate) fn with_path(e: NetsError, path: &Path) -> NetsError {
     match e {
         NetsError::Candle(c) => NetsError::Model {
             path: path.to_owned(),

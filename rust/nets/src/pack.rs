@@ -280,6 +280,16 @@ impl Tensors {
             data.iter().flat_map(|x| x.to_le_bytes()).collect(),
         );
     }
+    /// Stored as IEEE half precision.
+    pub fn f16(&mut self, name: &str, shape: &[usize], data: &[f32]) {
+        assert_eq!(shape.iter().product::<usize>(), data.len(), "{name}");
+        self.raw(
+            name,
+            Dtype::F16,
+            shape,
+            data.iter().flat_map(|&x| f32_to_f16(x).to_le_bytes()).collect(),
+        );
+    }
     pub fn u8(&mut self, name: &str, shape: &[usize], data: &[u8]) {
         assert_eq!(shape.iter().product::<usize>(), data.len(), "{name}");
         self.raw(name, Dtype::U8, shape, data.to_vec());

@@ -122,6 +122,15 @@ pub struct GenerateArgs {
     /// the face tile's albedo (an --albedo face tile must be the same file).
     #[arg(long, value_name = "DIR")]
     pub dynamic_textures: Option<PathBuf>,
+    /// Make the dynamic texture set with the texture networks (models/texture_*.safetensors)
+    /// from the --albedo face tile alone: expression maps for the template's FACS
+    /// expressions on the rig's own blendshapes, then the same compress/stretch extraction
+    /// and dynamic material as --dynamic-textures (docs/texture-nets.md).
+    #[arg(long, conflicts_with = "dynamic_textures")]
+    pub texture_networks: bool,
+    /// Texels per side of the --texture-networks maps [default: the albedo's].
+    #[arg(long, value_name = "N", requires = "texture_networks")]
+    pub texture_res: Option<usize>,
 }
 
 fn parse_format(s: &str) -> Result<Format, String> {
@@ -267,6 +276,10 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
         Some(dir) => Some(super::generate_dynamic::open_set(dir, &mut albedo)?),
         None => None,
     };
+    let texture_models = match a.texture_networks {
+        true => Some(super::generate_texture_nets::check(&albedo, a.subject.models.as_deref(), a.texture_res)?),
+        false => None,
+    };
     let out = Output::prepare(&a.out, a.force)?;
 
     let t0 = Instant::now();
@@ -279,6 +292,19 @@ pub fn run(a: GenerateArgs, t: &TemplateArgs) -> Result<()> {
         super::generate_dynamic::add_to_rig(&template, set, &mut subject, out.path())?;
         subject.timings.insert("dynamic_textures_s", t0.elapsed().as_secs_f64());
     }
+    // The networks' maps live in `_work` until the rig is written.
+    let _work = match &texture_models {
+        Some(models) => {
+            let t0 = Instant::now();
+            let work = tempfile::Builder::new().prefix(".facerig-texture-nets-").tempdir().context("cannot make a temporary folder")?;
+            let (set, report) = super::generate_texture_nets::make_set(&template, &subject, &mut albedo, models, a.texture_res, work.path())?;
+            super::generate_dynamic::add_to_rig(&template, &set, &mut subject, out.path())?;
+            subject.inputs_json["texture_networks"] = report;
+            subject.timings.insert("texture_networks_s", t0.elapsed().as_secs_f64());
+            Some(work)
+        }
+        None => None,
+    };
     let path = write_output(subject, &albedo, out, a.format, started)?;
     println!("{}", path.display());
     Ok(())

@@ -82,6 +82,17 @@ fn parse_variant(s: &str) -> Result<BakeOptions> {
     Ok(BakeOptions { units, temperature, reference_floor: num(2)?.unwrap_or(floor), strained_threshold: threshold, exponent: num(3)?.unwrap_or(1.0) })
 }
 
+/// The regions of one expression: every covered texel, and the covered texels its true
+/// strain (`strain`: R compress, G stretch, relative) reaches `threshold` in.
+pub fn region_masks(covered: &[bool], strain: &facerig_textures::io::Texture, threshold: f32) -> [Vec<bool>; 3] {
+    let n = covered.len();
+    [
+        covered.to_vec(),
+        (0..n).map(|j| covered[j] && strain.data[2 * j] >= threshold).collect(),
+        (0..n).map(|j| covered[j] && strain.data[2 * j + 1] >= threshold).collect(),
+    ]
+}
+
 pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
     let ds = Dataset::open(&a.dataset)?;
@@ -126,11 +137,7 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
             let weights = &st.meta.facs.get(&e.name).with_context(|| format!("truth of {} has no {}", subject.id, e.name))?.weights;
             let geometry = facerig_synth::perform::expression(&pop, &truth_subject, weights);
             let strain = raster.rasterize(&vertex_influence(&truth_lengths, &region.rings.mean_lengths(&geometry), Units::Relative));
-            let masks: [Vec<bool>; 3] = [
-                covered.clone(),
-                (0..n).map(|j| covered[j] && strain.data[2 * j] >= a.region_threshold).collect(),
-                (0..n).map(|j| covered[j] && strain.data[2 * j + 1] >= a.region_threshold).collect(),
-            ];
+            let masks = region_masks(&covered, &strain, a.region_threshold);
             let maps: Vec<_> = SkinMap::ALL.iter().map(|&k| read_map(&e.maps[&k], k, resolution)).collect::<Result<_, _>>()?;
             cases.push((weights.clone(), masks, maps));
         }

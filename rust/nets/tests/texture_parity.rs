@@ -1,0 +1,97 @@
+//! candle reproduces PyTorch on the texture networks' golden fixture
+//! (`python -m facerig_train textures --fixture rust/nets/tests/fixtures/texture_parity.safetensors`):
+//! small networks of each kind with random weights and instance-norm affines, fixed inputs
+//! (one not a multiple of the downsampling), PyTorch's outputs; max abs diff < 1e-4.
+//! Also: the shipped weights (models/) load, give finite maps in range, and the same
+//! outputs on a second load.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use facerig_nets::model::UpsampleImpl;
+use facerig_nets::texture::{SuperRes, TextureNet, TextureNetConfig, TextureNetworks};
+use std::collections::HashMap;
+use std::path::Path;
+
+const TOLERANCE: f32 = 1e-4;
+
+fn fixture() -> (Vec<u8>, HashMap<String, String>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/texture_parity.safetensors");
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    (bytes, meta.metadata().clone().unwrap())
+}
+
+fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+    assert_eq!(a.dims(), b.dims());
+    (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap()
+}
+
+#[test]
+fn texture_networks_match_pytorch_on_the_golden_fixture() {
+    let (bytes, info) = fixture();
+    let dev = Device::Cpu;
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, &dev).unwrap();
+    let get = |name: &str| vb.get_unchecked_dtype(name, DType::F32).unwrap();
+    for imp in [UpsampleImpl::Phases, UpsampleImpl::Native] {
+        for role in ["albedo", "detail"] {
+            let cfg: TextureNetConfig = serde_json::from_str(&info[&format!("config.{role}")]).unwrap();
+            let net = TextureNet::load(vb.pp(role), cfg, imp).unwrap();
+            let y = net.forward(&get(&format!("input.{role}"))).unwrap();
+            let d = max_abs_diff(&y, &get(&format!("output.{role}")));
+            assert!(d < TOLERANCE, "{imp:?} {role}: max abs diff {d}");
+        }
+        let cfg: TextureNetConfig = serde_json::from_str(&info["config.super_res"]).unwrap();
+        let sr = SuperRes::load(vb.pp("super_res"), cfg, imp).unwrap();
+        let y = sr.forward(&get("input.super_res")).unwrap();
+        let d = max_abs_diff(&y, &get("output.super_res"));
+        assert!(d < TOLERANCE, "{imp:?} super_res: max abs diff {d}");
+    }
+    // The detail input is 18 × 14: padded to a multiple of 4 inside, cropped back.
+    assert_eq!(get("output.detail").dims(), &[2, 3, 18, 14]);
+}
+
+fn shipped() -> Option<TextureNetworks> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    if !TextureNetworks::has(&dir) {
+        eprintln!("no shipped texture networks in {}: skipped", dir.display());
+        return None;
+    }
+    Some(TextureNetworks::load(&dir).unwrap())
+}
+
+#[test]
+fn shipped_networks_give_finite_maps_in_range_and_the_same_outputs_after_reloading() {
+    let Some(nets) = shipped() else { return };
+    let r = 64;
+    // A smooth albedo, a curved geometry and an offset that pulls one corner in.
+    let mut albedo = vec![0.0f32; 3 * r * r];
+    let mut geometry = vec![0.0f32; 3 * r * r];
+    let mut offset = vec![0.0f32; 3 * r * r];
+    for y in 0..r {
+        for x in 0..r {
+            let (u, v) = (x as f32 / r as f32, y as f32 / r as f32);
+            let i = y * r + x;
+            for (c, base) in [0.55f32, 0.35, 0.3].iter().enumerate() {
+                albedo[c * r * r + i] = base + 0.05 * (7.0 * u).sin() * (5.0 * v).cos();
+            }
+            geometry[i] = 20.0 * (u - 0.5);
+            geometry[r * r + i] = 20.0 * (0.5 - v);
+            geometry[2 * r * r + i] = 5.0 - 10.0 * ((u - 0.5).powi(2) + (v - 0.5).powi(2));
+            offset[i] = -0.3 * u * v;
+            offset[r * r + i] = 0.2 * u * u;
+        }
+    }
+    let a = nets.predict(&albedo, &geometry, &offset, r).unwrap();
+    assert_eq!((a.albedo.len(), a.specular.len(), a.displacement.len()), (3 * r * r, r * r, r * r));
+    assert!(a.albedo.iter().all(|v| (0.0..=1.0).contains(v)));
+    assert!(a.specular.iter().all(|v| (0.0..=1.0).contains(v)));
+    assert!(a.displacement.iter().all(|v| v.is_finite() && v.abs() < 10.0));
+    let again = TextureNetworks::load(&nets.dir).unwrap().predict(&albedo, &geometry, &offset, r).unwrap();
+    assert_eq!(a.albedo, again.albedo);
+    assert_eq!(a.specular, again.specular);
+    assert_eq!(a.displacement, again.displacement);
+    // Zero offset: the albedo network starts from (and stays near) the neutral albedo.
+    let zero = nets.predict(&albedo, &geometry, &vec![0.0; 3 * r * r], r).unwrap();
+    let mean_change: f32 = zero.albedo.iter().zip(&albedo).map(|(p, q)| (p - q).abs()).sum::<f32>() / albedo.len() as f32;
+    assert!(mean_change < 0.05, "neutral in, albedo moved by {mean_change} on average");
+}

@@ -1,0 +1,104 @@
+"""Tests of the texture networks' training (scripts/facerig_train/texture.py). Need torch
+(.venv-train); skip without it.   .venv-train/bin/python -m pytest scripts/tests -q
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("safetensors")
+
+from facerig_train import export  # noqa: E402
+from facerig_train import texture as X  # noqa: E402
+
+R = 32
+
+
+def tiny_pack(path, seed=0):
+    """4 subjects (3 train, 1 test), 3 expressions each; the expression albedo reddens
+    where the offset's x component is positive (a learnable, local rule)."""
+    from safetensors.torch import save_file
+
+    g = torch.Generator().manual_seed(seed)
+    s, k = 4, 12
+    albedo = 0.3 + 0.2 * torch.rand(s, 3, R, R, generator=g)
+    offset = 0.5 * torch.randn(k, 3, R, R, generator=g)
+    es = torch.arange(k) // 3
+    red = torch.relu(offset[:, :1]) * torch.tensor([0.1, -0.03, -0.03]).view(1, 3, 1, 1)
+    t = {
+        "neutral_albedo": albedo.half(), "neutral_specular": torch.full((s, 1, R, R), 0.3).half(),
+        "neutral_displacement": torch.zeros(s, 1, R, R).half(), "neutral_geometry": torch.randn(s, 3, R, R, generator=g).half(),
+        "expr_offset": offset.half(), "expr_albedo": (albedo[es] + red).half(),
+        "expr_specular": (0.3 + 0.1 * offset[:, 1:2]).half(), "expr_displacement": (0.2 * offset[:, 2:3]).half(),
+        "expr_subject": es, "subject_split": torch.tensor([0, 0, 0, 1], dtype=torch.uint8),
+        "coverage": torch.ones(R, R, dtype=torch.uint8),
+    }
+    save_file({k: v.contiguous() for k, v in t.items()}, str(path),
+              metadata={"facerig_texture_pack": json.dumps({"resolution": R, "subjects": ["a", "b", "c", "d"], "source_resolution": R})})
+    return path
+
+
+def args(tmp_path, **kw):
+    a = dict(pack=str(tmp_path / "pack.safetensors"), out=str(tmp_path / "models"), work=str(tmp_path / "work"), iterations=30,
+             max_minutes=None, lr=2e-3, batch=4, crop=16, channels="8,16", res_blocks=1, albedo_weight=4.0, adv_weight=0.0,
+             val_every=15, val_crops=4, checkpoint_every=10, seed=0, threads=1, fresh=True, dtype="float32")
+    a.update(kw)
+    return SimpleNamespace(**a)
+
+
+def test_shapes_and_ranges():
+    for role in ("albedo", "detail"):
+        net = X.TextureNet(X.default_config(role, 64, (4, 8, 8), 1))
+        x = torch.rand(2, net.config["in_channels"], 18, 22)
+        assert net(x).shape == (2, 3, 18, 22)  # padded to a multiple of 4 and cropped back
+    albedo = X.TextureNet(X.default_config("albedo", 64))
+    assert float(albedo(torch.rand(1, 9, 16, 16)).abs().max()) == 0.0  # starts at the neutral albedo
+    sr = X.SuperRes(X.default_config("super_res", 64, (6,), 1))
+    assert sr(torch.rand(1, 5, 8, 10)).shape == (1, 5, 16, 20)
+
+
+def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
+    tiny_pack(tmp_path / "pack.safetensors")
+    a = args(tmp_path)
+    pack = X.TexturePack(tmp_path / "pack.safetensors")
+    torch.manual_seed(0)
+    net1 = X.TextureNet(X.default_config("albedo", R, (8, 16), 1))
+    net2 = X.TextureNet(X.default_config("detail", R, (8, 16), 1))
+    opt = torch.optim.Adam(list(net1.parameters()) + list(net2.parameters()), lr=2e-3)
+    g = torch.Generator().manual_seed(1)
+    fixed = pack.crops(pack.expressions(X.TRAIN)[:8], 16, g)
+    before = X.step_losses(net1, net2, fixed)
+    for _ in range(40):
+        o = X.step_losses(net1, net2, pack.crops(pack.expressions(X.TRAIN), 16, g))
+        opt.zero_grad()
+        (4 * o["albedo"] + o["detail"]).backward()
+        opt.step()
+    after = X.step_losses(net1, net2, fixed)
+    assert float(after["albedo"]) < float(before["albedo"])
+    assert float(after["detail"]) < 0.7 * float(before["detail"])
+    # The full loop: runs, logs, exports; a rerun resumes from the checkpoint.
+    s = X.train(a, [])
+    assert s["iterations"] == 30 and (tmp_path / "work" / "log.csv").exists() and (tmp_path / "work" / "loss.png").exists()
+    s2 = X.train(args(tmp_path, iterations=40, fresh=False), [])
+    assert s2["iterations"] == 40
+    m = json.loads((tmp_path / "models" / X.MANIFEST).read_text())
+    assert m["files"]["albedo"] == X.FILES["albedo"]
+
+
+def test_adversarial_option_runs(tmp_path):
+    tiny_pack(tmp_path / "pack.safetensors")
+    s = X.train(args(tmp_path, iterations=4, adv_weight=0.1, val_every=2, crop=32), [])
+    assert s["iterations"] == 4 and s["running"]["train_adv"] > 0
+
+
+def test_save_load_identical_outputs(tmp_path):
+    net = X.TextureNet(X.default_config("detail", R, (4, 8), 1))
+    x = torch.rand(1, 12, 16, 16)
+    p = export.save(net, tmp_path / "n.safetensors", torch.float32)
+    back = export.load(p)
+    with torch.no_grad():
+        assert torch.equal(net.eval()(x), back(x))
