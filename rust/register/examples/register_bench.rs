@@ -8,7 +8,7 @@
 //! truths besides the sampled identities.
 
 use facerig_core::{LoadOptions, Silent, Template};
-use facerig_register::albedo::{psnr, transfer_albedo};
+use facerig_register::albedo::{fill_from_neighbours, fill_holes, psnr, sample_skin_tiles, skin_layouts, transfer_albedo, Lookup, MASK_RELIABLE};
 use facerig_register::landmarks::Landmark;
 use facerig_register::synthetic::{errors_mm, make_scan, motion, random_rotation, summary, truth_albedo, truth_neutral, ScanOptions};
 use facerig_register::{register, Options, Scan, Units};
@@ -68,7 +68,7 @@ fn main() {
     if let Ok(v) = std::env::var("REG_STIFF") { options.stiffness = v.split(',').map(|x| x.parse().unwrap()).collect(); }
     let face = 0..template.part("Face").unwrap().vertices.end as usize;
     let narrow = 0..6706usize;
-    println!("| truth | condition | triangles | face mean (mm) | face p95 (mm) | narrow-face mean / p95 (mm) | albedo PSNR (dB) | register (s) | albedo (s) |");
+    println!("| truth | condition | triangles | face mean (mm) | face p95 (mm) | narrow-face mean / p95 (mm) | albedo PSNR all / reliable (dB) | register (s) | albedo (s) |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for (ti, (tname, truth)) in truths.iter().enumerate() {
         for (ci, c) in conditions.iter().enumerate() {
@@ -115,7 +115,12 @@ fn main() {
                         out.copy_from_slice(&truth_albedo(uv));
                     });
                     let mask: Vec<bool> = face_tile.mask.data.iter().map(|&m| m > 0.0).collect();
-                    (format!("{:.1}", psnr(&face_tile.albedo, &truth_tex, &mask)), format!("{asecs:.2}"))
+                    let reliable: Vec<bool> = face_tile.mask.data.iter().map(|&m| m == MASK_RELIABLE).collect();
+                    if std::env::var_os("REGISTER_BENCH_ALBEDO").is_some() {
+                        albedo_breakdown(&template, &reg, a, &face_tile.albedo, &truth_tex, &synthetic.mesh);
+                    }
+                    let db = format!("{:.1} / {:.1}", psnr(&face_tile.albedo, &truth_tex, &mask), psnr(&face_tile.albedo, &truth_tex, &reliable));
+                    (db, format!("{asecs:.2}"))
                 }
                 None => ("–".into(), "–".into()),
             };
@@ -137,4 +142,174 @@ fn main() {
             }
         }
     }
+}
+
+/// Where the face tile's albedo error is (REGISTER_BENCH_ALBEDO=1): PSNR and share of the
+/// squared error by lookup class, by distance (texels) from the nearest unreliable chart
+/// texel and from the chart edge, by match distance, near the scan texture's edges, and
+/// the raw lookups that the reliability test rejected.
+fn albedo_breakdown(template: &Template, reg: &facerig_register::Registration, scan_albedo: &Texture, out: &Texture, truth: &Texture, scan: &facerig_core::Mesh) {
+    let t0 = Instant::now();
+    let mut tiles = sample_skin_tiles(template, reg, scan_albedo, out.width, &facerig_core::Silent).unwrap();
+    eprintln!("    sampling both tiles {:.2} s", t0.elapsed().as_secs_f64());
+    for t in &tiles {
+        let n = t.samples.len();
+        let chart: Vec<bool> = (0..n).map(|i| t.in_chart(i)).collect();
+        let mut known: Vec<bool> = t.samples.iter().map(|s| s.lookup == Lookup::Reliable).collect();
+        let mut tex = Texture::from_fn(out.width, out.height, 3, |x, y, o| o.copy_from_slice(&t.samples[y * out.width + x].colour));
+        let unknown = (0..n).filter(|&i| chart[i] && !known[i]).count();
+        let t0 = Instant::now();
+        fill_holes(&mut tex, &mut known, &chart).unwrap();
+        let t1 = t0.elapsed().as_secs_f64();
+        fill_from_neighbours(&mut tex, &mut known, usize::MAX);
+        eprintln!("    tile {}: {unknown} chart texels to fill: membrane {t1:.2} s, then ring fill outside the charts {:.2} s", t.udim, t0.elapsed().as_secs_f64() - t1);
+    }
+    let tile = tiles.remove(0);
+    let n = out.width * out.height;
+    let w = out.width;
+    let chart: Vec<bool> = (0..n).map(|i| tile.in_chart(i)).collect();
+    let reliable: Vec<bool> = (0..n).map(|i| chart[i] && tile.samples[i].lookup == Lookup::Reliable).collect();
+    // 4-neighbour grid distance from a set of seed texels.
+    let distance_from = |seed: &dyn Fn(usize) -> bool| {
+        let mut d = vec![u32::MAX; n];
+        let mut front: Vec<usize> = (0..n).filter(|&i| seed(i)).collect();
+        for &i in &front {
+            d[i] = 0;
+        }
+        let mut k = 0;
+        while !front.is_empty() {
+            k += 1;
+            let mut next = Vec::new();
+            for &i in &front {
+                let (x, y) = (i % w, i / w);
+                for j in [(x > 0).then(|| i - 1), (x + 1 < w).then(|| i + 1), (y > 0).then(|| i - w), (y + 1 < w).then(|| i + w)].into_iter().flatten() {
+                    if d[j] == u32::MAX {
+                        d[j] = k;
+                        next.push(j);
+                    }
+                }
+            }
+            front = next;
+        }
+        d
+    };
+    let rim = distance_from(&|i| chart[i] && !reliable[i]);
+    let edge = distance_from(&|i| !chart[i]);
+    let se = |a: &Texture, i: usize| (0..3).map(|c| ((a.data[i * 3 + c] - truth.data[i * 3 + c]) as f64).powi(2)).sum::<f64>() / 3.0;
+    let total: f64 = (0..n).filter(|&i| chart[i]).map(|i| se(out, i)).sum();
+    let chart_count = chart.iter().filter(|&&c| c).count();
+    let line = |label: &str, sel: &dyn Fn(usize) -> bool| {
+        let idx: Vec<usize> = (0..n).filter(|&i| chart[i] && sel(i)).collect();
+        let s: f64 = idx.iter().map(|&i| se(out, i)).sum();
+        let db = 10.0 * (idx.len() as f64 / s.max(1e-20)).log10();
+        eprintln!("    {label:<44} {:>7} texels ({:>5.2} %), PSNR {db:>5.1} dB, {:>5.1} % of the squared error", idx.len(), 100.0 * idx.len() as f64 / chart_count as f64, 100.0 * s / total);
+    };
+    let raw = |label: &str, sel: &dyn Fn(usize) -> bool| {
+        let idx: Vec<usize> = (0..n).filter(|&i| chart[i] && sel(i)).collect();
+        let raw = Texture::from_fn(out.width, out.height, 3, |x, y, o| o.copy_from_slice(&tile.samples[y * w + x].colour));
+        let s: f64 = idx.iter().map(|&i| se(&raw, i)).sum();
+        let f: f64 = idx.iter().map(|&i| se(out, i)).sum();
+        eprintln!("    raw lookup of {label:<30} {:>7} texels, PSNR raw {:>5.1} dB, filled {:>5.1} dB", idx.len(), 10.0 * (idx.len() as f64 / s.max(1e-20)).log10(), 10.0 * (idx.len() as f64 / f.max(1e-20)).log10());
+    };
+    eprintln!("    face tile: {chart_count} chart texels, limit {:.2} mm", tile.limit * 10.0);
+    // The previous fill (every unreliable texel ring by ring from its neighbours), for comparison.
+    let mut ring = Texture::filled(out.width, out.height, 3, 0.0);
+    let mut known = vec![false; n];
+    for (i, s) in tile.samples.iter().enumerate() {
+        if s.lookup == Lookup::Reliable {
+            ring.data[i * 3..i * 3 + 3].copy_from_slice(&s.colour);
+            known[i] = true;
+        }
+    }
+    let mut membrane = ring.clone();
+    let mut membrane_known = known.clone();
+    let t0 = Instant::now();
+    fill_holes(&mut membrane, &mut membrane_known, &chart).unwrap();
+    eprintln!("    membrane fill of the face tile {:.2} s", t0.elapsed().as_secs_f64());
+    let t0 = Instant::now();
+    fill_from_neighbours(&mut ring, &mut known, usize::MAX);
+    eprintln!("    ring fill of the face tile {:.2} s", t0.elapsed().as_secs_f64());
+    let ring_se: f64 = (0..n).filter(|&i| chart[i] && !reliable[i]).map(|i| se(&ring, i)).sum();
+    let filled_count = (0..n).filter(|&i| chart[i] && !reliable[i]).count();
+    eprintln!("    ring-by-ring fill instead: filled texels PSNR {:.1} dB, all chart texels {:.1} dB", 10.0 * (filled_count as f64 / ring_se.max(1e-20)).log10(), psnr(&ring, truth, &chart));
+    line("all chart texels", &|_| true);
+    line("reliable", &|i| reliable[i]);
+    line("filled", &|i| !reliable[i]);
+    for (l, c) in [("filled: boundary", Lookup::Boundary), ("filled: normal", Lookup::Normal), ("filled: far", Lookup::Far), ("filled: no point within 3 mm", Lookup::NoPoint)] {
+        line(l, &|i| tile.samples[i].lookup == c);
+    }
+    // Where the template's rest surface under the texel is (the neck cut is at y = −12 cm).
+    let layout = &skin_layouts(template)[0].1;
+    let rest_y = |i: usize| {
+        let t = tile.map.triangle[i] as usize;
+        let vs = layout.triangle_vertices(t);
+        (0..3).map(|k| template.neutral.positions[vs[k] as usize].y * tile.map.weights[i][k]).sum::<f32>()
+    };
+    line("filled, rest y < −11 cm (under the neck cut)", &|i| !reliable[i] && rest_y(i) < -11.0);
+    line("filled, rest y ≥ −11 cm", &|i| !reliable[i] && rest_y(i) >= -11.0);
+    line("reliable, rest y < −9 cm", &|i| reliable[i] && rest_y(i) < -9.0);
+    for (lo, hi) in [(1, 2), (3, 5), (6, 10), (11, 20), (21, u32::MAX)] {
+        line(&format!("reliable, {lo}–{hi} texels from an unreliable one"), &|i| reliable[i] && (lo..=hi).contains(&rim[i]));
+    }
+    for (lo, hi) in [(1, 2), (3, 5), (6, u32::MAX)] {
+        line(&format!("reliable, {lo}–{hi} texels from the chart edge"), &|i| reliable[i] && (lo..=hi).contains(&edge[i]));
+    }
+    let lim = tile.limit;
+    for (lo, hi) in [(0.0, 0.25), (0.25, 0.5), (0.5, 1.01)] {
+        line(&format!("reliable, distance {lo}–{hi} × limit"), &|i| reliable[i] && (lo * lim..hi * lim).contains(&tile.samples[i].distance));
+    }
+    let (sw, sh) = (scan_albedo.width as f32, scan_albedo.height as f32);
+    let near_edge = |i: usize| {
+        let uv = tile.samples[i].scan_uv;
+        let (x, y) = (uv.x.rem_euclid(1.0) * sw, uv.y.rem_euclid(1.0) * sh);
+        x.min(sw - x) < 1.0 || y.min(sh - y) < 1.0
+    };
+    line("reliable, ≤ 5 texels from the chart edge, error > 0.05", &|i| reliable[i] && edge[i] <= 5 && se(out, i) > 0.0025);
+    line("reliable, ≤ 20 texels from an unreliable one, error > 0.05", &|i| reliable[i] && rim[i] <= 20 && se(out, i) > 0.0025);
+    line("reliable, error > 0.05", &|i| reliable[i] && se(out, i) > 0.0025);
+    line("reliable, within 1 texel of the scan map edge", &|i| reliable[i] && near_edge(i));
+    line("reliable, scan UV u > 1 (seam triangle)", &|i| reliable[i] && tile.samples[i].scan_uv.x > 1.0);
+    for (l, c) in [("boundary", Lookup::Boundary), ("normal", Lookup::Normal), ("far", Lookup::Far)] {
+        raw(l, &|i| tile.samples[i].lookup == c);
+    }
+    // The scan's own UV layout: which scan triangle last wrote each texel of its albedo
+    // (as the synthetic render does), and whether the texel a lookup reads belongs to a
+    // triangle far from the one hit (the layout overlaps itself there).
+    let (sw, sh) = (scan_albedo.width, scan_albedo.height);
+    let mut owner = vec![u32::MAX; sw * sh];
+    let tri_uv = |t: usize| [0, 1, 2].map(|k| scan.uvs[scan.faces.uvs[3 * t + k] as usize]);
+    let flipped: Vec<bool> = (0..scan.faces.len()).map(|t| { let c = tri_uv(t); (c[1] - c[0]).perp_dot(c[2] - c[0]) < 0.0 }).collect();
+    let majority_flipped = flipped.iter().filter(|&&f| f).count() * 2 > flipped.len();
+    for t in 0..scan.faces.len() {
+        let c = tri_uv(t);
+        let p = c.map(|uv| Vec2::new(uv.x * sw as f32, (1.0 - uv.y) * sh as f32));
+        let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
+        if area.abs() < 1e-12 { continue; }
+        let lo = p[0].min(p[1]).min(p[2]);
+        let hi = p[0].max(p[1]).max(p[2]);
+        for y in (lo.y - 0.5).floor().max(0.0) as usize..=((hi.y - 0.5).ceil().max(0.0) as usize).min(sh - 1) {
+            for xi in (lo.x - 0.5).floor() as i64..=(hi.x - 0.5).ceil() as i64 {
+                let q = Vec2::new(xi as f32 + 0.5, y as f32 + 0.5);
+                let b0 = (p[1] - q).perp_dot(p[2] - q) / area;
+                let b1 = (p[2] - q).perp_dot(p[0] - q) / area;
+                if b0 < -1e-3 || b1 < -1e-3 || 1.0 - b0 - b1 < -1e-3 { continue; }
+                owner[y * sw + xi.rem_euclid(sw as i64) as usize] = t as u32;
+            }
+        }
+    }
+    let (lo, hi) = scan.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(a, b), &p| (a.min(p), b.max(p)));
+    let far = 0.02 * (hi - lo).length();
+    let centroid = |t: u32| { let f = scan.faces.face(t as usize); (0..3).map(|k| scan.positions[f[k] as usize]).sum::<Vec3>() / 3.0 };
+    let foreign = |i: usize| {
+        let s = &tile.samples[i];
+        if s.scan_triangle == u32::MAX { return false; }
+        let x = ((s.scan_uv.x.rem_euclid(1.0) * sw as f32) as usize).min(sw - 1);
+        let y = (((1.0 - s.scan_uv.y) * sh as f32).max(0.0) as usize).min(sh - 1);
+        let o = owner[y * sw + x];
+        o != u32::MAX && (centroid(o) - centroid(s.scan_triangle)).length() > far
+    };
+    eprintln!("    scan layout: {} of {} triangles flipped in UV", flipped.iter().filter(|&&f| f != majority_flipped).count(), flipped.len());
+    line("reliable, reads a texel of a far scan triangle", &|i| reliable[i] && foreign(i));
+    line("reliable, error > 0.05, reads a far triangle's texel", &|i| reliable[i] && se(out, i) > 0.0025 && foreign(i));
+    line("reliable, hit triangle flipped in the scan UV", &|i| reliable[i] && flipped[tile.samples[i].scan_triangle as usize] != majority_flipped);
 }

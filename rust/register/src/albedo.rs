@@ -5,12 +5,15 @@
 //! rasterization), its closest point on the scan gives a scan triangle and barycentrics,
 //! and the scan's albedo is read bilinearly at the interpolated scan UV. A texel is
 //! *reliable* when that closest point is near (≤ 3 × the median distance, at least 1 mm,
-//! at most 3 mm), its normal agrees (≤ 60°) and it is not on the scan's boundary; the
-//! others are filled from their neighbours (breadth-first, each ring the mean of the
-//! previous), and a mask says which is which.
+//! at most 3 mm), its normal agrees (≤ 60°) and it is not on the scan's boundary. The
+//! other chart texels are filled by a membrane (Laplace) interpolation of the reliable
+//! texels around them on the texel grid ([`fill_holes`]); texels outside the charts are
+//! dilated ring by ring ([`fill_from_neighbours`]); a mask says which is which.
 
 use crate::register::Registration;
+use crate::solve::SparseSpd;
 use crate::RegisterError;
+use faer::sparse::Triplet;
 use facerig_core::geometry_image::{TexelMap, UvLayout};
 use facerig_core::{Progress, Template};
 use facerig_textures::Texture;
@@ -61,16 +64,58 @@ pub fn skin_layouts(template: &Template) -> Vec<(u32, UvLayout)> {
     out
 }
 
-/// Transfers `scan_albedo` (linear RGB or RGBA; the scan's own UV layout) onto the
-/// template's skin tiles at `size × size`.
-pub fn transfer_albedo(
+/// What a texel's lookup on the scan found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lookup {
+    /// No template triangle under the texel or within the rasterization margin.
+    Empty,
+    /// No scan point within 3 mm.
+    NoPoint,
+    /// The closest scan point is on the scan's boundary (a hole, the neck cut).
+    Boundary,
+    /// The scan normal there is more than 60° from the registered surface's.
+    Normal,
+    /// Farther than the tile's limit (3 × the median distance, 1–3 mm).
+    Far,
+    Reliable,
+}
+
+/// One texel's lookup: the scan albedo at the closest scan point (also where it is not
+/// used, for diagnostics), the distance (scan frame, cm) and the scan UV read.
+#[derive(Clone, Copy, Debug)]
+pub struct TexelSample {
+    pub lookup: Lookup,
+    pub colour: [f32; 3],
+    pub distance: f32,
+    pub scan_uv: Vec2,
+    /// The scan triangle of the closest point (`u32::MAX` if none).
+    pub scan_triangle: u32,
+}
+
+/// A tile's lookups before any filling.
+pub struct SampledTile {
+    pub udim: u32,
+    pub map: TexelMap,
+    pub samples: Vec<TexelSample>,
+    /// The reliability distance limit (cm, scan frame).
+    pub limit: f32,
+}
+
+impl SampledTile {
+    /// Chart texels: coverage 1 (texel centre inside a triangle).
+    pub fn in_chart(&self, i: usize) -> bool {
+        self.map.coverage[i] == 1
+    }
+}
+
+/// Looks every texel of the two skin tiles up on the scan (no filling).
+pub fn sample_skin_tiles(
     template: &Template,
     registration: &Registration,
     scan_albedo: &Texture,
     size: usize,
     progress: &dyn Progress,
-) -> Result<(Vec<AlbedoTile>, AlbedoReport), RegisterError> {
-    let t0 = std::time::Instant::now();
+) -> Result<Vec<SampledTile>, RegisterError> {
     let frame = &registration.frame;
     let uvs = frame.scan.triangle_uvs.as_ref().ok_or_else(|| RegisterError::Scan {
         path: frame.scan.path.clone(),
@@ -87,78 +132,191 @@ pub fn transfer_albedo(
     let cos_max = 60f32.to_radians().cos();
     let layouts = skin_layouts(template);
     let mut tiles = Vec::new();
-    let mut reports = Vec::new();
     progress.start("register: albedo", (layouts.len() * size) as u64);
     for (udim, layout) in layouts {
         let map: TexelMap = layout.texel_map(size);
-        // Per texel: Some((colour, distance, normal ok)) where the closest point is usable.
-        let rows: Vec<Vec<Option<([f32; 3], f32)>>> = (0..size)
+        let empty = TexelSample { lookup: Lookup::Empty, colour: [0.0; 3], distance: f32::INFINITY, scan_uv: Vec2::ZERO, scan_triangle: u32::MAX };
+        let mut samples: Vec<TexelSample> = (0..size)
             .into_par_iter()
-            .map(|row| {
-                let out = (0..size)
+            .flat_map_iter(|row| {
+                let out: Vec<TexelSample> = (0..size)
                     .map(|x| {
                         let i = row * size + x;
                         let t = map.triangle[i];
                         if t == TexelMap::EMPTY {
-                            return None;
+                            return empty;
                         }
                         let b = map.weights[i];
                         let vs = layout.triangle_vertices(t as usize);
                         let p: Vec3 = (0..3).map(|k| y[vs[k] as usize] * b[k]).sum();
                         let n: Vec3 = (0..3).map(|k| normals[vs[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
-                        let m = frame.closest(p, 0.3)?;
-                        if m.normal.dot(n) < cos_max {
-                            return None;
-                        }
+                        let Some((m, boundary)) = frame.closest_with_boundary(p, 0.3) else {
+                            return TexelSample { lookup: Lookup::NoPoint, ..empty };
+                        };
                         let c = uvs[m.triangle as usize];
                         let uv = c[0] * m.bary[0] + c[1] * m.bary[1] + c[2] * m.bary[2];
-                        Some((bilinear_wrap(scan_albedo, uv), m.distance))
+                        let lookup = if boundary {
+                            Lookup::Boundary
+                        } else if m.normal.dot(n) < cos_max {
+                            Lookup::Normal
+                        } else {
+                            Lookup::Reliable
+                        };
+                        TexelSample { lookup, colour: bilinear_wrap(scan_albedo, uv), distance: m.distance, scan_uv: uv, scan_triangle: m.triangle }
                     })
                     .collect();
                 progress.advance(1);
                 out
             })
             .collect();
-        let mut d: Vec<f32> = rows.iter().flatten().flatten().map(|v| v.1).collect();
+        let mut d: Vec<f32> = samples.iter().filter(|s| s.lookup == Lookup::Reliable).map(|s| s.distance).collect();
         let limit = if d.is_empty() {
             0.0
         } else {
             let mid = d.len() / 2;
             (3.0 * *d.select_nth_unstable_by(mid, f32::total_cmp).1).clamp(0.1, 0.3)
         };
+        for s in &mut samples {
+            if s.lookup == Lookup::Reliable && s.distance > limit {
+                s.lookup = Lookup::Far;
+            }
+        }
+        tiles.push(SampledTile { udim, map, samples, limit });
+    }
+    progress.finish();
+    Ok(tiles)
+}
+
+/// Transfers `scan_albedo` (linear RGB or RGBA; the scan's own UV layout) onto the
+/// template's skin tiles at `size × size`: the reliable lookups of
+/// [`sample_skin_tiles`], the other chart texels filled by [`fill_holes`] (a membrane
+/// interpolation of their rim), the texels outside the charts by
+/// [`fill_from_neighbours`] (so filtering at chart edges stays on skin).
+pub fn transfer_albedo(
+    template: &Template,
+    registration: &Registration,
+    scan_albedo: &Texture,
+    size: usize,
+    progress: &dyn Progress,
+) -> Result<(Vec<AlbedoTile>, AlbedoReport), RegisterError> {
+    let t0 = std::time::Instant::now();
+    let mut tiles = Vec::new();
+    let mut reports = Vec::new();
+    for tile in sample_skin_tiles(template, registration, scan_albedo, size, progress)? {
+        let udim = tile.udim;
         let mut albedo = Texture::filled(size, size, 3, 0.0);
         let mut mask = Texture::filled(size, size, 1, MASK_OUTSIDE);
-        let mut filled = vec![false; size * size];
+        let mut known = vec![false; size * size];
+        let in_chart: Vec<bool> = (0..size * size).map(|i| tile.in_chart(i)).collect();
         let (mut chart, mut reliable) = (0usize, 0usize);
-        for (row, r) in rows.iter().enumerate() {
-            for (x, v) in r.iter().enumerate() {
-                let i = row * size + x;
-                let in_chart = map.coverage[i] == 1;
-                if in_chart {
-                    chart += 1;
-                    mask.data[i] = MASK_FILLED;
-                }
-                if let Some((c, dist)) = v {
-                    if *dist <= limit {
-                        albedo.texel_mut(x, row).copy_from_slice(c);
-                        filled[i] = true;
-                        if in_chart {
-                            reliable += 1;
-                            mask.data[i] = MASK_RELIABLE;
-                        }
-                    }
+        for (i, s) in tile.samples.iter().enumerate() {
+            if in_chart[i] {
+                chart += 1;
+                mask.data[i] = MASK_FILLED;
+            }
+            if s.lookup == Lookup::Reliable {
+                albedo.data[i * 3..i * 3 + 3].copy_from_slice(&s.colour);
+                known[i] = true;
+                if in_chart[i] {
+                    reliable += 1;
+                    mask.data[i] = MASK_RELIABLE;
                 }
             }
         }
-        if !filled.iter().any(|&f| f) {
+        if !known.iter().any(|&f| f) {
             return Err(RegisterError::Failed(format!("albedo tile {udim}: no texel found a reliable point on the scan")));
         }
-        fill_from_neighbours(&mut albedo, &mut filled, usize::MAX);
+        fill_holes(&mut albedo, &mut known, &in_chart)?;
+        fill_from_neighbours(&mut albedo, &mut known, usize::MAX);
         reports.push(TileReport { udim, chart_texels: chart, reliable_fraction: reliable as f64 / chart.max(1) as f64 });
         tiles.push(AlbedoTile { udim, albedo, mask, chart_texels: chart, reliable_texels: reliable });
     }
-    progress.finish();
     Ok((tiles, AlbedoReport { size, tiles: reports, seconds: t0.elapsed().as_secs_f64() }))
+}
+
+/// Membrane (harmonic) fill: every texel of `region` that is not `known` gets the
+/// solution of the discrete Laplace equation (5-point stencil) on the texel grid, with
+/// the known texels around it as fixed values and no coupling to texels outside `region`
+/// that are not known (a natural boundary at chart edges). Each 4-connected hole is one
+/// sparse Cholesky solve (all channels at once), in parallel. Linear functions, and any
+/// discrete-harmonic function, are reproduced exactly inside a hole. A hole that touches
+/// no known texel is left unknown. Filled texels become known.
+pub fn fill_holes(t: &mut Texture, known: &mut [bool], region: &[bool]) -> Result<(), RegisterError> {
+    let (w, h, ch) = (t.width, t.height, t.channels);
+    assert!(known.len() == w * h && region.len() == w * h);
+    let neighbours = move |i: usize| {
+        let (x, y) = (i % w, i / w);
+        [(x > 0).then(|| i - 1), (x + 1 < w).then(|| i + 1), (y > 0).then(|| i - w), (y + 1 < h).then(|| i + w)].into_iter().flatten()
+    };
+    // 4-connected components of the unknown region texels; `local` is a texel's index
+    // within its component.
+    let unknown = |i: usize| region[i] && !known[i];
+    let mut local = vec![u32::MAX; w * h];
+    let mut holes: Vec<Vec<usize>> = Vec::new();
+    for s in 0..w * h {
+        if !unknown(s) || local[s] != u32::MAX {
+            continue;
+        }
+        local[s] = 0;
+        let mut texels = vec![s];
+        let mut k = 0;
+        while k < texels.len() {
+            let i = texels[k];
+            k += 1;
+            for j in neighbours(i) {
+                if unknown(j) && local[j] == u32::MAX {
+                    local[j] = texels.len() as u32;
+                    texels.push(j);
+                }
+            }
+        }
+        holes.push(texels);
+    }
+    let (data, known_now): (&[f32], &[bool]) = (&t.data, known);
+    let solved: Vec<Option<Vec<f64>>> = holes
+        .par_iter()
+        .map(|texels| {
+            let n = texels.len();
+            let mut lower = Vec::with_capacity(3 * n);
+            let mut rhs = vec![0.0f64; n * ch];
+            let mut anchored = false;
+            for (r, &i) in texels.iter().enumerate() {
+                let mut degree = 0.0;
+                for j in neighbours(i) {
+                    if known_now[j] {
+                        degree += 1.0;
+                        anchored = true;
+                        for c in 0..ch {
+                            rhs[c * n + r] += data[j * ch + c] as f64;
+                        }
+                    } else if region[j] {
+                        degree += 1.0;
+                        let col = local[j] as usize;
+                        if col < r {
+                            lower.push(Triplet::new(r, col, -1.0));
+                        }
+                    }
+                }
+                lower.push(Triplet::new(r, r, degree));
+            }
+            if !anchored {
+                return Ok(None);
+            }
+            SparseSpd::new(n, &lower, "albedo hole fill")?.solve(&mut rhs, ch);
+            Ok(Some(rhs))
+        })
+        .collect::<Result<_, RegisterError>>()?;
+    for (texels, x) in holes.iter().zip(solved) {
+        let Some(x) = x else { continue };
+        let n = texels.len();
+        for (r, &i) in texels.iter().enumerate() {
+            for c in 0..ch {
+                t.data[i * ch + c] = x[c * n + r] as f32;
+            }
+            known[i] = true;
+        }
+    }
+    Ok(())
 }
 
 /// Bilinear lookup with wrapping (texture repeat), texel centres at half-integers, row 0
@@ -286,4 +444,108 @@ pub fn psnr(a: &Texture, b: &Texture, mask: &[bool]) -> f64 {
         return f64::NAN;
     }
     10.0 * (1.0 / (se / n as f64).max(1e-20)).log10()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An 80 × 60 grid with a chart (the region) inset by 3 texels, values `f` on it and
+    /// a sentinel outside; `hole` texels unknown.
+    fn grid(f: impl Fn(f32, f32) -> [f32; 3], hole: impl Fn(f32, f32) -> bool) -> (Texture, Vec<bool>, Vec<bool>) {
+        let (w, h) = (80, 60);
+        let region: Vec<bool> = (0..w * h).map(|i| (3..w - 3).contains(&(i % w)) && (3..h - 3).contains(&(i / w))).collect();
+        let mut known = region.clone();
+        let t = Texture::from_fn(w, h, 3, |x, y, out| {
+            let (fx, fy) = (x as f32, y as f32);
+            let i = y * w + x;
+            if !region[i] {
+                out.fill(9.0);
+            } else if hole(fx, fy) {
+                out.fill(-9.0);
+                known[i] = false;
+            } else {
+                out.copy_from_slice(&f(fx, fy));
+            }
+        });
+        (t, known, region)
+    }
+
+    #[test]
+    fn membrane_fill_reproduces_linear_and_harmonic_functions_in_a_hole() {
+        // Linear in red and green, x² − y² (discrete-harmonic) in blue.
+        let f = |x: f32, y: f32| [0.2 + 0.004 * x + 0.002 * y, 0.7 - 0.005 * x + 0.001 * y, 0.3 + 1e-4 * ((x - 40.0).powi(2) - (y - 30.0).powi(2))];
+        let disk = |x: f32, y: f32| (x - 40.0).powi(2) + (y - 30.0).powi(2) < 15.0f32.powi(2);
+        let small = |x: f32, y: f32| (x - 12.0).abs() < 3.0 && (y - 10.0).abs() < 2.0;
+        let (mut t, mut known, region) = grid(f, |x, y| disk(x, y) || small(x, y));
+        let before = t.clone();
+        let was_known = known.clone();
+        fill_holes(&mut t, &mut known, &region).unwrap();
+        let mut worst = 0.0f32;
+        for y in 0..t.height {
+            for x in 0..t.width {
+                let i = y * t.width + x;
+                if was_known[i] || !region[i] {
+                    // Reliable texels, and texels outside the chart, are left as they were.
+                    assert_eq!(t.texel(x, y), before.texel(x, y), "texel {x},{y} changed");
+                    assert_eq!(known[i], was_known[i]);
+                    continue;
+                }
+                assert!(known[i]);
+                let truth = f(x as f32, y as f32);
+                for c in 0..3 {
+                    worst = worst.max((t.texel(x, y)[c] - truth[c]).abs());
+                }
+            }
+        }
+        assert!(worst < 1e-4, "largest error in the holes {worst}");
+    }
+
+    #[test]
+    fn membrane_fill_beats_the_ring_fill_on_a_smooth_function_and_keeps_to_the_chart() {
+        // A smooth function that is not harmonic (wavelengths 150–190 texels); one hole
+        // inside the chart, one on its edge (natural boundary: the sentinel outside must
+        // not leak in), one chart island with no known texel (left unknown).
+        let f = |x: f32, y: f32| {
+            let g = 0.2 * (x / 25.0).sin() * (y / 30.0).cos();
+            [0.4 + g, 0.5 - g, 0.2 + 0.5 * g]
+        };
+        let inner = |x: f32, y: f32| (x - 40.0).powi(2) + (y - 30.0).powi(2) < 12.0f32.powi(2);
+        let edge = |x: f32, y: f32| x < 12.0 && (y - 30.0).abs() < 8.0;
+        let (t0, known0, mut region) = grid(f, |x, y| inner(x, y) || edge(x, y));
+        // The island: a 3 × 3 patch of the region cut off from the rest by non-chart texels.
+        let (mut t, mut known) = (t0.clone(), known0.clone());
+        for y in 50..55 {
+            for x in 70..75 {
+                let i = y * 80 + x;
+                let island = (51..54).contains(&y) && (71..74).contains(&x);
+                region[i] = island;
+                known[i] = false;
+            }
+        }
+        let (mut ring, mut ring_known) = (t.clone(), known.clone());
+        fill_holes(&mut t, &mut known, &region).unwrap();
+        fill_from_neighbours(&mut ring, &mut ring_known, usize::MAX);
+        let (mut se_membrane, mut se_ring, mut n) = (0.0f64, 0.0f64, 0);
+        for y in 0..60 {
+            for x in 0..80 {
+                let i = y * 80 + x;
+                if !region[i] || known0[i] || (50..55).contains(&y) && (70..75).contains(&x) {
+                    continue;
+                }
+                let truth = f(x as f32, y as f32);
+                for c in 0..3 {
+                    let v = t.texel(x, y)[c];
+                    assert!(v.abs() < 1.0, "texel {x},{y}: {v} (sentinel leaked)");
+                    se_membrane += ((v - truth[c]) as f64).powi(2);
+                    se_ring += ((ring.texel(x, y)[c] - truth[c]) as f64).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        let (rms_membrane, rms_ring) = ((se_membrane / n as f64).sqrt(), (se_ring / n as f64).sqrt());
+        eprintln!("membrane {rms_membrane:.4}, ring {rms_ring:.4}");
+        assert!(rms_membrane < 0.5 * rms_ring && rms_membrane < 0.01, "membrane {rms_membrane:.4}, ring {rms_ring:.4}");
+        assert!(!known[52 * 80 + 72], "an island with no known texel stays unknown");
+    }
 }

@@ -152,13 +152,16 @@ impl ScanFrame {
     /// Closest point with the scan's interpolated normal; `None` beyond `max_distance` or on
     /// the boundary.
     pub fn closest(&self, q: Vec3, max_distance: f32) -> Option<Match> {
+        self.closest_with_boundary(q, max_distance).and_then(|(m, boundary)| (!boundary).then_some(m))
+    }
+
+    /// Closest point within `max_distance`, and whether it lies on the scan's boundary.
+    pub fn closest_with_boundary(&self, q: Vec3, max_distance: f32) -> Option<(Match, bool)> {
         let hit = self.bvh.closest(q, max_distance)?;
-        if self.scan.on_boundary(hit.triangle, hit.feature) {
-            return None;
-        }
+        let boundary = self.scan.on_boundary(hit.triangle, hit.feature);
         let t = self.scan.triangles[hit.triangle as usize];
         let n = (0..3).map(|k| self.normals[t[k] as usize] * hit.bary[k]).sum::<Vec3>().normalize_or_zero();
-        Some(Match { target: hit.point, normal: n, distance: hit.distance_squared.sqrt(), triangle: hit.triangle, bary: hit.bary })
+        Some((Match { target: hit.point, normal: n, distance: hit.distance_squared.sqrt(), triangle: hit.triangle, bary: hit.bary }, boundary))
     }
 }
 
