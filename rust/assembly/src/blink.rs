@@ -49,7 +49,8 @@ impl Checker {
     }
 }
 
-fn posed(neutral: &[Vec3], shape: &Blendshape) -> Vec<Vec3> {
+/// The rig at one shape at weight 1.
+pub(crate) fn posed(neutral: &[Vec3], shape: &Blendshape) -> Vec<Vec3> {
     let mut p = neutral.to_vec();
     shape.add_to(&mut p, 1.0);
     p
@@ -64,14 +65,14 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
     let mut out = BlinkClosure { shape: shape.name.clone(), gap_before_mm: 10.0 * middle_gap(eye, neutral, shape), ..Default::default() };
     out.max_scale = 1.0;
     let rest = lid_lines(eye, neutral, (0.0, 1.0), LINES);
-    let (xa, xb) = (neutral[eye.corners[0] as usize].x, neutral[eye.corners[1] as usize].x);
     let mut cumulative = vec![1.0f32; shape.indices.len()];
     for pass in 0..PASSES {
         if middle_gap(eye, neutral, shape) < DONE_CM {
             break;
         }
         out.passes = pass + 1;
-        let closed = lid_lines(eye, &posed(neutral, shape), (0.0, 1.0), LINES);
+        let p = posed(neutral, shape);
+        let closed = lid_lines(eye, &p, (0.0, 1.0), LINES);
         // Per line: the relative lengthening of the upper lid's travel that closes it.
         let gain: Vec<f32> = rest
             .iter()
@@ -88,19 +89,17 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
                 _ => 0.0,
             })
             .collect();
-        let line = |v: u32| -> (usize, f32) {
-            let t = ((neutral[v as usize].x - xa) / (xb - xa)).clamp(0.0, 1.0) * (LINES - 1) as f32;
-            (t.floor() as usize, t.fract())
-        };
-        let lerp = |a: &[f32], (i, f): (usize, f32)| a[i] * (1.0 - f) + a[(i + 1).min(LINES - 1)] * f;
+        // Lines are placed between the posed corners (as the gap is measured), so each
+        // vertex is found on the line where it is now: a blink that also slides the lid
+        // sideways (the networks' do, by up to 4 mm) must be corrected where its
+        // vertices end up, not where they started.
+        let at = LinePlace::posed(eye, &p);
         // ρ relative to the largest downward motion near each line (the margin there), so
         // the margin gets the whole correction near the corners too, where it moves less.
         let mut local = vec![0.0f32; LINES];
         for (&v, d) in shape.indices.iter().zip(&shape.deltas) {
             if d.y < 0.0 {
-                let (i, f) = line(v);
-                let j = if f < 0.5 { i } else { (i + 1).min(LINES - 1) };
-                local[j] = local[j].max(d.length());
+                local[at.nearest(p[v as usize].x)] = local[at.nearest(p[v as usize].x)].max(-d.y);
             }
         }
         let local: Vec<f32> =
@@ -109,45 +108,78 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
             if d.y >= 0.0 {
                 continue; // only the lid coming down; the lower lid's rise stays as it is
             }
-            let at = line(v);
-            let rho = (d.length() / lerp(&local, at)).min(1.0);
-            let factor = 1.0 + lerp(&gain, at) * rho;
-            let factor = factor.min(MAX_SCALE / cumulative[k]).max(1.0);
-            *d *= factor;
+            let x = p[v as usize].x;
+            let rho = (-d.y / at.lerp(&local, x)).min(1.0);
+            let factor = (1.0 + at.lerp(&gain, x) * rho).min(MAX_SCALE / cumulative[k]).max(1.0);
+            // The vertical motion (down and over the eyeball) is lengthened; the sideways
+            // part is left alone, or a lid that slides would shear further at each pass.
+            d.y *= factor;
+            d.z *= factor;
             cumulative[k] *= factor;
         }
     }
     out.max_scale = cumulative.iter().copied().fold(1.0, f32::max);
     // Where scaling cannot close the lids (the upper lid's lowest point there is a vertex
     // the shape does not bring down), the upper lid is pushed down by what is left.
-    for _ in 0..2 {
+    for _ in 0..3 {
         if middle_gap(eye, neutral, shape) < DONE_CM {
             break;
         }
-        push_down(eye, neutral, shape, &rest, xa, xb);
+        push_down(eye, neutral, shape, &rest);
         out.pushed = true;
     }
     out.gap_after_mm = 10.0 * middle_gap(eye, neutral, shape);
     out
 }
 
+/// Where an x falls among the lines sampled between an eye's two corners at one pose.
+struct LinePlace {
+    xa: f32,
+    xb: f32,
+}
+
+impl LinePlace {
+    fn posed(eye: &Eye, p: &[Vec3]) -> LinePlace {
+        LinePlace { xa: p[eye.corners[0] as usize].x, xb: p[eye.corners[1] as usize].x }
+    }
+
+    /// The line below x and the fraction towards the next.
+    fn place(&self, x: f32) -> (usize, f32) {
+        let t = ((x - self.xa) / (self.xb - self.xa)).clamp(0.0, 1.0) * (LINES - 1) as f32;
+        (t.floor() as usize, t.fract())
+    }
+
+    fn nearest(&self, x: f32) -> usize {
+        let (i, f) = self.place(x);
+        if f < 0.5 { i } else { (i + 1).min(LINES - 1) }
+    }
+
+    fn lerp(&self, a: &[f32], x: f32) -> f32 {
+        let (i, f) = self.place(x);
+        a[i] * (1.0 - f) + a[(i + 1).min(LINES - 1)] * f
+    }
+}
+
 /// Falloff height of the push above the upper lid's lowest point (cm).
 const PUSH_SIGMA_CM: f32 = 0.3;
 
-fn push_down(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape, rest: &[Option<(f32, f32)>], xa: f32, xb: f32) {
-    let closed = lid_lines(eye, &posed(neutral, shape), (0.0, 1.0), LINES);
+fn push_down(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape, rest: &[Option<(f32, f32)>]) {
+    let p = posed(neutral, shape);
+    let closed = lid_lines(eye, &p, (0.0, 1.0), LINES);
     let left: Vec<f32> = closed.iter().map(|c| c.map_or(0.0, |(u, l)| (u - l + OVERLAP_CM).max(0.0))).collect();
+    // The rest lid's lowest point, for each vertex's height above it (neutral frame).
     let low: Vec<f32> = rest.iter().map(|r| r.map_or(f32::NAN, |(u, _)| u)).collect();
+    let (at_rest, at_pose) = (LinePlace::posed(eye, neutral), LinePlace::posed(eye, &p));
     let mut upper: Vec<u32> = eye.upper.iter().flatten().copied().collect();
     upper.sort_unstable();
     upper.dedup();
     let mut add: Vec<(u32, Vec3)> = Vec::new();
     for v in upper {
         let x = neutral[v as usize];
-        let t = ((x.x - xa) / (xb - xa)).clamp(0.0, 1.0) * (LINES - 1) as f32;
-        let (i, f) = (t.floor() as usize, t.fract());
+        // How much is left where the vertex is now; its height above the lid's rest edge.
+        let r = at_pose.lerp(&left, p[v as usize].x);
+        let (i, f) = at_rest.place(x.x);
         let j = (i + 1).min(LINES - 1);
-        let r = left[i] * (1.0 - f) + left[j] * f;
         let y0 = if low[i].is_nan() { low[j] } else if low[j].is_nan() { low[i] } else { low[i] * (1.0 - f) + low[j] * f };
         if r <= 0.0 || y0.is_nan() {
             continue;

@@ -52,8 +52,8 @@ pub const CONTACT_MARGIN_MM: f32 = 1.0;
 /// line or the eye opening (cm).
 const PATCH_RADIUS_CM: f32 = 1.2;
 /// Search radius of the distance queries (cm): deeper than any lid or lip is thick.
-const QUERY_RADIUS_CM: f32 = 0.5;
-const GRID_CELL_CM: f32 = 0.3;
+pub(crate) const QUERY_RADIUS_CM: f32 = 0.5;
+pub(crate) const GRID_CELL_CM: f32 = 0.3;
 /// Lash vertices this close to the lid skin at the template's neutral are its roots (cm).
 const LASH_ROOT_CM: f32 = 0.1;
 /// The middle of the eye, as a fraction of its width, where the lid gap is measured.
@@ -86,8 +86,10 @@ pub(crate) struct Eye {
 /// Everything the checks precompute from the template.
 pub struct Checker {
     names: Vec<String>,
-    lips: Patch,
-    teeth: Vec<u32>,
+    pub(crate) lips: Patch,
+    pub(crate) teeth: Vec<u32>,
+    /// The teeth's triangles (template vertex ids), oriented out of the teeth.
+    pub(crate) teeth_triangles: Vec<[u32; 3]>,
     pub(crate) eyes: [Eye; 2],
     pub poses: Vec<Pose>,
 }
@@ -202,6 +204,7 @@ impl Checker {
         let lip_seam = seam("MouthSocket")?;
         let lips = Patch::new(&patch(&["Face", "MouthSocket"], &lip_seam)?);
         let teeth: Vec<u32> = (TEETH_UPPER.start..TEETH_LOWER.end).collect();
+        let teeth_triangles = crate::lips::outward_triangles(template, "Teeth")?;
 
         let blink = |n: &str| names.iter().position(|x| x == n).ok_or_else(|| format!("the template has no blendshape {n}"));
         let mut eyes = Vec::new();
@@ -262,7 +265,7 @@ impl Checker {
         for e in facerig_synth::facs::expressions(&refs) {
             poses.push(Pose { name: e.name, weights: e.labels.iter().map(|&l| l as f32).collect() });
         }
-        Ok(Checker { names, lips, teeth, eyes, poses })
+        Ok(Checker { names, lips, teeth, teeth_triangles, eyes, poses })
     }
 
     /// Measures a rig given as a neutral in template vertex order and its blendshapes.

@@ -8,6 +8,7 @@ pub mod blink;
 pub mod checks;
 pub mod iris;
 pub mod linalg;
+pub mod lips;
 pub mod parts;
 pub mod report;
 pub mod surface;
@@ -16,6 +17,7 @@ pub use assemble::{unassembled, Assembler, Assembly, DriveReport, NeutralFit, Ne
 pub use blink::BlinkClosure;
 pub use checks::{CheckReport, Checker, Measures};
 pub use iris::Iris;
+pub use lips::{LipClearance, ToothDepths};
 pub use report::{assemble_and_check, Assembled};
 
 #[derive(Debug, thiserror::Error)]

@@ -41,6 +41,8 @@ pub struct Closest {
     pub distance: f32,
     /// The closest point lies on the patch's boundary.
     pub on_boundary: bool,
+    /// The closest point itself.
+    pub point: Vec3,
 }
 
 impl Patch {
@@ -216,7 +218,7 @@ impl PatchAt<'_> {
         let n: Vec3 = tri.iter().zip(bary).map(|(&i, w)| w * self.normals[i as usize]).sum();
         let d = d2.sqrt();
         let s = (x - q).dot(n);
-        Some(Closest { signed: if s < 0.0 { -d } else { d }, distance: d, on_boundary: self.on_boundary(tri, bary) })
+        Some(Closest { signed: if s < 0.0 { -d } else { d }, distance: d, on_boundary: self.on_boundary(tri, bary), point: q })
     }
 
     fn on_boundary(&self, tri: [u32; 3], bary: [f32; 3]) -> bool {

@@ -220,3 +220,71 @@ fn blinks_close_on_sampled_faces_and_nothing_else_changes() {
     let c = checker.close_blinks(&t.neutral.positions, &mut own);
     assert!(c.iter().all(|c| c.gap_before_mm > 0.5 && c.gap_after_mm < 0.5), "{c:?}");
 }
+
+/// A blink that also slides the lid sideways (the networks' blinks move the lid margin
+/// by up to 4 mm in x) is corrected where its vertices end up: it closes.
+#[test]
+fn a_blink_that_slides_sideways_still_closes() {
+    let t = template();
+    let (checker, _) = checker();
+    let (_, mesh) = sample_identity(t, 3, 1.0);
+    let names = t.blendshape_names();
+    let mut shapes = t.blendshapes.clone();
+    for side in ["eyeBlink_L", "eyeBlink_R"] {
+        let k = names.iter().position(|n| *n == side).unwrap();
+        for d in shapes[k].deltas.iter_mut() {
+            *d *= 0.6;
+            d.x += 0.4 * d.y; // the lid slides towards the nose as it comes down
+        }
+    }
+    let closed = checker.close_blinks(&mesh.positions, &mut shapes);
+    for c in &closed {
+        assert!(c.gap_before_mm > 2.0, "{}: the altered blink should leave the eye open ({} mm)", c.shape, c.gap_before_mm);
+        assert!(c.gap_after_mm < 0.5, "{}: {} mm left (was {} mm)", c.shape, c.gap_after_mm, c.gap_before_mm);
+    }
+}
+
+/// Lips that a shape sinks onto the teeth are pushed off them, only in that shape; the
+/// template's own rig (the allowance) is left exactly as it is.
+#[test]
+fn lips_sunk_into_the_teeth_are_pushed_off_them() {
+    let t = template();
+    let (checker, _) = checker();
+    let rest = &t.neutral.positions;
+    let allowed = checker.tooth_depths(rest, &t.blendshapes);
+    let mut own = t.blendshapes.clone();
+    assert!(checker.clear_teeth(rest, &mut own, &allowed).is_empty(), "the template's own lips were moved");
+    assert_eq!(own, t.blendshapes);
+
+    // mouthSmile_L with the lips (Face and mouth lining in front of the front teeth)
+    // pulled 2.5 mm back into the teeth.
+    let teeth = t.part("Teeth").unwrap().vertices.clone();
+    let front = teeth.clone().map(|v| rest[v as usize].z).fold(f32::MIN, f32::max);
+    let (lo, hi) = teeth.clone().map(|v| rest[v as usize].y).fold((f32::MAX, f32::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    let k = t.blendshape_names().iter().position(|n| *n == "mouthSmile_L").unwrap();
+    let mut shapes = t.blendshapes.clone();
+    let mut dense = shapes[k].dense(t.vertex_count());
+    for (v, d) in dense.iter_mut().enumerate().take(t.part("MouthSocket").unwrap().vertices.end as usize) {
+        let p = rest[v];
+        if p.z > front - 0.6 && p.x.abs() < 2.0 && p.y > lo - 0.3 && p.y < hi + 0.3 {
+            d.z -= 0.25;
+        }
+    }
+    let moved: Vec<u32> = (0..dense.len() as u32).filter(|&v| dense[v as usize] != Vec3::ZERO).collect();
+    shapes[k].deltas = moved.iter().map(|&v| dense[v as usize]).collect();
+    shapes[k].indices = moved;
+    let sunk = shapes[k].clone();
+    let fixed = checker.clear_teeth(rest, &mut shapes, &allowed);
+    assert_eq!(fixed.len(), 1, "{fixed:?}");
+    let f = &fixed[0];
+    assert_eq!(f.shape, "mouthSmile_L");
+    assert!(f.points_before > 50 && f.excess_before_mm > 1.0, "the sunk lips were not found: {f:?}");
+    assert!(f.points_after * 10 < f.points_before && f.excess_after_mm < 0.5, "the lips were not pushed off: {f:?}");
+    assert!(f.max_push_mm <= 3.0 + 1e-3, "{f:?}");
+    for (i, (a, b)) in shapes.iter().zip(&t.blendshapes).enumerate() {
+        if i != k {
+            assert_eq!(a, b, "{} changed", a.name);
+        }
+    }
+    assert_ne!(shapes[k], sunk);
+}

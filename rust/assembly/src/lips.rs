@@ -1,0 +1,231 @@
+//! Keeping the lips off the teeth. The face's shapes come from the blendshape method
+//! (template deltas on another face, deformation transfer, the networks); the teeth come
+//! from the jaw motion assembly fits to them. Where a shape's lips end up deeper around
+//! the teeth than the template's own lips at the same shape, the lips are pushed off:
+//! nothing else in the rig separates them (UsdSkel has no collision).
+//!
+//! For each shape at weight 1, every tooth vertex inside the lips' flesh deeper than the
+//! template allows there (the same tooth vertex's depth in the template's own rig at the
+//! same shape, at least [`crate::checks::PENETRATION_TOL_MM`]) is a contact: the closest
+//! point on the lip patch, the tooth's outward normal and the excess depth plus
+//! [`CLEARANCE_CM`]. Every lip-patch vertex (Face and MouthSocket, so the lip moves as a
+//! slab, outer skin and inner lining together) moves along the contacts' normals by the
+//! largest `excess · exp(−(r / σ)²)` over the contacts at distance `r`, σ = [`SIGMA_CM`].
+//! A contact near the outer skin (a tooth almost through) leaves a smaller depth to the
+//! inner lining after one pass, so a few passes are run, each re-measured. On the
+//! template's own rig there is no excess, so its shapes are left exactly as they are.
+
+use crate::blink::posed;
+use crate::checks::{Checker, GRID_CELL_CM, PENETRATION_TOL_MM, QUERY_RADIUS_CM};
+use facerig_core::template::Blendshape;
+use facerig_core::Template;
+use glam::Vec3;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// How far past the allowed depth the lips are moved (cm).
+const CLEARANCE_CM: f32 = 0.005;
+/// Falloff radius of one contact's push over the lip (cm): about a lip's half-height,
+/// so the lip moves as a smooth piece, not a dent per tooth vertex.
+const SIGMA_CM: f32 = 0.3;
+const PASSES: usize = 6;
+/// Depths within this of the allowed one are not an excess (cm): the subject's teeth are
+/// placed by a fit, so the template's own rig assembled comes back within µm, not bit for bit.
+const SLACK_CM: f32 = 0.002;
+/// No lip vertex is moved farther than this (cm): a larger excess is a lip the method
+/// rolled over the teeth, or a jaw opened past the chin, which a push cannot undo
+/// (moving the mouth's lining farther measured worse: docs/assembly.md).
+const MAX_PUSH_CM: f32 = 0.3;
+
+/// A tooth vertex deeper in the lips than allowed: the closest lip point, the tooth's
+/// outward normal there, and by how much (cm).
+struct Contact {
+    at: Vec3,
+    normal: Vec3,
+    excess: f32,
+}
+
+fn max_excess(c: &[Contact]) -> f32 {
+    c.iter().map(|c| c.excess).fold(0.0, f32::max)
+}
+
+/// What keeping one shape's lips off the teeth did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct LipClearance {
+    pub shape: String,
+    /// Tooth vertices deeper in the lips than the template allows, and the largest excess (mm).
+    pub points_before: usize,
+    pub excess_before_mm: f32,
+    pub points_after: usize,
+    pub excess_after_mm: f32,
+    /// Largest movement given to a lip vertex (mm).
+    pub max_push_mm: f32,
+    pub passes: usize,
+}
+
+/// Per blendshape, the depth (cm, 0 when outside) of every tooth vertex inside the lips
+/// of a rig at that shape at weight 1: measured on the template's own rig, it is what
+/// [`Checker::clear_teeth`] allows.
+pub struct ToothDepths(pub Vec<Vec<f32>>);
+
+/// The triangles of a template part, fan-triangulated and oriented so their normals
+/// point away from the part's centroid (out of a closed-ish body like the teeth).
+pub(crate) fn outward_triangles(template: &Template, part: &str) -> Result<Vec<[u32; 3]>, String> {
+    let p = template.part(part).ok_or_else(|| format!("the template has no {part} part"))?;
+    let rest = &template.neutral.positions;
+    let mut tris = Vec::new();
+    for f in p.faces.clone() {
+        let c = template.neutral.faces.face(f as usize);
+        for k in 1..c.len().saturating_sub(1) {
+            tris.push([c[0], c[k], c[k + 1]]);
+        }
+    }
+    if tris.is_empty() {
+        return Err(format!("the template's {part} part has no faces"));
+    }
+    let centroid = p.vertices.clone().map(|v| rest[v as usize]).sum::<Vec3>() / p.vertices.len() as f32;
+    let outward: f32 = tris
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| rest[i as usize]);
+            (b - a).cross(c - a).dot((a + b + c) / 3.0 - centroid)
+        })
+        .sum();
+    if outward < 0.0 {
+        for t in &mut tris {
+            t.swap(1, 2);
+        }
+    }
+    Ok(tris)
+}
+
+impl Checker {
+    /// The depth of every tooth vertex inside the lips at each shape at weight 1.
+    pub fn tooth_depths(&self, neutral: &[Vec3], shapes: &[Blendshape]) -> ToothDepths {
+        ToothDepths(shapes.par_iter().map(|s| self.depths_at(&posed(neutral, s))).collect())
+    }
+
+    /// The depth (cm, 0 outside) of every tooth vertex inside the lips at a pose.
+    fn depths_at(&self, p: &[Vec3]) -> Vec<f32> {
+        let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
+        self.teeth
+            .iter()
+            .map(|&v| match lips.closest(p[v as usize], QUERY_RADIUS_CM) {
+                Some(c) if c.signed < 0.0 && !c.on_boundary => -c.signed,
+                _ => 0.0,
+            })
+            .collect()
+    }
+
+    /// Pushes each shape's lips off the teeth where they sink deeper than `allowed` (the
+    /// template's own depths, [`Checker::tooth_depths`]) and deeper than at the subject's
+    /// neutral (the scan's lips are the scan's: a shape is not asked to fix them).
+    /// `shapes` must carry their secondary offsets already (the teeth's motion).
+    /// Returns what changed, per shape that had any excess.
+    pub fn clear_teeth(&self, neutral: &[Vec3], shapes: &mut [Blendshape], allowed: &ToothDepths) -> Vec<LipClearance> {
+        let at_rest = self.depths_at(neutral);
+        shapes
+            .par_iter_mut()
+            .zip(allowed.0.par_iter())
+            .filter_map(|(shape, allowed)| {
+                let allowed: Vec<f32> = allowed.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect();
+                self.clear_shape(neutral, shape, &allowed)
+            })
+            .collect()
+    }
+
+    fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32]) -> Option<LipClearance> {
+        let mut out = LipClearance { shape: shape.name.clone(), ..Default::default() };
+        let base = posed(neutral, shape);
+        let mut pushed: BTreeMap<u32, Vec3> = BTreeMap::new();
+        let at = |pushed: &BTreeMap<u32, Vec3>| {
+            let mut p = base.clone();
+            for (&v, d) in pushed {
+                p[v as usize] += *d;
+            }
+            p
+        };
+        let mut contacts = self.contacts(&base, allowed);
+        if contacts.is_empty() {
+            return None;
+        }
+        let score = |c: &[Contact]| c.iter().map(|c| c.excess).sum::<f32>();
+        (out.points_before, out.excess_before_mm) = (contacts.len(), 10.0 * max_excess(&contacts));
+        for pass in 0..PASSES {
+            let p = at(&pushed);
+            let mut trial = pushed.clone();
+            for &v in &self.lips.vertices {
+                let x = p[v as usize];
+                let (mut largest, mut direction) = (0.0f32, Vec3::ZERO);
+                for c in &contacts {
+                    let r2 = x.distance_squared(c.at);
+                    if r2 < 9.0 * SIGMA_CM * SIGMA_CM {
+                        let a = (c.excess + CLEARANCE_CM) * (-r2 / (SIGMA_CM * SIGMA_CM)).exp();
+                        largest = largest.max(a);
+                        direction += a * c.normal;
+                    }
+                }
+                if largest > 1e-6 {
+                    let d = trial.entry(v).or_insert(Vec3::ZERO);
+                    *d = (*d + direction.normalize_or_zero() * largest).clamp_length_max(MAX_PUSH_CM);
+                }
+            }
+            let after = self.contacts(&at(&trial), allowed);
+            // A push that does not lower the total excess (a tooth met from the wrong
+            // side, a lip rolled over the teeth) is not taken: the shape keeps the best.
+            if score(&after) >= score(&contacts) {
+                break;
+            }
+            (pushed, contacts) = (trial, after);
+            out.passes = pass + 1;
+            if contacts.is_empty() {
+                break;
+            }
+        }
+        (out.points_after, out.excess_after_mm) = (contacts.len(), 10.0 * max_excess(&contacts));
+        if pushed.is_empty() {
+            return Some(out);
+        }
+        out.max_push_mm = 10.0 * pushed.values().map(|d| d.length()).fold(0.0, f32::max);
+        let mut dense: BTreeMap<u32, Vec3> = shape.indices.iter().copied().zip(shape.deltas.iter().copied()).collect();
+        for (v, d) in pushed {
+            *dense.entry(v).or_insert(Vec3::ZERO) += d;
+        }
+        shape.indices = dense.keys().copied().collect();
+        shape.deltas = dense.values().copied().collect();
+        Some(out)
+    }
+
+    /// Tooth vertices deeper in the lips than allowed.
+    fn contacts(&self, p: &[Vec3], allowed: &[f32]) -> Vec<Contact> {
+        let tol = PENETRATION_TOL_MM / 10.0;
+        let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
+        let normals = self.teeth_normals(p);
+        let first = self.teeth[0];
+        self.teeth
+            .iter()
+            .zip(allowed)
+            .filter_map(|(&v, &allow)| {
+                let c = lips.closest(p[v as usize], QUERY_RADIUS_CM)?;
+                let excess = -c.signed - allow.max(tol);
+                (c.signed < 0.0 && !c.on_boundary && excess > SLACK_CM).then(|| Contact { at: c.point, normal: normals[(v - first) as usize], excess })
+            })
+            .collect()
+    }
+
+    /// Area-weighted vertex normals of the teeth at a pose, indexed from the first tooth vertex.
+    fn teeth_normals(&self, p: &[Vec3]) -> Vec<Vec3> {
+        let first = self.teeth[0];
+        let mut n = vec![Vec3::ZERO; self.teeth.len()];
+        for t in &self.teeth_triangles {
+            let [a, b, c] = t.map(|i| p[i as usize]);
+            let f = (b - a).cross(c - a);
+            for &i in t {
+                if let Some(x) = n.get_mut(i.wrapping_sub(first) as usize) {
+                    *x += f;
+                }
+            }
+        }
+        n.into_iter().map(|x| x.normalize_or_zero()).collect()
+    }
+}
