@@ -482,6 +482,155 @@ def train_super_res(a, argv):
     return summary
 
 
+def finetune_detail(a, argv):
+    """Network 2, fine-tuned on what the pipeline uses of it: its *change*
+    `G(e) - G(0)` (same subject, zero offset) against the true change `T_e - T_N`, plus its
+    own L1 (`L_2`); network 1 fixed. Starts from the exported networks in --out."""
+    from .train import CsvLog
+
+    torch.manual_seed(a.seed + 7)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    pack = TexturePack(Path(a.pack))
+    out = Path(a.out)
+    net1, net2 = export.load(out / FILES["albedo"]), export.load(out / FILES["detail"])
+    net1.eval()
+    net2.train()
+    opt = torch.optim.Adam(net2.parameters(), lr=a.lr, betas=(0.5, 0.999))
+    train_ks, test_ks = pack.expressions(TRAIN), pack.expressions(TEST)
+    gv = torch.Generator().manual_seed(12345)
+    vk = [test_ks[i] for i in torch.randperm(len(test_ks), generator=gv)[: a.val_crops].tolist()]
+    es = pack.t["expr_subject"].long()
+
+    def losses(b, ks):
+        with torch.no_grad():
+            a_e = (b["albedo_n"] + net1(inputs(net1.config, b))).clamp(0, 1)
+            b0 = dict(b, offset=torch.zeros_like(b["offset"]))
+            a_0 = (b["albedo_n"] + net1(inputs(net1.config, b0))).clamp(0, 1)
+        y_e = net2(torch.cat([inputs(net2.config, b), a_e], 1))
+        y_0 = net2(torch.cat([inputs(net2.config, b0), a_0], 1))
+        low = low_pass(b["displacement"])
+        l2 = (masked_l1(y_e[:, :1], b["specular"], b["mask"]) + masked_l1(y_e[:, 1:2], low, b["mask"])
+              + masked_l1(y_e[:, 2:3], b["displacement"] - low, b["mask"]))
+        d_spec = masked_l1(y_e[:, :1] - y_0[:, :1], b["specular"] - b["specular_n"], b["mask"])
+        d_disp = masked_l1((y_e[:, 1:2] + y_e[:, 2:3]) - (y_0[:, 1:2] + y_0[:, 2:3]), b["displacement"] - b["displacement_n"], b["mask"])
+        return l2, d_spec, d_disp
+
+    def with_neutral(b, ks, y0s, x0s):
+        t = pack.t
+        b["specular_n"] = torch.stack([t["neutral_specular"][int(es[k])][:, y:y + a.crop, x:x + a.crop] for k, y, x in zip(ks, y0s, x0s)]).float()
+        b["displacement_n"] = torch.stack([t["neutral_displacement"][int(es[k])][:, y:y + a.crop, x:x + a.crop] for k, y, x in zip(ks, y0s, x0s)]).float()
+        return b
+
+    def crops(ks, g):
+        r = pack.resolution
+        idx = torch.randint(0, pack.covered_yx.shape[0], (len(ks),), generator=g)
+        yx = pack.covered_yx[idx]
+        y0 = (yx[:, 0] - a.crop // 2).clamp(0, r - a.crop).tolist()
+        x0 = (yx[:, 1] - a.crop // 2).clamp(0, r - a.crop).tolist()
+        return with_neutral(pack.gather(ks, y0, x0, a.crop), ks, y0, x0)
+
+    gv = torch.Generator().manual_seed(12345)
+    val_sets = [crops(vk[i:i + a.batch], gv) for i in range(0, len(vk), a.batch)]
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    log = CsvLog(work / "log.csv", ["iteration", "elapsed_s", "train_l2", "train_delta_spec", "train_delta_disp", "val_l2", "val_delta_spec",
+                                    "val_delta_disp", "val_delta_spec_neutral", "val_delta_disp_neutral"], append=False)
+    g = torch.Generator().manual_seed(a.seed + 7)
+    from tqdm import tqdm
+
+    t0, it = time.time(), 0
+    bar = tqdm(total=a.iterations, desc="detail fine-tune", dynamic_ncols=True, mininterval=2.0)
+    val = None
+    while it < a.iterations and (a.max_minutes is None or time.time() - t0 < a.max_minutes * 60):
+        ks = [train_ks[i] for i in torch.randint(0, len(train_ks), (a.batch,), generator=g).tolist()]
+        l2, ds, dd = losses(crops(ks, g), ks)
+        loss = l2 + a.delta_weight * (ds + dd)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        it += 1
+        bar.update(1)
+        row = None
+        if it % a.val_every == 0 or it == a.iterations:
+            net2.eval()
+            with torch.no_grad():
+                v = [losses(b, None) for b in val_sets]
+                vn = [(float(masked_l1(torch.zeros_like(b["specular"]), b["specular"] - b["specular_n"], b["mask"])),
+                       float(masked_l1(torch.zeros_like(b["displacement"]), b["displacement"] - b["displacement_n"], b["mask"]))) for b in val_sets]
+            net2.train()
+            m = lambda xs: sum(float(x) for x in xs) / len(xs)  # noqa: E731
+            val = {"val_l2": m([x[0] for x in v]), "val_delta_spec": m([x[1] for x in v]), "val_delta_disp": m([x[2] for x in v]),
+                   "val_delta_spec_neutral": m([x[0] for x in vn]), "val_delta_disp_neutral": m([x[1] for x in vn])}
+            bar.write(f"detail fine-tune {it}: " + ", ".join(f"{k} {v:.5f}" for k, v in val.items()))
+            row = {"iteration": it, "elapsed_s": f"{time.time() - t0:.1f}", "train_l2": f"{float(l2):.6f}", "train_delta_spec": f"{float(ds):.6f}",
+                   "train_delta_disp": f"{float(dd):.6f}", **{k: f"{v:.6f}" for k, v in val.items()}}
+        elif it % 10 == 0:
+            row = {"iteration": it, "elapsed_s": f"{time.time() - t0:.1f}", "train_l2": f"{float(l2):.6f}", "train_delta_spec": f"{float(ds):.6f}",
+                   "train_delta_disp": f"{float(dd):.6f}"}
+        if row:
+            log.write(row)
+    bar.close()
+    plot(work / "log.csv", work / "loss.png", "network 2 fine-tune (change vs the true change)", ["train_delta_spec", "val_delta_spec", "val_delta_spec_neutral",
+                                                                                                "train_delta_disp", "val_delta_disp", "val_delta_disp_neutral"])
+    m = json.loads((out / MANIFEST).read_text())
+    summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "delta_weight": a.delta_weight,
+               "validation": val, "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
+    training = dict(m.get("networks", {}), detail_finetune=summary)
+    export.save(net2, out / FILES["detail"], getattr(torch, a.dtype), training)
+    write_manifest(out, {"detail_finetune": summary})
+    return summary
+
+
+def lanczos_matrix(src: int, dst: int) -> torch.Tensor:
+    """`[dst, src]` Lanczos-3 resampling matrix, the taps of rust/nets/src/resample.rs
+    (texel centres aligned, kernel widened when shrinking, edge taps folded onto the border)."""
+    scale = src / dst
+    support, stretch = 3.0 * max(scale, 1.0), max(scale, 1.0)
+    m = torch.zeros(dst, src, dtype=torch.float64)
+    for i in range(dst):
+        c = (i + 0.5) * scale - 0.5
+        lo, hi = math.floor(c - support), math.ceil(c + support)
+        js = torch.arange(lo, hi + 1, dtype=torch.float64)
+        x = (js - c) / stretch
+        px = math.pi * x
+        w = torch.where(x.abs() < 1e-9, torch.ones_like(x), 3 * torch.sin(px) * torch.sin(px / 3) / (px * px).clamp_min(1e-30))
+        w = torch.where(x.abs() >= 3, torch.zeros_like(w), w)
+        w = w / w.sum()
+        for j, wj in zip(js.long().clamp(0, src - 1).tolist(), w.tolist()):
+            m[i, j] += wj
+    return m.float()
+
+
+def compare_upscalers(a):
+    """PSNR of 2x up-scaling on the test split's true expression maps (low: the 2x box-filtered
+    pack, high: the full-resolution pack): nearest, bilinear, Lanczos-3, the network."""
+    lo, hi = TexturePack(Path(a.pack)), TexturePack(Path(a.hi_pack))
+    net = export.load(Path(a.out) / FILES["super_res"])
+    r = lo.resolution
+    L = lanczos_matrix(r, 2 * r)
+    mask = hi.covered.float()
+    keys = [("albedo", "expr_albedo", slice(0, 3), 1.0), ("specular", "expr_specular", slice(3, 4), 1.0), ("displacement", "expr_displacement", slice(4, 5), 1.0)]
+    se = {m: {k[0]: 0.0 for k in keys} for m in ("nearest", "bilinear", "lanczos3", "super_res")}
+    n = {k[0]: 0.0 for k in keys}
+    ks = lo.expressions(TEST)[: a.val_crops]
+    with torch.no_grad():
+        for k in ks:
+            x = torch.cat([lo.t[name][k] for _, name, _, _ in keys], 0).float()[None]
+            y = torch.cat([hi.t[name][k] for _, name, _, _ in keys], 0).float()[None]
+            ups = {"nearest": F.interpolate(x, scale_factor=2, mode="nearest"),
+                   "bilinear": F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False),
+                   "lanczos3": torch.einsum("ij,bcjk,lk->bcil", L, x, L), "super_res": net(x)}
+            for m, u in ups.items():
+                for name, _, sl, _ in keys:
+                    se[m][name] += float((((u[:, sl] - y[:, sl]) ** 2) * mask).sum())
+            for name, _, sl, _ in keys:
+                n[name] += float(mask.sum()) * (sl.stop - sl.start)
+    out = {m: {name: 20 * math.log10(1.0 / math.sqrt(v / n[name])) for name, v in d.items()} for m, d in se.items()}
+    out["expressions"] = len(ks)
+    return out
+
+
 # ---------------------------------------------------------------- golden fixture
 
 
@@ -528,6 +677,11 @@ def main(argv):
     p.add_argument("--out", default="models")
     p.add_argument("--work", default="out/texture-train")
     p.add_argument("--super-res", action="store_true", help="train the up-scaler instead")
+    p.add_argument("--finetune-detail", action="store_true", help="fine-tune the exported network 2 in --out on its change "
+                                                                  "G(e) - G(0) against the true change (network 1 fixed)")
+    p.add_argument("--delta-weight", type=float, default=4.0, help="--finetune-detail: weight of the change terms")
+    p.add_argument("--compare-upscalers", action="store_true", help="PSNR of nearest, bilinear, Lanczos-3 and the network "
+                                                                    "on --val-crops test expressions of --pack / --hi-pack")
     p.add_argument("--fixture", type=Path, default=None, help="write the golden parity fixture here and exit")
     p.add_argument("--iterations", type=int, default=20000)
     p.add_argument("--max-minutes", type=float, default=None)
@@ -553,5 +707,13 @@ def main(argv):
         return
     if not a.pack:
         p.error("--pack is required")
+    if a.compare_upscalers:
+        res = compare_upscalers(a)
+        write_manifest(Path(a.out), {"upscaler_psnr_db": res})
+        print(json.dumps(res, indent=1))
+        return
+    if a.finetune_detail:
+        print(json.dumps(finetune_detail(a, argv)))
+        return
     s = train_super_res(a, argv) if a.super_res else train(a, argv)
     print(json.dumps(s))

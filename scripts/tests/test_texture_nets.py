@@ -45,7 +45,7 @@ def tiny_pack(path, seed=0):
 def args(tmp_path, **kw):
     a = dict(pack=str(tmp_path / "pack.safetensors"), out=str(tmp_path / "models"), work=str(tmp_path / "work"), iterations=30,
              max_minutes=None, lr=2e-3, batch=4, crop=16, channels="8,16", res_blocks=1, albedo_weight=4.0, adv_weight=0.0,
-             val_every=15, val_crops=4, checkpoint_every=10, seed=0, threads=1, fresh=True, dtype="float32")
+             val_every=15, val_crops=4, checkpoint_every=10, seed=0, threads=1, fresh=True, dtype="float32", delta_weight=4.0)
     a.update(kw)
     return SimpleNamespace(**a)
 
@@ -87,6 +87,10 @@ def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
     assert s2["iterations"] == 40
     m = json.loads((tmp_path / "models" / X.MANIFEST).read_text())
     assert m["files"]["albedo"] == X.FILES["albedo"]
+    # Network 2's fine-tune on its change runs from the export and re-exports it.
+    f = X.finetune_detail(args(tmp_path, iterations=6, val_every=3, delta_weight=4.0), [])
+    assert f["iterations"] == 6 and f["validation"]["val_delta_disp"] >= 0
+    assert "detail_finetune" in json.loads((tmp_path / "models" / X.MANIFEST).read_text())
 
 
 def test_adversarial_option_runs(tmp_path):
@@ -102,3 +106,11 @@ def test_save_load_identical_outputs(tmp_path):
     back = export.load(p)
     with torch.no_grad():
         assert torch.equal(net.eval()(x), back(x))
+
+
+def test_lanczos_matrix_matches_the_rust_resampler():
+    # rust/nets/src/resample.rs: a 16-texel ramp up 2x gives 4.7698 at output column 10.
+    m = X.lanczos_matrix(16, 32)
+    ramp = torch.arange(16, dtype=torch.float32)
+    assert abs(float(m[10] @ ramp) - 4.7698) < 1e-3
+    assert torch.allclose(m.sum(1), torch.ones(32), atol=1e-5)

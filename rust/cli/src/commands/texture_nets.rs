@@ -333,6 +333,7 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let bar = crate::progress::Bar::default();
     use facerig_core::Progress;
     bar.start("texture networks eval", subjects.len() as u64);
+    let mut example: Option<Example> = None;
     let mut net_seconds = 0.0f64;
     let mut net_calls = 0u64;
     for s in &subjects {
@@ -360,6 +361,17 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
             let g = generate_maps(&nets, &albedo_lo, &geometry, &offset, &base, [&neutral_hi[0], &neutral_hi[1], &neutral_hi[2]], src)?;
             net_seconds += t0.elapsed().as_secs_f64();
             net_calls += 1;
+            let compressed = masks[1].iter().filter(|&&m| m).count();
+            if a.out.is_some() && std::ptr::eq(s, &subjects[0]) && compressed > example.as_ref().map_or(0, |e: &Example| e.compressed) {
+                let truth_albedo = to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), SkinMap::Albedo)?, SkinMap::Albedo, src)?);
+                let truth_disp = to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), SkinMap::Displacement)?, SkinMap::Displacement, src)?);
+                example = Some(Example {
+                    name: format!("{}_{}", s.id, e.name),
+                    compressed,
+                    mask: masks[1].clone(),
+                    panels: vec![neutral_hi[0].clone(), truth_albedo, g.albedo.clone(), disp_panel(&truth_disp, &neutral_hi[2]), disp_panel(&g.displacement, &neutral_hi[2])],
+                });
+            }
             for (kind, gen, stat) in [(SkinMap::Albedo, &g.albedo, &neutral_hi[0]), (SkinMap::Specular, &g.specular, &neutral_hi[1]), (SkinMap::Displacement, &g.displacement, &neutral_hi[2])] {
                 let truth_map = to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), kind)?, kind, src)?);
                 let ch = kind.channels();
@@ -436,6 +448,11 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     match &a.out {
         Some(d) => {
             std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create", d.display()))?;
+            if let Some(e) = &example {
+                let p = d.join(format!("example_{}.png", e.name));
+                facerig_textures::io::write_png(&p, &e.strip(src, 160), facerig_textures::io::PngOptions::SRGB8)?;
+                eprintln!("example: {}", p.display());
+            }
             std::fs::write(d.join("eval.json"), serde_json::to_string_pretty(&json)? + "\n")?;
             std::fs::write(d.join("eval.md"), &md)?;
         }
@@ -443,4 +460,45 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     }
     print!("{md}");
     Ok(())
+}
+
+/// Example panels of one expression, for the docs: neutral, true and generated albedo, true
+/// and generated displacement change (grey 0.5 = none, ±0.5 mm to black / white).
+struct Example {
+    name: String,
+    compressed: usize,
+    mask: Vec<bool>,
+    panels: Vec<Vec<f32>>,
+}
+
+fn disp_panel(d: &[f32], neutral: &[f32]) -> Vec<f32> {
+    let g: Vec<f32> = d.iter().zip(neutral).map(|(x, n)| (0.5 + (x - n)).clamp(0.0, 1.0)).collect();
+    [g.clone(), g.clone(), g].concat()
+}
+
+impl Example {
+    /// The panels side by side, `w × w` texels around the compressed region's centre.
+    fn strip(&self, r: usize, w: usize) -> Texture {
+        let (mut cx, mut cy, mut n) = (0usize, 0usize, 0usize);
+        for (j, _) in self.mask.iter().enumerate().filter(|(_, &m)| m) {
+            cx += j % r;
+            cy += j / r;
+            n += 1;
+        }
+        let n = n.max(1);
+        let x0 = (cx / n).saturating_sub(w / 2).min(r - w);
+        let y0 = (cy / n).saturating_sub(w / 2).min(r - w);
+        let k = self.panels.len();
+        let mut data = vec![0.0f32; w * k * w * 3];
+        for (p, panel) in self.panels.iter().enumerate() {
+            for y in 0..w {
+                for x in 0..w {
+                    for c in 0..3 {
+                        data[(y * w * k + p * w + x) * 3 + c] = panel[c * r * r + (y0 + y) * r + x0 + x];
+                    }
+                }
+            }
+        }
+        Texture::from_data(w * k, w, 3, data)
+    }
 }
