@@ -187,7 +187,11 @@ fn push_down(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape, rest: &[Option
         let h = (x.y - y0).max(0.0);
         add.push((v, Vec3::new(0.0, -r * (-(h / PUSH_SIGMA_CM).powi(2)).exp(), 0.0)));
     }
-    // Merge into the sparse shape, keeping its indices strictly increasing.
+    add_offsets(shape, add);
+}
+
+/// Adds offsets to a sparse shape, keeping its indices strictly increasing.
+pub(crate) fn add_offsets(shape: &mut Blendshape, add: impl IntoIterator<Item = (u32, Vec3)>) {
     let mut dense: std::collections::BTreeMap<u32, Vec3> = shape.indices.iter().copied().zip(shape.deltas.iter().copied()).collect();
     for (v, d) in add {
         *dense.entry(v).or_insert(Vec3::ZERO) += d;

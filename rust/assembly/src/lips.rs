@@ -15,7 +15,7 @@
 //! inner lining after one pass, so a few passes are run, each re-measured. On the
 //! template's own rig there is no excess, so its shapes are left exactly as they are.
 
-use crate::blink::posed;
+use crate::blink::{add_offsets, posed};
 use crate::checks::{Checker, GRID_CELL_CM, PENETRATION_TOL_MM, QUERY_RADIUS_CM};
 use facerig_core::template::Blendshape;
 use facerig_core::Template;
@@ -187,12 +187,7 @@ impl Checker {
             return Some(out);
         }
         out.max_push_mm = 10.0 * pushed.values().map(|d| d.length()).fold(0.0, f32::max);
-        let mut dense: BTreeMap<u32, Vec3> = shape.indices.iter().copied().zip(shape.deltas.iter().copied()).collect();
-        for (v, d) in pushed {
-            *dense.entry(v).or_insert(Vec3::ZERO) += d;
-        }
-        shape.indices = dense.keys().copied().collect();
-        shape.deltas = dense.values().copied().collect();
+        add_offsets(shape, pushed);
         Some(out)
     }
 

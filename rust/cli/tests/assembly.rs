@@ -51,6 +51,10 @@ fn generate_assembles_secondary_parts_from_the_skin_and_reports_the_checks() {
     assert_eq!(sa["checks"]["poses"], 81);
     assert_eq!(sa["drive"]["shapes"].as_array().unwrap().len(), 55);
     assert!(ra["timings"]["assembly_s"].as_f64().unwrap() > 0.0);
+    // The template's blink, carried to this face, leaves 2.4 mm; closed, the lids meet.
+    assert_eq!(sa["checks"]["lids_close"], true, "{}", sa["blink_closure"]);
+    assert!(sa["blink_closure"][0]["gap_before_mm"].as_f64().unwrap() > 1.0, "{}", sa["blink_closure"]);
+    assert!(sa["lip_clearance"].is_array() && sa["timings"]["lips_s"].is_number(), "{}", sa["timings"]);
     // The sample's own parts are already placed: assembly moves them little; the bad
     // scan's by the 3.2 cm they were off.
     assert!(sa["neutral"]["secondary_moved_mean_mm"].as_f64().unwrap() < 0.5, "{}", sa["neutral"]);
