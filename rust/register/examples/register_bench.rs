@@ -10,7 +10,7 @@
 use facerig_core::{LoadOptions, Silent, Template};
 use facerig_register::albedo::{fill_from_neighbours, fill_holes, psnr, sample_skin_tiles, skin_layouts, transfer_albedo, Lookup, MASK_RELIABLE};
 use facerig_register::landmarks::Landmark;
-use facerig_register::synthetic::{errors_mm, make_scan, motion, random_rotation, summary, truth_albedo, truth_neutral, ScanOptions};
+use facerig_register::synthetic::{errors_mm, make_scan, motion, random_rotation, summary, rasterize_uv, truth_albedo, truth_neutral, ScanLayout, ScanOptions};
 use facerig_register::{register, Options, Scan, Units};
 use facerig_textures::Texture;
 use glam::{DMat3, DVec3, Vec2, Vec3};
@@ -68,8 +68,8 @@ fn main() {
     if let Ok(v) = std::env::var("REG_STIFF") { options.stiffness = v.split(',').map(|x| x.parse().unwrap()).collect(); }
     let face = 0..template.part("Face").unwrap().vertices.end as usize;
     let narrow = 0..6706usize;
-    println!("| truth | condition | triangles | face mean (mm) | face p95 (mm) | narrow-face mean / p95 (mm) | albedo PSNR all / reliable (dB) | register (s) | albedo (s) |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("| truth | condition | triangles | face mean (mm) | face p95 (mm) | narrow-face mean / p95 (mm) | albedo PSNR all / reliable (dB), atlas | albedo PSNR all / reliable (dB), cylindrical | register (s) | albedo (s) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (ti, (tname, truth)) in truths.iter().enumerate() {
         for (ci, c) in conditions.iter().enumerate() {
             if only.as_ref().is_some_and(|o| !c.name.contains(o.as_str())) {
@@ -88,6 +88,7 @@ fn main() {
                 units: c.units,
                 motion: motion(c.rotation, DVec3::new(3.0, -5.0, 8.0)),
                 albedo_size: c.albedo.then_some(2048),
+                layout: ScanLayout::Atlas,
                 seed: 1000 + ci as u64 + 17 * ti as u64,
             };
             let synthetic = make_scan(&template, truth, &opts);
@@ -104,27 +105,25 @@ fn main() {
             let (mean, p95, _) = summary(&e);
             let (nmean, np95, _) = summary(&en);
             let nmean_p95 = format!("{nmean:.3} / {np95:.3}");
-            let (psnr_db, asecs) = match &synthetic.albedo {
+            // The albedo through the scan's atlas layout (the registration above) and through
+            // the cylindrical one (same geometry: the registration is run again on it).
+            let (psnr_db, asecs, psnr_cyl) = match &synthetic.albedo {
                 Some(a) => {
                     let t1 = Instant::now();
                     let (tiles, _) = transfer_albedo(&template, &reg, a, 1024, &Silent).unwrap();
                     let asecs = t1.elapsed().as_secs_f64();
-                    let face_tile = &tiles[0];
-                    let truth_tex = Texture::from_fn(1024, 1024, 3, |x, y, out| {
-                        let uv = Vec2::new((x as f32 + 0.5) / 1024.0, 1.0 - (y as f32 + 0.5) / 1024.0);
-                        out.copy_from_slice(&truth_albedo(uv));
-                    });
-                    let mask: Vec<bool> = face_tile.mask.data.iter().map(|&m| m > 0.0).collect();
-                    let reliable: Vec<bool> = face_tile.mask.data.iter().map(|&m| m == MASK_RELIABLE).collect();
-                    if std::env::var_os("REGISTER_BENCH_ALBEDO").is_some() {
-                        albedo_breakdown(&template, &reg, a, &face_tile.albedo, &truth_tex, &synthetic.mesh);
-                    }
-                    let db = format!("{:.1} / {:.1}", psnr(&face_tile.albedo, &truth_tex, &mask), psnr(&face_tile.albedo, &truth_tex, &reliable));
-                    (db, format!("{asecs:.2}"))
+                    let db = face_psnr(&template, &reg, a, &tiles[0], &synthetic.mesh);
+                    let cyl = make_scan(&template, truth, &ScanOptions { layout: ScanLayout::Cylindrical, ..opts.clone() });
+                    let scan = Scan::from_mesh(&cyl.mesh, Path::new("synthetic.obj")).unwrap();
+                    let reg_cyl = register(&template, scan, c.landmarks.then_some((&lms[..], Path::new("lm.json"))), &options, &Silent).unwrap();
+                    let a_cyl = cyl.albedo.as_ref().unwrap();
+                    let (tiles, _) = transfer_albedo(&template, &reg_cyl, a_cyl, 1024, &Silent).unwrap();
+                    let db_cyl = face_psnr(&template, &reg_cyl, a_cyl, &tiles[0], &cyl.mesh);
+                    (db, format!("{asecs:.2}"), db_cyl)
                 }
-                None => ("–".into(), "–".into()),
+                None => ("–".into(), "–".into(), "–".into()),
             };
-            println!("| {tname} | {} | {} | {mean:.3} | {p95:.3} | {nmean_p95} | {psnr_db} | {secs:.2} | {asecs} |", c.name, synthetic.triangles);
+            println!("| {tname} | {} | {} | {mean:.3} | {p95:.3} | {nmean_p95} | {psnr_db} | {psnr_cyl} | {secs:.2} | {asecs} |", c.name, synthetic.triangles);
             if std::env::var_os("REGISTER_BENCH_STAGES").is_some() {
                 for s in &reg.stages {
                     eprintln!("    {:<18} {:>6.2} s  scan distance mean {:.3} p95 {:.3} mm, matched {:.3}", s.stage, s.seconds, s.mean_mm, s.p95_mm, s.matched);
@@ -142,6 +141,22 @@ fn main() {
             }
         }
     }
+}
+
+/// PSNR of the face tile (1001) against the truth, "all chart texels / reliable texels";
+/// with REGISTER_BENCH_ALBEDO=1 also where the error is.
+fn face_psnr(template: &Template, reg: &facerig_register::Registration, scan_albedo: &Texture, face_tile: &facerig_register::albedo::AlbedoTile, scan: &facerig_core::Mesh) -> String {
+    let size = face_tile.albedo.width;
+    let truth_tex = Texture::from_fn(size, size, 3, |x, y, out| {
+        let uv = Vec2::new((x as f32 + 0.5) / size as f32, 1.0 - (y as f32 + 0.5) / size as f32);
+        out.copy_from_slice(&truth_albedo(uv));
+    });
+    let mask: Vec<bool> = face_tile.mask.data.iter().map(|&m| m > 0.0).collect();
+    let reliable: Vec<bool> = face_tile.mask.data.iter().map(|&m| m == MASK_RELIABLE).collect();
+    if std::env::var_os("REGISTER_BENCH_ALBEDO").is_some() {
+        albedo_breakdown(template, reg, scan_albedo, &face_tile.albedo, &truth_tex, scan);
+    }
+    format!("{:.1} / {:.1}", psnr(&face_tile.albedo, &truth_tex, &mask), psnr(&face_tile.albedo, &truth_tex, &reliable))
 }
 
 /// Where the face tile's albedo error is (REGISTER_BENCH_ALBEDO=1): PSNR and share of the
@@ -280,23 +295,8 @@ fn albedo_breakdown(template: &Template, reg: &facerig_register::Registration, s
     let tri_uv = |t: usize| [0, 1, 2].map(|k| scan.uvs[scan.faces.uvs[3 * t + k] as usize]);
     let flipped: Vec<bool> = (0..scan.faces.len()).map(|t| { let c = tri_uv(t); (c[1] - c[0]).perp_dot(c[2] - c[0]) < 0.0 }).collect();
     let majority_flipped = flipped.iter().filter(|&&f| f).count() * 2 > flipped.len();
-    for t in 0..scan.faces.len() {
-        let c = tri_uv(t);
-        let p = c.map(|uv| Vec2::new(uv.x * sw as f32, (1.0 - uv.y) * sh as f32));
-        let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
-        if area.abs() < 1e-12 { continue; }
-        let lo = p[0].min(p[1]).min(p[2]);
-        let hi = p[0].max(p[1]).max(p[2]);
-        for y in (lo.y - 0.5).floor().max(0.0) as usize..=((hi.y - 0.5).ceil().max(0.0) as usize).min(sh - 1) {
-            for xi in (lo.x - 0.5).floor() as i64..=(hi.x - 0.5).ceil() as i64 {
-                let q = Vec2::new(xi as f32 + 0.5, y as f32 + 0.5);
-                let b0 = (p[1] - q).perp_dot(p[2] - q) / area;
-                let b1 = (p[2] - q).perp_dot(p[0] - q) / area;
-                if b0 < -1e-3 || b1 < -1e-3 || 1.0 - b0 - b1 < -1e-3 { continue; }
-                owner[y * sw + xi.rem_euclid(sw as i64) as usize] = t as u32;
-            }
-        }
-    }
+    let corner_uv: Vec<[Vec2; 3]> = (0..scan.faces.len()).map(tri_uv).collect();
+    rasterize_uv(&corner_uv, sw, |i, t, _| owner[i] = t as u32);
     let (lo, hi) = scan.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(a, b), &p| (a.min(p), b.max(p)));
     let far = 0.02 * (hi - lo).length();
     let centroid = |t: u32| { let f = scan.faces.face(t as usize); (0..3).map(|k| scan.positions[f[k] as usize]).sum::<Vec3>() / 3.0 };

@@ -7,9 +7,10 @@
 //! new vertices are jittered along the surface (inside their triangle, or along their
 //! edge), so no triangle or vertex numbering survives; then patches are dropped (holes, a
 //! neck cut), noise is added along the normal, and a rigid motion and a unit change are
-//! applied. The scan gets its own UV layout (a cylindrical projection with a seam at the
-//! back of the head) and an albedo rendered from a known function of the *template's* UV,
-//! so the transferred albedo can be compared texel by texel with the truth.
+//! applied. The scan gets its own UV layout ([`ScanLayout`]: a cylindrical projection with
+//! a seam at the back of the head, which folds over itself, or a warped two-chart atlas)
+//! and an albedo rendered from a known function of the *template's* UV, so the
+//! transferred albedo can be compared texel by texel with the truth.
 
 use crate::rigid::Similarity;
 use crate::scan::Units;
@@ -41,7 +42,43 @@ pub struct ScanOptions {
     pub motion: Similarity,
     /// Side of the scan's albedo map; `None` renders none.
     pub albedo_size: Option<usize>,
+    /// The scan's own UV layout.
+    pub layout: ScanLayout,
     pub seed: u64,
+}
+
+/// The synthetic scan's UV layout (never the template's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ScanLayout {
+    /// One cylindrical projection about the vertical axis, seam at the back of the head
+    /// (triangles across it are unwrapped to u > 1). It folds over itself where the
+    /// surface turns away from the axis (≈ 10 % of the triangles: under the nose and chin,
+    /// the nostrils, lips, ears), so its albedo map cannot hold the truth there: a lookup
+    /// reads whichever surface was rendered last.
+    #[default]
+    Cylindrical,
+    /// A two-chart atlas without overlaps, as scanning software writes: the face chart
+    /// and the head-and-neck chart of the template, each smoothly warped (non-affine),
+    /// the second turned by 180°, packed one above the other into the square map with a
+    /// gutter. Chart edges (seams) where the template has them.
+    Atlas,
+}
+
+impl ScanLayout {
+    /// The atlas UV of a point with absolute template UV `uv` on template tile `tile`
+    /// (0 face, 1 head and neck).
+    fn atlas_uv(uv: Vec2, tile: f32) -> Vec2 {
+        use std::f32::consts::PI;
+        let (s, t) = ((uv.x - tile).clamp(0.0, 1.0), uv.y.clamp(0.0, 1.0));
+        // Injective warps of the unit square (|∂/∂s| ≥ 1 − 0.04 π > 0).
+        let ws = s + 0.04 * (PI * s).sin() * (2.0 * PI * t).sin();
+        let wt = t + 0.04 * (PI * t).sin() * (2.0 * PI * s).cos();
+        if tile == 0.0 {
+            Vec2::new(0.01 + 0.98 * ws, 0.51 + 0.48 * wt)
+        } else {
+            Vec2::new(0.01 + 0.98 * (1.0 - ws), 0.01 + 0.48 * (1.0 - wt))
+        }
+    }
 }
 
 impl Default for ScanOptions {
@@ -56,6 +93,7 @@ impl Default for ScanOptions {
             units: Units::Cm,
             motion: Similarity::IDENTITY,
             albedo_size: None,
+            layout: ScanLayout::Cylindrical,
             seed: 1,
         }
     }
@@ -303,7 +341,14 @@ pub fn make_scan(template: &Template, truth: &[Vec3], options: &ScanOptions) -> 
     };
     let mut uvs = Vec::with_capacity(tris.len() * 3);
     let mut corner_uv = Vec::with_capacity(tris.len());
-    for t in &tris {
+    for (t, puv) in tris.iter().zip(&tri_parent_uv) {
+        if options.layout == ScanLayout::Atlas {
+            let tile = ((puv[0].x + puv[1].x + puv[2].x) / 3.0).floor().clamp(0.0, 1.0);
+            let c = puv.map(|uv| ScanLayout::atlas_uv(uv, tile));
+            corner_uv.push(c);
+            uvs.extend_from_slice(&c);
+            continue;
+        }
         let mut c = t.map(|v| truth_cyl[v as usize]);
         let (lo, hi) = c.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
         if hi - lo > 0.5 {
@@ -341,8 +386,22 @@ pub fn make_scan(template: &Template, truth: &[Vec3], options: &ScanOptions) -> 
 fn render_albedo(corner_uv: &[[Vec2; 3]], parent_uv: &[[Vec2; 3]], size: usize) -> Texture {
     let mut tex = Texture::filled(size, size, 3, 0.0);
     let mut filled = vec![false; size * size];
+    rasterize_uv(corner_uv, size, |i, t, b| {
+        let puv = parent_uv[t];
+        tex.data[i * 3..i * 3 + 3].copy_from_slice(&truth_albedo(puv[0] * b[0] + puv[1] * b[1] + puv[2] * b[2]));
+        filled[i] = true;
+    });
+    crate::albedo::fill_from_neighbours(&mut tex, &mut filled, 8);
+    tex
+}
+
+/// Visits, triangle after triangle, every texel of a `size²` map (row 0 at v = 1) whose
+/// centre is inside a triangle of `corner_uv` (with a small tolerance, so shared edges
+/// leave no gaps): `f(texel index, triangle, barycentrics)`. Columns wrap (a layout
+/// unwrapped past u = 1).
+pub fn rasterize_uv(corner_uv: &[[Vec2; 3]], size: usize, mut f: impl FnMut(usize, usize, [f32; 3])) {
     let s = size as f32;
-    for (c, puv) in corner_uv.iter().zip(parent_uv) {
+    for (t, c) in corner_uv.iter().enumerate() {
         let p = c.map(|uv| Vec2::new(uv.x * s, (1.0 - uv.y) * s));
         let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
         if area.abs() < 1e-12 {
@@ -356,19 +415,13 @@ fn render_albedo(corner_uv: &[[Vec2; 3]], parent_uv: &[[Vec2; 3]], size: usize) 
                 let b0 = (p[1] - q).perp_dot(p[2] - q) / area;
                 let b1 = (p[2] - q).perp_dot(p[0] - q) / area;
                 let b2 = 1.0 - b0 - b1;
-                // A small tolerance so shared edges leave no gaps.
                 if b0 < -1e-3 || b1 < -1e-3 || b2 < -1e-3 {
                     continue;
                 }
-                let x = xi.rem_euclid(size as i64) as usize;
-                let uv = puv[0] * b0 + puv[1] * b1 + puv[2] * b2;
-                tex.texel_mut(x, y).copy_from_slice(&truth_albedo(uv));
-                filled[y * size + x] = true;
+                f(y * size + xi.rem_euclid(size as i64) as usize, t, [b0, b1, b2]);
             }
         }
     }
-    crate::albedo::fill_from_neighbours(&mut tex, &mut filled, 8);
-    tex
 }
 
 /// A random rotation (uniform on SO(3)) from a seed.

@@ -39,6 +39,7 @@ fn damaged(seed: u64, units: Units, rotation: DMat3, albedo: Option<usize>) -> (
             units,
             motion: motion(rotation, DVec3::new(4.0, -2.0, 7.0)),
             albedo_size: albedo,
+            layout: Default::default(),
             seed,
         },
     );
