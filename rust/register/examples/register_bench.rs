@@ -180,6 +180,37 @@ fn albedo_breakdown(template: &Template, reg: &facerig_register::Registration, s
         eprintln!("    tile {}: {unknown} chart texels to fill: membrane {t1:.2} s, then ring fill outside the charts {:.2} s", t.udim, t0.elapsed().as_secs_f64() - t1);
     }
     let tile = tiles.remove(0);
+    // The head-and-neck tile (the cylindrical layout's back seam is there): reliable
+    // lookups on triangles across the seam, or within 2 scan texels of u = 0 / 1, against
+    // the others.
+    {
+        let head = &tiles[0];
+        let size = out.width;
+        let sw = scan_albedo.width as f32;
+        let truth_uv = |i: usize| Vec2::new(1.0 + ((i % size) as f32 + 0.5) / size as f32, 1.0 - ((i / size) as f32 + 0.5) / size as f32);
+        let seam_triangle = |t: u32| (0..3).any(|k| scan.uvs[scan.faces.uvs[3 * t as usize + k] as usize].x > 1.0);
+        let near_seam = |i: usize| {
+            let x = head.samples[i].scan_uv.x.rem_euclid(1.0) * sw;
+            x.min(sw - x) < 2.0
+        };
+        for (label, sel) in [("on a seam triangle", 0), ("within 2 scan texels of u = 0 / 1", 1), ("elsewhere", 2)] {
+            let (mut se, mut count) = (0.0f64, 0usize);
+            for (i, smp) in head.samples.iter().enumerate() {
+                if !head.in_chart(i) || smp.lookup != Lookup::Reliable {
+                    continue;
+                }
+                let on = seam_triangle(smp.scan_triangle);
+                let near = near_seam(i);
+                if (sel == 0 && !on) || (sel == 1 && !near) || (sel == 2 && (on || near)) {
+                    continue;
+                }
+                let t = truth_albedo(truth_uv(i));
+                se += (0..3).map(|c| ((smp.colour[c] - t[c]) as f64).powi(2)).sum::<f64>() / 3.0;
+                count += 1;
+            }
+            eprintln!("    head tile, reliable, {label:<36} {count:>7} texels, PSNR {:>5.1} dB", 10.0 * (count as f64 / se.max(1e-20)).log10());
+        }
+    }
     let n = out.width * out.height;
     let w = out.width;
     let chart: Vec<bool> = (0..n).map(|i| tile.in_chart(i)).collect();
