@@ -200,37 +200,42 @@ pub fn transfer_albedo(
     progress: &dyn Progress,
 ) -> Result<(Vec<AlbedoTile>, AlbedoReport), RegisterError> {
     let t0 = std::time::Instant::now();
-    let mut tiles = Vec::new();
-    let mut reports = Vec::new();
-    for tile in sample_skin_tiles(template, registration, scan_albedo, size, progress)? {
-        let udim = tile.udim;
-        let mut albedo = Texture::filled(size, size, 3, 0.0);
-        let mut mask = Texture::filled(size, size, 1, MASK_OUTSIDE);
-        let mut known = vec![false; size * size];
-        let in_chart: Vec<bool> = (0..size * size).map(|i| tile.in_chart(i)).collect();
-        let (mut chart, mut reliable) = (0usize, 0usize);
-        for (i, s) in tile.samples.iter().enumerate() {
-            if in_chart[i] {
-                chart += 1;
-                mask.data[i] = MASK_FILLED;
-            }
-            if s.lookup == Lookup::Reliable {
-                albedo.data[i * 3..i * 3 + 3].copy_from_slice(&s.colour);
-                known[i] = true;
+    // The tiles are filled side by side (each one's largest hole is most of its time).
+    let tiles: Vec<AlbedoTile> = sample_skin_tiles(template, registration, scan_albedo, size, progress)?
+        .into_par_iter()
+        .map(|tile| {
+            let udim = tile.udim;
+            let mut albedo = Texture::filled(size, size, 3, 0.0);
+            let mut mask = Texture::filled(size, size, 1, MASK_OUTSIDE);
+            let mut known = vec![false; size * size];
+            let in_chart: Vec<bool> = (0..size * size).map(|i| tile.in_chart(i)).collect();
+            let (mut chart, mut reliable) = (0usize, 0usize);
+            for (i, s) in tile.samples.iter().enumerate() {
                 if in_chart[i] {
-                    reliable += 1;
-                    mask.data[i] = MASK_RELIABLE;
+                    chart += 1;
+                    mask.data[i] = MASK_FILLED;
+                }
+                if s.lookup == Lookup::Reliable {
+                    albedo.data[i * 3..i * 3 + 3].copy_from_slice(&s.colour);
+                    known[i] = true;
+                    if in_chart[i] {
+                        reliable += 1;
+                        mask.data[i] = MASK_RELIABLE;
+                    }
                 }
             }
-        }
-        if !known.iter().any(|&f| f) {
-            return Err(RegisterError::Failed(format!("albedo tile {udim}: no texel found a reliable point on the scan")));
-        }
-        fill_holes(&mut albedo, &mut known, &in_chart)?;
-        fill_from_neighbours(&mut albedo, &mut known, usize::MAX);
-        reports.push(TileReport { udim, chart_texels: chart, reliable_fraction: reliable as f64 / chart.max(1) as f64 });
-        tiles.push(AlbedoTile { udim, albedo, mask, chart_texels: chart, reliable_texels: reliable });
-    }
+            if !known.iter().any(|&f| f) {
+                return Err(RegisterError::Failed(format!("albedo tile {udim}: no texel found a reliable point on the scan")));
+            }
+            fill_holes(&mut albedo, &mut known, &in_chart)?;
+            fill_from_neighbours(&mut albedo, &mut known, usize::MAX);
+            Ok(AlbedoTile { udim, albedo, mask, chart_texels: chart, reliable_texels: reliable })
+        })
+        .collect::<Result<_, RegisterError>>()?;
+    let reports = tiles
+        .iter()
+        .map(|t| TileReport { udim: t.udim, chart_texels: t.chart_texels, reliable_fraction: t.reliable_texels as f64 / t.chart_texels.max(1) as f64 })
+        .collect();
     Ok((tiles, AlbedoReport { size, tiles: reports, seconds: t0.elapsed().as_secs_f64() }))
 }
 
