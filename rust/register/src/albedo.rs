@@ -245,8 +245,22 @@ pub fn transfer_albedo(
 /// that are not known (a natural boundary at chart edges). Each 4-connected hole is one
 /// sparse Cholesky solve (all channels at once), in parallel. Linear functions, and any
 /// discrete-harmonic function, are reproduced exactly inside a hole. A hole that touches
-/// no known texel is left unknown. Filled texels become known.
+/// no known texel is left unknown, and so are the texels of a very large hole farther
+/// than [`RIM_BAND`] from its rim (see [`DIRECT_MAX`]). Filled texels become known.
 pub fn fill_holes(t: &mut Texture, known: &mut [bool], region: &[bool]) -> Result<(), RegisterError> {
+    fill_holes_with(t, known, region, DIRECT_MAX, RIM_BAND)
+}
+
+/// A hole larger than this many texels (only at texture sizes above 1024²: a neck cut on
+/// the head tile is 174k texels at 1024²) is solved only within [`RIM_BAND`] texels of its
+/// rim; the texels beyond are left unknown, for the ring fill. Why: the factorization's
+/// time and memory grow faster than the hole (a band hole across a 4096² tile, 2.9M
+/// texels: 44 s and 2.5 GB), and that far from the rim the membrane is close to the
+/// rim's mean anyway.
+const DIRECT_MAX: usize = 250_000;
+const RIM_BAND: u32 = 128;
+
+fn fill_holes_with(t: &mut Texture, known: &mut [bool], region: &[bool], direct_max: usize, band: u32) -> Result<(), RegisterError> {
     let (w, h, ch) = (t.width, t.height, t.channels);
     assert!(known.len() == w * h && region.len() == w * h);
     let neighbours = move |i: usize| {
@@ -255,28 +269,64 @@ pub fn fill_holes(t: &mut Texture, known: &mut [bool], region: &[bool]) -> Resul
     };
     // 4-connected components of the unknown region texels; `local` is a texel's index
     // within its component.
-    let unknown = |i: usize| region[i] && !known[i];
-    let mut local = vec![u32::MAX; w * h];
-    let mut holes: Vec<Vec<usize>> = Vec::new();
-    for s in 0..w * h {
-        if !unknown(s) || local[s] != u32::MAX {
-            continue;
-        }
-        local[s] = 0;
-        let mut texels = vec![s];
-        let mut k = 0;
-        while k < texels.len() {
-            let i = texels[k];
-            k += 1;
-            for j in neighbours(i) {
-                if unknown(j) && local[j] == u32::MAX {
-                    local[j] = texels.len() as u32;
-                    texels.push(j);
+    let components = |region: &[bool]| {
+        let unknown = |i: usize| region[i] && !known[i];
+        let mut local = vec![u32::MAX; w * h];
+        let mut holes: Vec<Vec<usize>> = Vec::new();
+        for s in 0..w * h {
+            if !unknown(s) || local[s] != u32::MAX {
+                continue;
+            }
+            local[s] = 0;
+            let mut texels = vec![s];
+            let mut k = 0;
+            while k < texels.len() {
+                let i = texels[k];
+                k += 1;
+                for j in neighbours(i) {
+                    if unknown(j) && local[j] == u32::MAX {
+                        local[j] = texels.len() as u32;
+                        texels.push(j);
+                    }
                 }
             }
+            holes.push(texels);
         }
-        holes.push(texels);
+        (holes, local)
+    };
+    let (mut holes, mut local) = components(region);
+    // Large holes: keep the band along the rim (breadth-first from the texels next to a
+    // known one), drop the rest from the region.
+    let trimmed: Option<Vec<bool>> = holes.iter().any(|x| x.len() > direct_max).then(|| {
+        let mut keep = region.to_vec();
+        let mut depth = vec![u32::MAX; w * h];
+        for texels in holes.iter().filter(|x| x.len() > direct_max) {
+            let mut front: Vec<usize> = texels.iter().copied().filter(|&i| neighbours(i).any(|j| known[j])).collect();
+            for &i in &front {
+                depth[i] = 0;
+            }
+            for d in 1..band {
+                let mut next = Vec::new();
+                for &i in &front {
+                    for j in neighbours(i) {
+                        if local[j] != u32::MAX && depth[j] == u32::MAX && region[j] && !known[j] {
+                            depth[j] = d;
+                            next.push(j);
+                        }
+                    }
+                }
+                front = next;
+            }
+            for &i in texels {
+                keep[i] = depth[i] != u32::MAX;
+            }
+        }
+        keep
+    });
+    if let Some(keep) = &trimmed {
+        (holes, local) = components(keep);
     }
+    let region: &[bool] = trimmed.as_deref().unwrap_or(region);
     let (data, known_now): (&[f32], &[bool]) = (&t.data, known);
     let solved: Vec<Option<Vec<f64>>> = holes
         .par_iter()
@@ -504,6 +554,34 @@ mod tests {
             }
         }
         assert!(worst < 1e-4, "largest error in the holes {worst}");
+    }
+
+    #[test]
+    fn a_very_large_hole_is_solved_along_its_rim_only() {
+        let f = |x: f32, y: f32| [0.2 + 0.004 * x + 0.002 * y, 0.7 - 0.005 * x + 0.001 * y, 0.3];
+        let disk = |x: f32, y: f32| (x - 40.0).powi(2) + (y - 30.0).powi(2) < 15.0f32.powi(2);
+        let (mut direct, mut known_d, region) = grid(f, disk);
+        let (mut wide, mut known_w) = (direct.clone(), known_d.clone());
+        let (mut narrow, mut known_n) = (direct.clone(), known_d.clone());
+        fill_holes_with(&mut direct, &mut known_d, &region, usize::MAX, RIM_BAND).unwrap();
+        // Over the size limit, a band that covers the hole: the same fill.
+        fill_holes_with(&mut wide, &mut known_w, &region, 10, RIM_BAND).unwrap();
+        assert_eq!(known_d, known_w);
+        let worst = direct.data.iter().zip(&wide.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "{worst}");
+        // A band of 5 texels: the rim's texels are filled (between the rim's values), the
+        // centre is left for the ring fill.
+        fill_holes_with(&mut narrow, &mut known_n, &region, 10, 5).unwrap();
+        let i = |x: usize, y: usize| y * 80 + x;
+        assert!(known_n[i(40, 16)] && known_n[i(26, 30)] && !known_n[i(40, 30)]);
+        for y in 0..60 {
+            for x in 0..80 {
+                if known_n[i(x, y)] && disk(x as f32, y as f32) {
+                    let v = narrow.texel(x, y)[0];
+                    assert!((0.3..0.55).contains(&v), "texel {x},{y}: {v}");
+                }
+            }
+        }
     }
 
     #[test]
