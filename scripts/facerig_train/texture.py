@@ -260,24 +260,9 @@ def validation(net1, net2, pack: TexturePack, batches):
 
 
 def plot(csv_path: Path, png: Path, title: str, keys):
-    import csv
+    from .train import curves
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = list(csv.DictReader(csv_path.open()))
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for key in keys:
-        pts = [(int(r["iteration"]), float(r[key])) for r in rows if r.get(key)]
-        if pts:
-            ax.plot(*zip(*pts), label=key)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("masked L1")
-    ax.set_yscale("log")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
+    plt, fig, ax, _ = curves(csv_path, title, [(k, k) for k in keys], "masked L1")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(png, dpi=100)

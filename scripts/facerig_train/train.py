@@ -154,24 +154,32 @@ class CsvLog:
             csv.writer(f).writerow([row.get(k, "") for k in self.fields])
 
 
-def plot(csv_path: Path, png: Path, title: str):
+def curves(csv_path: Path, title: str, series, ylabel: str):
+    """A log-scale figure of the CSV columns `series` ((column, label) pairs) against the
+    iteration: (pyplot, figure, axes, rows), for the caller to finish and save."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = list(csv.DictReader(csv_path.open()))
-    it = [int(r["iteration"]) for r in rows]
     fig, ax = plt.subplots(figsize=(7, 4))
-    for key, label in (("train_loss", "train loss (running)"), ("val_loss", "validation loss (test split)")):
-        pts = [(i, float(r[key])) for i, r in zip(it, rows) if r.get(key)]
+    for key, label in series:
+        pts = [(int(r["iteration"]), float(r[key])) for r in rows if r.get(key)]
         if pts:
             ax.plot(*zip(*pts), label=label)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("loss (cm, per vertex)")
+    ax.set_ylabel(ylabel)
     ax.set_yscale("log")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
+    return plt, fig, ax, rows
+
+
+def plot(csv_path: Path, png: Path, title: str):
+    plt, fig, ax, rows = curves(csv_path, title, (("train_loss", "train loss (running)"), ("val_loss", "validation loss (test split)")),
+                                "loss (cm, per vertex)")
+    it = [int(r["iteration"]) for r in rows]
     ax2 = ax.twinx()
     pts = [(i, float(r["val_rec_mm"])) for i, r in zip(it, rows) if r.get("val_rec_mm")]
     if pts:
