@@ -124,9 +124,16 @@ impl Checker {
     /// Returns what changed, per shape that had any excess.
     pub fn clear_teeth(&self, neutral: &[Vec3], shapes: &mut [Blendshape], allowed: &ToothDepths) -> Vec<LipClearance> {
         let at_rest = self.depths_at(neutral);
+        // A shape that moves neither a lip nor a tooth leaves both at the neutral, whose
+        // depths are allowed: it cannot have an excess, so it is not measured.
+        let mut mouth = vec![false; neutral.len()];
+        for &v in self.lips.vertices.iter().chain(&self.teeth) {
+            mouth[v as usize] = true;
+        }
         shapes
             .par_iter_mut()
             .zip(allowed.0.par_iter())
+            .filter(|(shape, _)| shape.indices.iter().any(|&v| mouth[v as usize]))
             .filter_map(|(shape, allowed)| {
                 let allowed: Vec<f32> = allowed.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect();
                 self.clear_shape(neutral, shape, &allowed)
