@@ -99,7 +99,8 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
         let mut local = vec![0.0f32; LINES];
         for (&v, d) in shape.indices.iter().zip(&shape.deltas) {
             if d.y < 0.0 {
-                local[at.nearest(p[v as usize].x)] = local[at.nearest(p[v as usize].x)].max(-d.y);
+                let line = &mut local[at.nearest(p[v as usize].x)];
+                *line = line.max(-d.y);
             }
         }
         let local: Vec<f32> =
