@@ -23,9 +23,11 @@ SUBJECT = ["--seed", "7", "--sigma", "1.0"]
 
 @pytest.fixture(scope="session")
 def binary():
+    # --workspace, as scripts/test.sh builds: a `-p` build unifies other features and
+    # rebuilds half the dependency graph (the example below cost 4.7 min that way).
     if os.environ.get("FACERIG_SKIP_CARGO_BUILD") != "1":
         subprocess.run(
-            ["cargo", "build", "--release", "--ignore-rust-version", "--quiet", "-p", "facerig-cli"],
+            ["cargo", "build", "--release", "--locked", "--ignore-rust-version", "--quiet", "--workspace"],
             cwd=REPO,
             check=True,
         )
@@ -128,7 +130,7 @@ def dynamic_fixture_binary():
     exe = REPO / "target" / "release" / "examples" / "dynamic_fixture"
     if os.environ.get("FACERIG_SKIP_CARGO_BUILD") != "1":
         subprocess.run(
-            ["cargo", "build", "--release", "--ignore-rust-version", "--quiet", "-p", "facerig-usd-writer",
+            ["cargo", "build", "--release", "--locked", "--ignore-rust-version", "--quiet", "--workspace",
              "--example", "dynamic_fixture"],
             cwd=REPO,
             check=True,

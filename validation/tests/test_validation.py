@@ -33,7 +33,7 @@ EXPR = "E04_AU6+AU12"
 @pytest.fixture(scope="session")
 def binary():
     if os.environ.get("FACERIG_SKIP_CARGO_BUILD") != "1":
-        subprocess.run(["cargo", "build", "--release", "--ignore-rust-version", "--quiet", "-p", "facerig-cli"],
+        subprocess.run(["cargo", "build", "--release", "--locked", "--ignore-rust-version", "--quiet", "--workspace"],
                        cwd=REPO, check=True)
     assert BINARY.exists()
     return BINARY
