@@ -401,6 +401,11 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
         "template_digest": pack.meta["template_digest"],
         "files": FILES,
     })
+    # Each stage keeps its own provenance: stages are trained by separate commands, and
+    # possibly on another version of the synthetic population.
+    for summary in summaries.values():
+        summary["command"] = command
+        summary["population_version"] = pack.meta.get("population_version")
     manifest.setdefault("stages", {}).update(summaries)
     manifest["command"] = command
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")

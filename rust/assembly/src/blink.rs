@@ -14,6 +14,8 @@
 //! pushed down by the gap left, fading over 3 mm above its lowest point.
 
 use crate::checks::{lid_lines, Checker, Eye};
+use crate::parts::SCLERA;
+use facerig_core::rig::fit_sphere;
 use facerig_core::template::Blendshape;
 use glam::Vec3;
 
@@ -45,7 +47,10 @@ pub struct BlinkClosure {
 impl Checker {
     /// Lengthens `eyeBlink_L/R` in `shapes` until the lids meet at weight 1 on `neutral`.
     pub fn close_blinks(&self, neutral: &[Vec3], shapes: &mut [Blendshape]) -> [BlinkClosure; 2] {
-        [0, 1].map(|k| close(&self.eyes[k], neutral, &mut shapes[self.eyes[k].blink]))
+        [0, 1].map(|k| {
+            let ball = Eyeball::fit(neutral, k);
+            close(&self.eyes[k], ball.as_ref(), neutral, &mut shapes[self.eyes[k].blink])
+        })
     }
 }
 
@@ -61,7 +66,7 @@ fn middle_gap(eye: &Eye, neutral: &[Vec3], shape: &Blendshape) -> f32 {
     crate::checks::lid_gap_middle(eye, &posed(neutral, shape))
 }
 
-fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
+fn close(eye: &Eye, ball: Option<&Eyeball>, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
     let mut out = BlinkClosure { shape: shape.name.clone(), gap_before_mm: 10.0 * middle_gap(eye, neutral, shape), ..Default::default() };
     out.max_scale = 1.0;
     let rest = lid_lines(eye, neutral, (0.0, 1.0), LINES);
@@ -118,6 +123,9 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
             d.z *= factor;
             cumulative[k] *= factor;
         }
+        if let Some(ball) = ball {
+            ball.keep_lids_over(eye, neutral, shape);
+        }
     }
     out.max_scale = cumulative.iter().copied().fold(1.0, f32::max);
     // Where scaling cannot close the lids (the upper lid's lowest point there is a vertex
@@ -128,9 +136,55 @@ fn close(eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
         }
         push_down(eye, neutral, shape, &rest);
         out.pushed = true;
+        if let Some(ball) = ball {
+            ball.keep_lids_over(eye, neutral, shape);
+        }
     }
     out.gap_after_mm = 10.0 * middle_gap(eye, neutral, shape);
     out
+}
+
+/// A lid may come this close to the eyeball, as a share of its clearance at the neutral.
+const LID_CLEARANCE_SHARE: f32 = 0.5;
+
+/// The eyeball's sphere (the sclera's fit at the neutral), which a closing lid slides over.
+struct Eyeball {
+    centre: Vec3,
+    radius: f32,
+}
+
+impl Eyeball {
+    fn fit(neutral: &[Vec3], k: usize) -> Option<Eyeball> {
+        let sclera: Vec<Vec3> = SCLERA[k].clone().map(|i| neutral[i as usize]).collect();
+        let centre = fit_sphere(&sclera)?;
+        let radius = sclera.iter().map(|x| x.distance(centre)).sum::<f32>() / sclera.len() as f32;
+        Some(Eyeball { centre, radius })
+    }
+
+    /// Lengthening a blink moves the lid along its delta, a chord, which cuts into the
+    /// eyeball when the delta is stretched several times (a network's weak blink needed
+    /// 6×, and put 527 eyeball points through the lid). Every lid vertex the shape moves
+    /// closer to the sphere than [`LID_CLEARANCE_SHARE`] of its neutral clearance is
+    /// moved out along the sphere's radius to that clearance: the lid slides over the eye.
+    fn keep_lids_over(&self, eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) {
+        let lid: std::collections::HashSet<u32> = eye.upper.iter().chain(&eye.lower).flatten().copied().collect();
+        for (&v, d) in shape.indices.iter().zip(shape.deltas.iter_mut()) {
+            if !lid.contains(&v) {
+                continue;
+            }
+            let n = neutral[v as usize];
+            let clearance = n.distance(self.centre) - self.radius;
+            if clearance <= 0.0 {
+                continue;
+            }
+            let floor = self.radius + LID_CLEARANCE_SHARE * clearance;
+            let q = n + *d;
+            let out = q - self.centre;
+            if out.length() < floor {
+                *d = self.centre + out.normalize_or_zero() * floor - n;
+            }
+        }
+    }
 }
 
 /// Where an x falls among the lines sampled between an eye's two corners at one pose.

@@ -90,6 +90,8 @@ pub struct Checker {
     pub(crate) teeth: Vec<u32>,
     /// The teeth's triangles (template vertex ids), oriented out of the teeth.
     pub(crate) teeth_triangles: Vec<[u32; 3]>,
+    /// What the jaw carries rigidly: the teeth, gums and tongue (template vertex ranges).
+    pub(crate) jaw_parts: Vec<std::ops::Range<u32>>,
     pub(crate) eyes: [Eye; 2],
     pub poses: Vec<Pose>,
 }
@@ -205,6 +207,10 @@ impl Checker {
         let lips = Patch::new(&patch(&["Face", "MouthSocket"], &lip_seam)?);
         let teeth: Vec<u32> = (TEETH_UPPER.start..TEETH_LOWER.end).collect();
         let teeth_triangles = crate::lips::outward_triangles(template, "Teeth")?;
+        let jaw_parts = ["Teeth", "GumsTongue"]
+            .iter()
+            .map(|name| template.part(name).map(|p| p.vertices.clone()).ok_or_else(|| format!("the template has no {name} part")))
+            .collect::<Result<Vec<_>, String>>()?;
 
         let blink = |n: &str| names.iter().position(|x| x == n).ok_or_else(|| format!("the template has no blendshape {n}"));
         let mut eyes = Vec::new();
@@ -265,7 +271,7 @@ impl Checker {
         for e in facerig_synth::facs::expressions(&refs) {
             poses.push(Pose { name: e.name, weights: e.labels.iter().map(|&l| l as f32).collect() });
         }
-        Ok(Checker { names, lips, teeth, teeth_triangles, eyes, poses })
+        Ok(Checker { names, lips, teeth, teeth_triangles, jaw_parts, eyes, poses })
     }
 
     /// Measures a rig given as a neutral in template vertex order and its blendshapes.

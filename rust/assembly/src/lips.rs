@@ -12,7 +12,10 @@
 //! slab, outer skin and inner lining together) moves along the contacts' normals by the
 //! largest `excess · exp(−(r / σ)²)` over the contacts at distance `r`, σ = [`SIGMA_CM`].
 //! A contact near the outer skin (a tooth almost through) leaves a smaller depth to the
-//! inner lining after one pass, so a few passes are run, each re-measured. On the
+//! inner lining after one pass, so a few passes are run, each re-measured. Where contacts
+//! are left (a jaw shape whose fitted teeth motion goes farther than the lips: the
+//! networks' `jawLeft` and `mouthRight`), the teeth, gums and tongue keep only a share of
+//! the shape's motion ([`Checker::clear_teeth`] reports it as `teeth_motion`). On the
 //! template's own rig there is no excess, so its shapes are left exactly as they are.
 
 use crate::blink::{add_offsets, posed};
@@ -36,6 +39,8 @@ const SLACK_CM: f32 = 0.002;
 /// rolled over the teeth, or a jaw opened past the chin, which a push cannot undo
 /// (moving the mouth's lining farther measured worse: docs/assembly.md).
 const MAX_PUSH_CM: f32 = 0.3;
+/// The jaw's share of a shape's motion is searched on this many steps of [0, 1].
+const JAW_SHARE_STEPS: usize = 10;
 
 /// A tooth vertex deeper in the lips than allowed: the closest lip point, the tooth's
 /// outward normal there, and by how much (cm).
@@ -60,6 +65,9 @@ pub struct LipClearance {
     pub excess_after_mm: f32,
     /// Largest movement given to a lip vertex (mm).
     pub max_push_mm: f32,
+    /// Share of the shape's motion the teeth, gums and tongue keep (1: all of it; less
+    /// where the pushed lips still could not clear them).
+    pub teeth_motion: f32,
     pub passes: usize,
 }
 
@@ -142,7 +150,7 @@ impl Checker {
     }
 
     fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32]) -> Option<LipClearance> {
-        let mut out = LipClearance { shape: shape.name.clone(), ..Default::default() };
+        let mut out = LipClearance { shape: shape.name.clone(), teeth_motion: 1.0, ..Default::default() };
         let base = posed(neutral, shape);
         let mut pushed: BTreeMap<u32, Vec3> = BTreeMap::new();
         let at = |pushed: &BTreeMap<u32, Vec3>| {
@@ -189,13 +197,58 @@ impl Checker {
                 break;
             }
         }
-        (out.points_after, out.excess_after_mm) = (contacts.len(), 10.0 * max_excess(&contacts));
-        if pushed.is_empty() {
-            return Some(out);
+        if !pushed.is_empty() {
+            out.max_push_mm = 10.0 * pushed.values().map(|d| d.length()).fold(0.0, f32::max);
+            add_offsets(shape, pushed);
         }
-        out.max_push_mm = 10.0 * pushed.values().map(|d| d.length()).fold(0.0, f32::max);
-        add_offsets(shape, pushed);
+        if !contacts.is_empty() {
+            (out.teeth_motion, contacts) = self.shorten_jaw(neutral, shape, allowed, contacts);
+        }
+        (out.points_after, out.excess_after_mm) = (contacts.len(), 10.0 * max_excess(&contacts));
         Some(out)
+    }
+
+    /// Where the lips, pushed as far as they go, still meet the teeth, the teeth went
+    /// farther than the face: the shape's jaw motion fitted from the skin (a network's
+    /// `jawLeft` or `mouthRight` slides the chin less than the template's) carries the
+    /// teeth past the lips. The jaw's parts (teeth, gums, tongue) are moved by a share
+    /// of the shape's offsets on them instead: the largest share on a grid of tenths that
+    /// leaves no contact, else the one that leaves the least excess. Returns the share
+    /// and the contacts left.
+    fn shorten_jaw(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32], contacts: Vec<Contact>) -> (f32, Vec<Contact>) {
+        let on_jaw: Vec<bool> = shape.indices.iter().map(|v| self.jaw_parts.iter().any(|r| r.contains(v))).collect();
+        if !on_jaw.iter().any(|&j| j) {
+            return (1.0, contacts);
+        }
+        let base = posed(neutral, shape);
+        let with_share = |share: f32| {
+            let mut p = base.clone();
+            for ((&v, d), _) in shape.indices.iter().zip(&shape.deltas).zip(&on_jaw).filter(|(_, &j)| j) {
+                p[v as usize] -= (1.0 - share) * *d;
+            }
+            p
+        };
+        let score = |c: &[Contact]| c.iter().map(|c| c.excess).sum::<f32>();
+        let mut best = (1.0, score(&contacts), contacts);
+        for step in (0..JAW_SHARE_STEPS).rev() {
+            let share = step as f32 / JAW_SHARE_STEPS as f32;
+            let c = self.contacts(&with_share(share), allowed);
+            let sc = score(&c);
+            if c.is_empty() {
+                best = (share, 0.0, c);
+                break;
+            }
+            if sc < best.1 {
+                best = (share, sc, c);
+            }
+        }
+        let (share, _, contacts) = best;
+        if share < 1.0 {
+            for (d, _) in shape.deltas.iter_mut().zip(&on_jaw).filter(|(_, &j)| j) {
+                *d *= share;
+            }
+        }
+        (share, contacts)
     }
 
     /// Tooth vertices deeper in the lips than allowed.

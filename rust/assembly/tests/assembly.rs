@@ -288,3 +288,66 @@ fn lips_sunk_into_the_teeth_are_pushed_off_them() {
     }
     assert_ne!(shapes[k], sunk);
 }
+
+/// A weak blink (a third of the template's, going back as it comes down) needs its lid
+/// motion lengthened about three times; lengthened along the delta, the lid would cut
+/// through the eyeball. It closes
+/// over the eyeball instead: the eyeball check holds at the blink.
+#[test]
+fn a_weak_blink_closes_over_the_eyeball_not_through_it() {
+    let t = template();
+    let (checker, reference) = checker();
+    let (_, mesh) = sample_identity(t, 4, 1.0);
+    let names = t.blendshape_names();
+    let mut shapes = t.blendshapes.clone();
+    for side in ["eyeBlink_L", "eyeBlink_R"] {
+        let k = names.iter().position(|n| *n == side).unwrap();
+        for d in shapes[k].deltas.iter_mut() {
+            *d *= 0.3;
+            d.z += 0.5 * d.y; // and back, towards the eyeball, as it comes down
+        }
+    }
+    let closed = checker.close_blinks(&mesh.positions, &mut shapes);
+    for c in &closed {
+        assert!(c.max_scale > 2.5 && c.gap_after_mm < 0.5, "{c:?}");
+    }
+    let m = checker.measure(&mesh.positions, &shapes);
+    for (p, r) in m.poses.iter().zip(&reference.poses).filter(|(p, _)| p.name.starts_with("eyeBlink")) {
+        assert!(
+            p.eyeballs_lids_points <= r.eyeballs_lids_points + facerig_assembly::checks::EYE_EXTRA_POINTS
+                && p.eyeballs_lids_max_mm <= r.eyeballs_lids_max_mm + facerig_assembly::checks::EYE_MARGIN_MM,
+            "{}: {} eyeball points through the lid, {:.2} mm (reference {} points, {:.2} mm)",
+            p.name, p.eyeballs_lids_points, p.eyeballs_lids_max_mm, r.eyeballs_lids_points, r.eyeballs_lids_max_mm
+        );
+    }
+}
+
+/// Teeth a shape carries farther than its lips (the jaw's offsets of `jawLeft` at 2.5×)
+/// go through the lips however far they are pushed; the jaw's parts keep a share of the
+/// motion that clears them, and nothing else changes.
+#[test]
+fn teeth_carried_past_the_lips_keep_a_share_of_the_jaw_motion() {
+    let t = template();
+    let (checker, _) = checker();
+    let rest = &t.neutral.positions;
+    let allowed = checker.tooth_depths(rest, &t.blendshapes);
+    let k = t.blendshape_names().iter().position(|n| *n == "jawLeft").unwrap();
+    let mut shapes = t.blendshapes.clone();
+    let jaw = [t.part("Teeth").unwrap().vertices.clone(), t.part("GumsTongue").unwrap().vertices.clone()];
+    let shape = &mut shapes[k];
+    for (v, d) in shape.indices.iter().zip(shape.deltas.iter_mut()) {
+        if jaw.iter().any(|r| r.contains(v)) {
+            *d *= 2.5;
+        }
+    }
+    let fixed = checker.clear_teeth(rest, &mut shapes, &allowed);
+    let f = fixed.iter().find(|f| f.shape == "jawLeft").expect("jawLeft was not cleared");
+    assert!(f.excess_before_mm > 1.0, "the teeth should go through the lips: {f:?}");
+    assert!(f.teeth_motion < 1.0 && f.teeth_motion >= 0.3, "{f:?}");
+    assert!(f.points_after == 0, "{f:?}");
+    for (i, (a, b)) in shapes.iter().zip(&t.blendshapes).enumerate() {
+        if i != k {
+            assert_eq!(a, b, "{} changed", a.name);
+        }
+    }
+}

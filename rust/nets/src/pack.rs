@@ -46,6 +46,9 @@ pub struct PackMeta {
     pub bwp_resolution: usize,
     pub dataset: String,
     pub dataset_seed: Option<u64>,
+    /// The synthetic population's version the dataset was drawn from (docs/synth.md).
+    #[serde(default)]
+    pub population_version: Option<u32>,
     pub template_digest: String,
     pub shape_names: Vec<String>,
     pub expressions: Vec<String>,
@@ -197,6 +200,7 @@ pub fn write_pack(
         bwp_resolution: rb,
         dataset: dataset.display_root(),
         dataset_seed: meta.seed,
+        population_version: meta.population_version,
         template_digest: template.digest.clone(),
         shape_names: meta.blendshape_names.clone(),
         expressions: meta.expressions.iter().map(|e| e.name.clone()).collect(),

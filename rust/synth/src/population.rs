@@ -11,7 +11,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 /// Bump when anything below changes the generated data.
-pub const POPULATION_VERSION: u32 = 1;
+/// 2: the surface shift is limited per vertex and the bumps' peak by the shape's largest
+/// delta (docs/synth.md, "Population version 2").
+pub const POPULATION_VERSION: u32 = 2;
 const POPULATION_SEED: u64 = 0xFACE_2020_0001;
 
 /// Personalization parameters per blendshape: amplitude, 2 direction tilts, 2 surface
@@ -26,7 +28,15 @@ pub const AMPLITUDE_SD: f32 = 0.12;
 pub const TILT_SD_RAD: f32 = 0.08;
 pub const SHIFT_REL: f32 = 0.10;
 pub const SHIFT_MAX_CM: f32 = 0.4;
+/// The shift term may change a vertex's delta by at most this share of its own length:
+/// a vertex the shape barely moves (the upper lip at a mouth corner in `jawOpen`) is not
+/// given its neighbour's motion by a gradient taken across the corner.
+pub const SHIFT_LOCAL_MAX: f32 = 0.5;
 pub const LOCAL_REL: f32 = 0.10;
+/// A bump's peak per unit parameter is at most this share of the shape's largest delta.
+/// Sized by RMS alone, three 1 cm bumps on a shape whose support is most of the head
+/// (`jawOpen`: 18k vertices) came out at 3 cm per unit, most of the jaw's own motion.
+pub const LOCAL_PEAK_REL: f32 = 0.15;
 pub const ASYMMETRY_SD: f32 = 0.10;
 /// Lateral distance (cm) over which the asymmetry goes from one side to the other.
 pub const ASYMMETRY_WIDTH_CM: f32 = 2.0;
@@ -113,6 +123,9 @@ pub struct ShapeModel {
     /// zero off the skin: `S(x − s) ≈ S − s_x ∂S/∂x − s_y ∂S/∂y`.
     pub d_dx: Vec<Vec3>,
     pub d_dy: Vec<Vec3>,
+    /// Per support vertex, the component-wise least and greatest delta over the vertex
+    /// and its one-ring: the shifted delta stays inside it (see [`limit_shift`]).
+    pub shift_range: Vec<(Vec3, Vec3)>,
     /// Shift length (cm) per unit parameter.
     pub shift_cm: f32,
     /// Localized corrections: per bump, a value per support vertex and a direction.
@@ -155,12 +168,10 @@ pub struct Population {
     pub lateral: Vec<f32>,
 }
 
-/// Least-squares gradient weights per vertex over its one-ring on the template neutral:
-/// `∂f/∂axis (v) ≈ Σ_n w[v][n] (f(n) − f(v))`.
-fn gradient_weights(template: &Template, axis: Vec3) -> Vec<Vec<(u32, f32)>> {
+/// Each vertex's one-ring (its edge neighbours) on the template's mesh.
+fn one_rings(template: &Template) -> Vec<Vec<u32>> {
     let mesh = &template.neutral;
-    let v = mesh.vertex_count();
-    let mut ring: Vec<Vec<u32>> = vec![Vec::new(); v];
+    let mut ring: Vec<Vec<u32>> = vec![Vec::new(); mesh.vertex_count()];
     for f in 0..mesh.face_count() {
         let face = mesh.faces.face(f);
         for k in 0..face.len() {
@@ -173,8 +184,14 @@ fn gradient_weights(template: &Template, axis: Vec3) -> Vec<Vec<(u32, f32)>> {
             }
         }
     }
-    let p = &mesh.positions;
-    (0..v)
+    ring
+}
+
+/// Least-squares gradient weights per vertex over its one-ring on the template neutral:
+/// `∂f/∂axis (v) ≈ Σ_n w[v][n] (f(n) − f(v))`.
+fn gradient_weights(template: &Template, ring: &[Vec<u32>], axis: Vec3) -> Vec<Vec<(u32, f32)>> {
+    let p = &template.neutral.positions;
+    (0..p.len())
         .map(|i| {
             if i as u32 >= SKIN_VERTICES || ring[i].len() < 2 {
                 return Vec::new();
@@ -194,6 +211,22 @@ fn gradient_weights(template: &Template, axis: Vec3) -> Vec<Vec<(u32, f32)>> {
         .collect()
 }
 
+/// The component-wise range of `dense` over vertex `i` and its one-ring.
+fn ring_range(dense: &[Vec3], ring: &[u32], i: u32) -> (Vec3, Vec3) {
+    ring.iter().fold((dense[i as usize], dense[i as usize]), |(lo, hi), &n| (lo.min(dense[n as usize]), hi.max(dense[n as usize])))
+}
+
+/// The first-order shift term `t = s·∇S` at a vertex with delta `s`, limited so that
+/// `s − t` is no farther from `s` than [`SHIFT_LOCAL_MAX`] of `|s|` and takes no value
+/// outside its one-ring's `range` (a slope limiter: a shifted field has no new extrema).
+/// Unlimited, the expansion is far larger than the shift it approximates wherever the
+/// delta changes sharply between neighbours, as across the mouth corners in `jawOpen`,
+/// where it moved lip vertices by up to 35 cm (population version 1, docs/synth.md).
+pub fn limit_shift(s: Vec3, t: Vec3, range: (Vec3, Vec3)) -> Vec3 {
+    let t = t.clamp_length_max(SHIFT_LOCAL_MAX * s.length());
+    s - (s - t).clamp(range.0, range.1)
+}
+
 fn rms(v: &[Vec3]) -> f32 {
     (v.iter().map(|d| d.length_squared()).sum::<f32>() / v.len().max(1) as f32).sqrt()
 }
@@ -203,8 +236,9 @@ impl Population {
         let mut rng = ChaCha8Rng::seed_from_u64(POPULATION_SEED);
         let n_shapes = template.blendshapes.len();
         let mlp = Mlp::new(&mut rng, template.identity_count, n_shapes * PARAMS_PER_SHAPE);
-        let gx = gradient_weights(template, Vec3::X);
-        let gy = gradient_weights(template, Vec3::Y);
+        let rings = one_rings(template);
+        let gx = gradient_weights(template, &rings, Vec3::X);
+        let gy = gradient_weights(template, &rings, Vec3::Y);
         let pos = &template.neutral.positions;
         let v = template.vertex_count();
         let mut shapes = Vec::with_capacity(n_shapes);
@@ -217,6 +251,7 @@ impl Population {
                     .collect()
             };
             let (d_dx, d_dy) = (deriv(&gx), deriv(&gy));
+            let shift_range = b.indices.iter().map(|&i| ring_range(&dense, &rings[i as usize], i)).collect();
             let s_rms = rms(&b.deltas);
             let grad_rms = ((rms(&d_dx).powi(2) + rms(&d_dy).powi(2)) / 2.0).sqrt().max(1e-9);
             let shift_cm = (SHIFT_REL * s_rms / grad_rms).min(SHIFT_MAX_CM);
@@ -267,8 +302,8 @@ impl Population {
                 .sum::<f32>()
                 / b.indices.len().max(1) as f32)
                 .sqrt();
-            let local_cm = if bump_rms > 1e-9 { LOCAL_REL * s_rms / bump_rms } else { 0.0 };
-            shapes.push(ShapeModel { tilt_axes, d_dx, d_dy, shift_cm, bumps, local_cm, rms: s_rms, gain: 1.0 });
+            let local_cm = if bump_rms > 1e-9 { (LOCAL_REL * s_rms / bump_rms).min(LOCAL_PEAK_REL * max) } else { 0.0 };
+            shapes.push(ShapeModel { tilt_axes, d_dx, d_dy, shift_range, shift_cm, bumps, local_cm, rms: s_rms, gain: 1.0 });
         }
 
         // Registration-noise fields: sums of a few wide Gaussians around the face.
@@ -360,7 +395,7 @@ impl Population {
                 let s = b.deltas[k];
                 let side = 1.0 + asym * (self.lateral[vtx as usize] / ASYMMETRY_WIDTH_CM).tanh();
                 let mut d = amplitude * side * (tilt * s);
-                d -= sx * m.d_dx[k] + sy * m.d_dy[k];
+                d -= limit_shift(s, sx * m.d_dx[k] + sy * m.d_dy[k], m.shift_range[k]);
                 for (r, (values, dir)) in m.bumps.iter().enumerate() {
                     d += (m.local_cm * z[5 + r] * values[k]) * *dir;
                 }

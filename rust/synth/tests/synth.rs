@@ -118,6 +118,57 @@ fn personalization_size_and_predictable_share_are_within_spec() {
     assert!(stats.shapes.iter().all(|s| s.predictable > 0.3), "{:?}", stats.shapes.iter().map(|s| s.predictable).collect::<Vec<_>>());
 }
 
+/// Population version 2: no vertex's personalization is out of proportion to its own
+/// motion. Version 1's first-order surface shift moved mouth-corner vertices in `jawOpen`
+/// by a median 8× (up to 20×) their template motion, and its RMS-sized bumps 3 cm per
+/// unit on the jaw; both fail here.
+#[test]
+fn personalized_shapes_stay_in_proportion_to_the_template_motion() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let (t, p) = (template(), population());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    for (i, b) in t.blendshapes.iter().enumerate() {
+        let mut ratios = Vec::new();
+        for _ in 0..16 {
+            let z: Vec<f32> = (0..facerig_synth::population::PARAMS_PER_SHAPE).map(|_| StandardNormal.sample(&mut rng)).collect();
+            let d = p.personalize_shape(t, i, &z);
+            let mut ratio: f32 = 0.0;
+            for (x, s) in d.iter().zip(&b.deltas) {
+                let dev = (*x - *s).length();
+                if s.length() > 0.3 {
+                    ratio = ratio.max(dev / s.length());
+                } else if s.length() < 0.02 {
+                    // Vertices the shape leaves still stay nearly still (cm).
+                    assert!(dev < 0.15, "{}: a still vertex moves {dev:.3} cm", b.name);
+                }
+            }
+            ratios.push(ratio);
+        }
+        ratios.sort_by(f32::total_cmp);
+        let (median, max) = (ratios[ratios.len() / 2], ratios[ratios.len() - 1]);
+        assert!(median < 1.2 && max < 2.5, "{}: per-vertex deviation / template motion: median {median:.2}, max {max:.2}", b.name);
+    }
+}
+
+#[test]
+fn the_shift_limiter_keeps_the_delta_inside_its_neighbourhood() {
+    use facerig_synth::population::{limit_shift, SHIFT_LOCAL_MAX};
+    let range = (Vec3::new(-0.2, -1.3, -1.1), Vec3::new(0.0, 0.0, 0.1));
+    // A small term inside the range is left alone.
+    let s = Vec3::new(-0.1, -1.0, -0.5);
+    let t = Vec3::new(0.01, -0.05, 0.02);
+    assert!((limit_shift(s, t, range) - t).length() < 1e-6);
+    // A gradient taken across a mouth corner: bounded by the share and the range.
+    let big = Vec3::new(0.0, 3.0, 1.0);
+    let l = limit_shift(s, big, range);
+    assert!(l.length() <= SHIFT_LOCAL_MAX * s.length() + 1e-6, "{l}");
+    let shifted = s - l;
+    assert!(shifted.cmpge(range.0 - 1e-6).all() && shifted.cmple(range.1 + 1e-6).all(), "{shifted}");
+    // A vertex the shape leaves still gets no motion from its neighbours' gradient.
+    assert_eq!(limit_shift(Vec3::ZERO, big, range), Vec3::ZERO);
+}
+
 #[test]
 fn scans_carry_the_documented_noise_misalignment_and_activations() {
     let dir = tempfile::tempdir().unwrap();
