@@ -253,6 +253,12 @@ fn dynamic_textures_bake_generate_blend_and_eval() {
     let rows = eval["variants"][0]["rows"].as_array().unwrap();
     let face = rows.iter().find(|r| r["map"] == "albedo" && r["region"] == "face").unwrap();
     assert!(face["rmse_dynamic"].as_f64().unwrap() < face["rmse_static"].as_f64().unwrap(), "{face}");
+
+    // Both evaluations share their selection (`EvalSelection`): an empty one is refused.
+    for command in [&["textures", "eval"][..], &["texture-nets", "eval"][..]] {
+        let o = run(&[command, &["--dataset", &p("db"), "--split", "test", "--limit", "0"][..]].concat());
+        assert!(!o.status.success() && stderr(&o).contains("no subjects in the test split"), "{command:?}: {}", stderr(&o));
+    }
 }
 
 /// `register`: a synthetic scan in mm with its own UVs, albedo and landmarks → the

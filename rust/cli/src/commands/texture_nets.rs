@@ -51,20 +51,11 @@ pub struct DataArgs {
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Synthetic database with textures and truth/.
-    #[arg(long)]
-    pub dataset: PathBuf,
+    #[command(flatten)]
+    pub selection: super::textures_eval::EvalSelection,
     /// Folder of the texture networks [default: $FACERIG_MODELS, then models/].
     #[arg(long)]
     pub models: Option<PathBuf>,
-    #[arg(long, default_value = "test")]
-    pub split: String,
-    /// Only the first N subjects of the split.
-    #[arg(long)]
-    pub limit: Option<usize>,
-    /// Strain from which a texel is in an expression's compressed / stretched region.
-    #[arg(long, default_value_t = 0.05)]
-    pub region_threshold: f32,
     /// Write eval.json, eval.md (and example PNGs with --examples) here.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -303,13 +294,9 @@ fn ssim_map(a: &[f32], b: &[f32], r: usize) -> Vec<f32> {
 }
 
 fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
-    use facerig_synth::truth::Truth;
     use facerig_textures::dynamic::{vertex_influence, FaceRegion, Units};
     let started = Instant::now();
-    let ds = Dataset::open(&a.dataset)?;
-    let split: Split = a.split.parse().map_err(|e: String| anyhow::anyhow!("--split: {e}"))?;
-    let truth = Truth::open(&a.dataset)?;
-    let src = ds.textures().with_context(|| format!("{}: no textures", ds.display_root()))?.resolution;
+    let super::textures_eval::Selected { ds, truth, subjects, resolution: src } = a.selection.open()?;
     let dir = facerig_nets::models_dir(a.models.as_deref())?;
     let nets = TextureNetworks::load(&dir)?;
     let r = nets.resolution();
@@ -324,10 +311,6 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let raster = region.rasterizer();
     let covered = raster.covered();
     let n = covered.len();
-    let mut subjects: Vec<_> = ds.subjects_in(split).cloned().collect();
-    if let Some(l) = a.limit {
-        subjects.truncate(l);
-    }
     const REGIONS: [&str; 3] = ["face", "compress", "stretch"];
     let mut acc: HashMap<(SkinMap, &str), Acc> = HashMap::new();
     let bar = crate::progress::Bar::default();
@@ -354,7 +337,7 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
             let weights = &st.meta.facs.get(&e.name).with_context(|| format!("truth of {} has no {}", s.id, e.name))?.weights;
             let geometry_true = facerig_synth::perform::expression(&pop, &truth_subject, weights);
             let strain = raster.rasterize(&vertex_influence(&truth_lengths, &region.rings.mean_lengths(&geometry_true), Units::Relative));
-            let masks: [Vec<bool>; 3] = super::textures_eval::region_masks(&covered, &strain, a.region_threshold);
+            let masks: [Vec<bool>; 3] = super::textures_eval::region_masks(&covered, &strain, a.selection.region_threshold);
             let aligned = aligned_scan(&ds, s, &e.name, &neutral, &setup)?;
             let offset = space.offset_image(&neutral, &aligned);
             let t0 = Instant::now();
@@ -416,7 +399,7 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let mut md = format!(
         "Texture networks vs neutral maps: {} subjects of the {} split, {expressions} FACS expressions, networks at {r}², maps at {src}², region threshold {} ({:.0} s; networks {:.0} ms per call)\n\n\
          | map | region | texel·channels | RMSE neutral | RMSE networks | PSNR neutral | PSNR networks | gain (dB) | SSIM neutral | SSIM networks | expressions improved |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
-        subjects.len(), a.split, a.region_threshold, started.elapsed().as_secs_f64(), 1e3 * net_seconds / net_calls.max(1) as f64
+        subjects.len(), a.selection.split, a.selection.region_threshold, started.elapsed().as_secs_f64(), 1e3 * net_seconds / net_calls.max(1) as f64
     );
     let mut rows = Vec::new();
     for kind in SkinMap::ALL {
@@ -440,8 +423,8 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
         }
     }
     let json = serde_json::json!({
-        "dataset": ds.display_root(), "split": a.split, "subjects": subjects.iter().map(|s| s.id.clone()).collect::<Vec<_>>(),
-        "expressions": expressions, "network_resolution": r, "map_resolution": src, "region_threshold": a.region_threshold,
+        "dataset": ds.display_root(), "split": a.selection.split, "subjects": subjects.iter().map(|s| s.id.clone()).collect::<Vec<_>>(),
+        "expressions": expressions, "network_resolution": r, "map_resolution": src, "region_threshold": a.selection.region_threshold,
         "upscaler": if nets.use_super_res { "super_res" } else { "lanczos3" }, "seconds": started.elapsed().as_secs_f64(),
         "network_ms_per_call": 1e3 * net_seconds / net_calls.max(1) as f64, "rows": rows,
     });

@@ -99,23 +99,12 @@ pub struct BlendArgs {
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Synthetic database with textures and truth/.
-    #[arg(long)]
-    pub dataset: PathBuf,
-    /// Split to measure.
-    #[arg(long, default_value = "test")]
-    pub split: String,
-    /// Measure only the first N subjects of the split.
-    #[arg(long)]
-    pub limit: Option<usize>,
+    #[command(flatten)]
+    pub selection: super::textures_eval::EvalSelection,
     /// Variants to compare, as UNITS:TEMPERATURE[:FLOOR] (e.g. relative:0.02,
     /// centimetres:1); default: the bake defaults.
     #[arg(long, value_delimiter = ',')]
     pub variants: Vec<String>,
-    /// Strain (relative edge-length change of the true expression) from which a texel is
-    /// in an expression's compressed or stretched region.
-    #[arg(long, default_value_t = 0.05)]
-    pub region_threshold: f32,
     /// Write eval.json and eval.md here (else the table goes to stdout).
     #[arg(long)]
     pub out: Option<PathBuf>,

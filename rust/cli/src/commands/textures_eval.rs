@@ -14,7 +14,8 @@
 use super::textures::{subject_inputs, EvalArgs};
 use super::TemplateArgs;
 use anyhow::{bail, Context, Result};
-use facerig_core::dataset::{Dataset, Split};
+use clap::Args;
+use facerig_core::dataset::{Dataset, Split, SubjectMeta};
 use facerig_core::rig::SkinMap;
 use facerig_core::Silent;
 use facerig_synth::truth::Truth;
@@ -22,9 +23,56 @@ use facerig_textures::dynamic::set::read_map;
 use facerig_textures::dynamic::{bake_maps, blendshape_influence, vertex_influence, BakeOptions, BlendMap, Blender, FaceRegion, ShapeInfluence, Units};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::time::Instant;
 
 const REGIONS: [&str; 3] = ["face", "compress", "stretch"];
+
+/// What a texture evaluation measures: the subjects of one split of a synthetic database
+/// (with textures and truth/) and the strain that makes a texel compressed or stretched.
+/// Shared by `textures eval` and `texture-nets eval`.
+#[derive(Args)]
+pub struct EvalSelection {
+    /// Synthetic database with textures and truth/.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Split to measure.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Measure only the first N subjects of the split.
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Strain (relative edge-length change of the true expression) from which a texel is
+    /// in an expression's compressed or stretched region.
+    #[arg(long, default_value_t = 0.05)]
+    pub region_threshold: f32,
+}
+
+/// The opened selection: the database, its truth, the subjects to measure (at least one)
+/// and the maps' resolution.
+pub struct Selected {
+    pub ds: Dataset,
+    pub truth: Truth,
+    pub subjects: Vec<SubjectMeta>,
+    pub resolution: usize,
+}
+
+impl EvalSelection {
+    pub fn open(&self) -> Result<Selected> {
+        let ds = Dataset::open(&self.dataset)?;
+        let split: Split = self.split.parse().map_err(|e: String| anyhow::anyhow!("--split: {e}"))?;
+        let truth = Truth::open(&self.dataset)?;
+        let resolution = ds.textures().with_context(|| format!("{}: no textures", ds.display_root()))?.resolution;
+        let mut subjects: Vec<_> = ds.subjects_in(split).cloned().collect();
+        if let Some(n) = self.limit {
+            subjects.truncate(n);
+        }
+        if subjects.is_empty() {
+            bail!("{}: no subjects in the {} split", ds.display_root(), self.split);
+        }
+        Ok(Selected { ds, truth, subjects, resolution })
+    }
+}
 
 #[derive(Clone, Copy, Default, Serialize)]
 struct Sums {
@@ -95,23 +143,13 @@ pub fn region_masks(covered: &[bool], strain: &facerig_textures::io::Texture, th
 
 pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
-    let ds = Dataset::open(&a.dataset)?;
-    let split: Split = a.split.parse().map_err(|e: String| anyhow::anyhow!("--split: {e}"))?;
-    let truth = Truth::open(&a.dataset)?;
-    let resolution = ds.textures().with_context(|| format!("{}: no textures", ds.display_root()))?.resolution;
+    let Selected { ds, truth, subjects, resolution } = a.selection.open()?;
     let variants: Vec<(String, BakeOptions)> = if a.variants.is_empty() {
         let d = BakeOptions::default();
         vec![(format!("relative:{}", d.temperature), d)]
     } else {
         a.variants.iter().map(|s| Ok((s.clone(), parse_variant(s)?))).collect::<Result<_>>()?
     };
-    let mut subjects: Vec<_> = ds.subjects_in(split).cloned().collect();
-    if let Some(n) = a.limit {
-        subjects.truncate(n);
-    }
-    if subjects.is_empty() {
-        bail!("{}: no subjects in the {} split", ds.display_root(), a.split);
-    }
     let template = t.load()?;
     let pop = facerig_synth::Population::new(&template);
     let region = FaceRegion::new(&template, resolution);
@@ -137,7 +175,7 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
             let weights = &st.meta.facs.get(&e.name).with_context(|| format!("truth of {} has no {}", subject.id, e.name))?.weights;
             let geometry = facerig_synth::perform::expression(&pop, &truth_subject, weights);
             let strain = raster.rasterize(&vertex_influence(&truth_lengths, &region.rings.mean_lengths(&geometry), Units::Relative));
-            let masks = region_masks(&covered, &strain, a.region_threshold);
+            let masks = region_masks(&covered, &strain, a.selection.region_threshold);
             let maps: Vec<_> = SkinMap::ALL.iter().map(|&k| read_map(&e.maps[&k], k, resolution)).collect::<Result<_, _>>()?;
             cases.push((weights.clone(), masks, maps));
         }
@@ -227,9 +265,9 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     let mut md = format!(
         "Dynamic vs static textures: {} subjects of the {} split, {} FACS expression scans, {r}×{r}, region threshold {} ({:.0} s)\n\n",
         subjects.len(),
-        a.split,
+        a.selection.split,
         subjects.iter().map(|s| ds.facs_expressions(s).len()).sum::<usize>(),
-        a.region_threshold,
+        a.selection.region_threshold,
         started.elapsed().as_secs_f64(),
         r = resolution
     );
@@ -249,10 +287,10 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     }
     let json = serde_json::json!({
         "dataset": ds.display_root(),
-        "split": a.split,
+        "split": a.selection.split,
         "subjects": subjects.iter().map(|s| s.id.clone()).collect::<Vec<_>>(),
         "resolution": resolution,
-        "region_threshold": a.region_threshold,
+        "region_threshold": a.selection.region_threshold,
         "psnr_peak": {"albedo": 1.0, "specular": 1.0, "displacement_mm": 1.0},
         "seconds": started.elapsed().as_secs_f64(),
         "variants": reports,
