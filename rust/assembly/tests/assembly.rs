@@ -221,6 +221,17 @@ fn blinks_close_on_sampled_faces_and_nothing_else_changes() {
     assert!(c.iter().all(|c| c.gap_before_mm > 0.5 && c.gap_after_mm < 0.5), "{c:?}");
 }
 
+/// The template's shapes with every delta of both blinks changed by `alter`.
+fn with_blinks_altered(t: &Template, alter: impl Fn(&mut Vec3)) -> Vec<Blendshape> {
+    let names = t.blendshape_names();
+    let mut shapes = t.blendshapes.clone();
+    for side in ["eyeBlink_L", "eyeBlink_R"] {
+        let k = names.iter().position(|n| *n == side).unwrap();
+        shapes[k].deltas.iter_mut().for_each(&alter);
+    }
+    shapes
+}
+
 /// A blink that also slides the lid sideways (the networks' blinks move the lid margin
 /// by up to 4 mm in x) is corrected where its vertices end up: it closes.
 #[test]
@@ -228,15 +239,10 @@ fn a_blink_that_slides_sideways_still_closes() {
     let t = template();
     let (checker, _) = checker();
     let (_, mesh) = sample_identity(t, 3, 1.0);
-    let names = t.blendshape_names();
-    let mut shapes = t.blendshapes.clone();
-    for side in ["eyeBlink_L", "eyeBlink_R"] {
-        let k = names.iter().position(|n| *n == side).unwrap();
-        for d in shapes[k].deltas.iter_mut() {
-            *d *= 0.6;
-            d.x += 0.4 * d.y; // the lid slides towards the nose as it comes down
-        }
-    }
+    let mut shapes = with_blinks_altered(t, |d| {
+        *d *= 0.6;
+        d.x += 0.4 * d.y; // the lid slides towards the nose as it comes down
+    });
     let closed = checker.close_blinks(&mesh.positions, &mut shapes);
     for c in &closed {
         assert!(c.gap_before_mm > 2.0, "{}: the altered blink should leave the eye open ({} mm)", c.shape, c.gap_before_mm);
@@ -291,22 +297,17 @@ fn lips_sunk_into_the_teeth_are_pushed_off_them() {
 
 /// A weak blink (a third of the template's, going back as it comes down) needs its lid
 /// motion lengthened about three times; lengthened along the delta, the lid would cut
-/// through the eyeball. It closes
-/// over the eyeball instead: the eyeball check holds at the blink.
+/// through the eyeball. It closes over the eyeball instead: the eyeball check holds at
+/// the blink.
 #[test]
 fn a_weak_blink_closes_over_the_eyeball_not_through_it() {
     let t = template();
     let (checker, reference) = checker();
     let (_, mesh) = sample_identity(t, 4, 1.0);
-    let names = t.blendshape_names();
-    let mut shapes = t.blendshapes.clone();
-    for side in ["eyeBlink_L", "eyeBlink_R"] {
-        let k = names.iter().position(|n| *n == side).unwrap();
-        for d in shapes[k].deltas.iter_mut() {
-            *d *= 0.3;
-            d.z += 0.5 * d.y; // and back, towards the eyeball, as it comes down
-        }
-    }
+    let mut shapes = with_blinks_altered(t, |d| {
+        *d *= 0.3;
+        d.z += 0.5 * d.y; // and back, towards the eyeball, as it comes down
+    });
     let closed = checker.close_blinks(&mesh.positions, &mut shapes);
     for c in &closed {
         assert!(c.max_scale > 2.5 && c.gap_after_mm < 0.5, "{c:?}");
