@@ -13,9 +13,7 @@
 //! the upper lid is a vertex the shape does not bring down), the upper lid's vertices are
 //! pushed down by the gap left, fading over 3 mm above its lowest point.
 
-use crate::checks::{lid_lines, Checker, Eye};
-use crate::parts::SCLERA;
-use facerig_core::rig::fit_sphere;
+use crate::checks::{lid_lines, Checker, Eye, Eyeball};
 use facerig_core::template::Blendshape;
 use glam::Vec3;
 
@@ -48,8 +46,8 @@ impl Checker {
     /// Lengthens `eyeBlink_L/R` in `shapes` until the lids meet at weight 1 on `neutral`.
     pub fn close_blinks(&self, neutral: &[Vec3], shapes: &mut [Blendshape]) -> [BlinkClosure; 2] {
         [0, 1].map(|k| {
-            let ball = Eyeball::fit(neutral, k);
-            close(&self.eyes[k], ball.as_ref(), neutral, &mut shapes[self.eyes[k].blink])
+            let eye = &self.eyes[k];
+            close(eye, LidOverEyeball::new(eye, neutral, k).as_ref(), neutral, &mut shapes[eye.blink])
         })
     }
 }
@@ -66,7 +64,7 @@ fn middle_gap(eye: &Eye, neutral: &[Vec3], shape: &Blendshape) -> f32 {
     crate::checks::lid_gap_middle(eye, &posed(neutral, shape))
 }
 
-fn close(eye: &Eye, ball: Option<&Eyeball>, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
+fn close(eye: &Eye, ball: Option<&LidOverEyeball>, neutral: &[Vec3], shape: &mut Blendshape) -> BlinkClosure {
     let mut out = BlinkClosure { shape: shape.name.clone(), gap_before_mm: 10.0 * middle_gap(eye, neutral, shape), ..Default::default() };
     out.max_scale = 1.0;
     let rest = lid_lines(eye, neutral, (0.0, 1.0), LINES);
@@ -124,7 +122,7 @@ fn close(eye: &Eye, ball: Option<&Eyeball>, neutral: &[Vec3], shape: &mut Blends
             cumulative[k] *= factor;
         }
         if let Some(ball) = ball {
-            ball.keep_lids_over(eye, neutral, shape);
+            ball.keep_lid_over(neutral, shape);
         }
     }
     out.max_scale = cumulative.iter().copied().fold(1.0, f32::max);
@@ -137,7 +135,7 @@ fn close(eye: &Eye, ball: Option<&Eyeball>, neutral: &[Vec3], shape: &mut Blends
         push_down(eye, neutral, shape, &rest);
         out.pushed = true;
         if let Some(ball) = ball {
-            ball.keep_lids_over(eye, neutral, shape);
+            ball.keep_lid_over(neutral, shape);
         }
     }
     out.gap_after_mm = 10.0 * middle_gap(eye, neutral, shape);
@@ -147,18 +145,17 @@ fn close(eye: &Eye, ball: Option<&Eyeball>, neutral: &[Vec3], shape: &mut Blends
 /// A lid may come this close to the eyeball, as a share of its clearance at the neutral.
 const LID_CLEARANCE_SHARE: f32 = 0.5;
 
-/// The eyeball's sphere (the sclera's fit at the neutral), which a closing lid slides over.
-struct Eyeball {
-    centre: Vec3,
-    radius: f32,
+/// The eyeball a closing lid slides over (the sclera's sphere at the neutral) and the
+/// lid's vertices.
+struct LidOverEyeball {
+    ball: Eyeball,
+    lid: std::collections::HashSet<u32>,
 }
 
-impl Eyeball {
-    fn fit(neutral: &[Vec3], k: usize) -> Option<Eyeball> {
-        let sclera: Vec<Vec3> = SCLERA[k].clone().map(|i| neutral[i as usize]).collect();
-        let centre = fit_sphere(&sclera)?;
-        let radius = sclera.iter().map(|x| x.distance(centre)).sum::<f32>() / sclera.len() as f32;
-        Some(Eyeball { centre, radius })
+impl LidOverEyeball {
+    fn new(eye: &Eye, neutral: &[Vec3], k: usize) -> Option<LidOverEyeball> {
+        let lid = eye.upper.iter().chain(&eye.lower).flatten().copied().collect();
+        Some(LidOverEyeball { ball: Eyeball::fit(neutral, k)?, lid })
     }
 
     /// Lengthening a blink moves the lid along its delta, a chord, which cuts into the
@@ -166,22 +163,21 @@ impl Eyeball {
     /// 6×, and put 527 eyeball points through the lid). Every lid vertex the shape moves
     /// closer to the sphere than [`LID_CLEARANCE_SHARE`] of its neutral clearance is
     /// moved out along the sphere's radius to that clearance: the lid slides over the eye.
-    fn keep_lids_over(&self, eye: &Eye, neutral: &[Vec3], shape: &mut Blendshape) {
-        let lid: std::collections::HashSet<u32> = eye.upper.iter().chain(&eye.lower).flatten().copied().collect();
+    fn keep_lid_over(&self, neutral: &[Vec3], shape: &mut Blendshape) {
+        let Eyeball { centre, radius } = self.ball;
         for (&v, d) in shape.indices.iter().zip(shape.deltas.iter_mut()) {
-            if !lid.contains(&v) {
+            if !self.lid.contains(&v) {
                 continue;
             }
             let n = neutral[v as usize];
-            let clearance = n.distance(self.centre) - self.radius;
+            let clearance = n.distance(centre) - radius;
             if clearance <= 0.0 {
                 continue;
             }
-            let floor = self.radius + LID_CLEARANCE_SHARE * clearance;
-            let q = n + *d;
-            let out = q - self.centre;
+            let floor = radius + LID_CLEARANCE_SHARE * clearance;
+            let out = n + *d - centre;
             if out.length() < floor {
-                *d = self.centre + out.normalize_or_zero() * floor - n;
+                *d = centre + out.normalize_or_zero() * floor - n;
             }
         }
     }

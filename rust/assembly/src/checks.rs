@@ -59,6 +59,28 @@ const LASH_ROOT_CM: f32 = 0.1;
 /// The middle of the eye, as a fraction of its width, where the lid gap is measured.
 const GAP_SPAN: (f32, f32) = (0.15, 0.85);
 
+/// An eyeball's sphere at a pose: the sclera's least-squares centre and its mean radius
+/// about it (the eye joints pivot there; the lids rest on it).
+pub(crate) struct Eyeball {
+    pub(crate) centre: Vec3,
+    pub(crate) radius: f32,
+}
+
+impl Eyeball {
+    /// The sphere fitted to eye `k`'s sclera (None when the fit is degenerate).
+    pub(crate) fn fit(p: &[Vec3], k: usize) -> Option<Eyeball> {
+        let sclera: Vec<Vec3> = SCLERA[k].clone().map(|i| p[i as usize]).collect();
+        fit_sphere(&sclera).map(|centre| Eyeball::about(p, k, centre))
+    }
+
+    /// Eye `k`'s sclera as a sphere about a given centre (its mean distance from it).
+    pub(crate) fn about(p: &[Vec3], k: usize, centre: Vec3) -> Eyeball {
+        let sclera = SCLERA[k].clone();
+        let n = sclera.len() as f32;
+        Eyeball { centre, radius: sclera.map(|i| p[i as usize].distance(centre)).sum::<f32>() / n }
+    }
+}
+
 /// One pose of the check set.
 #[derive(Clone, Debug)]
 pub struct Pose {
@@ -276,10 +298,8 @@ impl Checker {
 
     /// Measures a rig given as a neutral in template vertex order and its blendshapes.
     pub fn measure(&self, neutral: &[Vec3], shapes: &[Blendshape]) -> Measures {
-        let centres = [0, 1].map(|k| {
-            let pts: Vec<Vec3> = SCLERA[k].clone().map(|i| neutral[i as usize]).collect();
-            fit_sphere(&pts).unwrap_or(Vec3::ZERO)
-        });
+        let balls = [0, 1].map(|k| Eyeball::fit(neutral, k).unwrap_or_else(|| Eyeball::about(neutral, k, Vec3::ZERO)));
+        let centres = balls.each_ref().map(|b| b.centre);
         let pose_points = |w: &[f32]| -> Vec<Vec3> {
             let mut p = neutral.to_vec();
             for (s, &wi) in shapes.iter().zip(w) {
@@ -348,9 +368,7 @@ impl Checker {
             w[eye.blink] = 1.0;
             let p = pose_points(&w);
             lid_gap_mm[k] = 10.0 * lid_gap(eye, &p);
-            let sclera: Vec<Vec3> = SCLERA[k].clone().map(|i| neutral[i as usize]).collect();
-            let radius = sclera.iter().map(|x| x.distance(centres[k])).sum::<f32>() / sclera.len() as f32;
-            let margin: Vec<f32> = eye.margin.iter().map(|&i| neutral[i as usize].distance(centres[k]) - radius).collect();
+            let margin: Vec<f32> = eye.margin.iter().map(|&i| neutral[i as usize].distance(centres[k]) - balls[k].radius).collect();
             lid_eyeball_mm[k] = 10.0 * margin.iter().sum::<f32>() / margin.len() as f32;
         }
         Measures { poses, lid_gap_mm, lid_eyeball_mm }
