@@ -7,16 +7,19 @@
 //! For each shape at weight 1, every tooth vertex inside the lips' flesh deeper than the
 //! template allows there (the same tooth vertex's depth in the template's own rig at the
 //! same shape, at least [`crate::checks::PENETRATION_TOL_MM`]) is a contact: the closest
-//! point on the lip patch, the tooth's outward normal and the excess depth plus
+//! point on the lip patch, two ways out for the lip (the tooth's outward normal; back
+//! along the lip's motion relative to the tooth) and the excess depth plus
 //! [`CLEARANCE_CM`]. Every lip-patch vertex (Face and MouthSocket, so the lip moves as a
-//! slab, outer skin and inner lining together) moves along the contacts' normals by the
+//! slab, outer skin and inner lining together) moves along the contacts' ways out by the
 //! largest `excess · exp(−(r / σ)²)` over the contacts at distance `r`, σ = [`SIGMA_CM`].
 //! A contact near the outer skin (a tooth almost through) leaves a smaller depth to the
-//! inner lining after one pass, so a few passes are run, each re-measured. Where contacts
-//! are left (a jaw shape whose fitted teeth motion goes farther than the lips: the
-//! networks' `jawLeft` and `mouthRight`), the teeth, gums and tongue keep only a share of
-//! the shape's motion ([`Checker::clear_teeth`] reports it as `teeth_motion`). On the
-//! template's own rig there is no excess, so its shapes are left exactly as they are.
+//! inner lining after one pass, so a few passes are run, each re-measured, each keeping
+//! the way out that lowered the excess more. Where contacts are left and the teeth's own
+//! motion put them there (a jaw shape whose fitted teeth motion goes farther than the
+//! lips: the networks' `jawLeft` and `mouthRight`), the teeth, gums and tongue keep only
+//! a share of the shape's motion, searched together with the push
+//! ([`Checker::clear_teeth`] reports it as `teeth_motion`). On the template's own rig
+//! there is no excess, so its shapes are left exactly as they are.
 
 use crate::blink::{add_offsets, posed};
 use crate::checks::{Checker, GRID_CELL_CM, PENETRATION_TOL_MM, QUERY_RADIUS_CM};
@@ -39,19 +42,66 @@ const SLACK_CM: f32 = 0.002;
 /// rolled over the teeth, or a jaw opened past the chin, which a push cannot undo
 /// (moving the mouth's lining farther measured worse: docs/assembly.md).
 const MAX_PUSH_CM: f32 = 0.3;
+/// A jaw share that leaves contacts is taken only if it leaves less than this share of
+/// the summed excess.
+const SHARE_GAIN: f32 = 0.75;
 /// The jaw's share of a shape's motion is searched on this many steps of [0, 1].
 const JAW_SHARE_STEPS: usize = 10;
 
-/// A tooth vertex deeper in the lips than allowed: the closest lip point, the tooth's
-/// outward normal there, and by how much (cm).
+/// A tooth vertex deeper in the lips than allowed: the closest lip point, two ways out
+/// for the lip there, and by how much (cm).
 struct Contact {
     at: Vec3,
+    /// The tooth's outward normal: out through the tooth's nearest face, the shortest
+    /// way; for a lip carried past a tooth's middle it is the far face, into the mouth.
     normal: Vec3,
+    /// Back along the lip's motion relative to the tooth (the lip's motion at the contact
+    /// minus the tooth's): at the neutral the lip was clear, so undoing that motion leads
+    /// out whichever face the lip came through. It is the normal where the relative
+    /// motion is shorter than the excess (it cannot have made the contact: the teeth's
+    /// fit did).
+    back: Vec3,
     excess: f32,
+    /// How far the tooth moved in the shape (cm).
+    tooth_moved: f32,
+}
+
+/// Which way a pass pushes the lips off a contact.
+#[derive(Clone, Copy)]
+enum Way {
+    ToothNormal,
+    BackAlongMotion,
+}
+
+impl Contact {
+    fn way(&self, way: Way) -> Vec3 {
+        match way {
+            Way::ToothNormal => self.normal,
+            Way::BackAlongMotion => self.back,
+        }
+    }
 }
 
 fn max_excess(c: &[Contact]) -> f32 {
     c.iter().map(|c| c.excess).fold(0.0, f32::max)
+}
+
+fn total_excess(c: &[Contact]) -> f32 {
+    c.iter().map(|c| c.excess).sum()
+}
+
+/// The lips pushed off the teeth at one pose: the offsets given to lip vertices, the
+/// contacts left, and the passes that lowered the excess.
+struct Push {
+    offsets: BTreeMap<u32, Vec3>,
+    contacts: Vec<Contact>,
+    passes: usize,
+}
+
+impl Push {
+    fn score(&self) -> f32 {
+        total_excess(&self.contacts)
+    }
 }
 
 /// What keeping one shape's lips off the teeth did.
@@ -150,120 +200,151 @@ impl Checker {
     }
 
     fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32]) -> Option<LipClearance> {
-        let mut out = LipClearance { shape: shape.name.clone(), teeth_motion: 1.0, ..Default::default() };
         let base = posed(neutral, shape);
-        let mut pushed: BTreeMap<u32, Vec3> = BTreeMap::new();
-        let at = |pushed: &BTreeMap<u32, Vec3>| {
-            let mut p = base.clone();
-            for (&v, d) in pushed {
-                p[v as usize] += *d;
-            }
-            p
-        };
-        let mut contacts = self.contacts(&base, allowed);
+        let contacts = self.contacts(neutral, &base, allowed);
         if contacts.is_empty() {
             return None;
         }
-        let score = |c: &[Contact]| c.iter().map(|c| c.excess).sum::<f32>();
-        (out.points_before, out.excess_before_mm) = (contacts.len(), 10.0 * max_excess(&contacts));
-        for pass in 0..PASSES {
-            let p = at(&pushed);
-            let mut trial = pushed.clone();
-            for &v in &self.lips.vertices {
-                let x = p[v as usize];
-                let (mut largest, mut direction) = (0.0f32, Vec3::ZERO);
-                for c in &contacts {
-                    let r2 = x.distance_squared(c.at);
-                    if r2 < 9.0 * SIGMA_CM * SIGMA_CM {
-                        let a = (c.excess + CLEARANCE_CM) * (-r2 / (SIGMA_CM * SIGMA_CM)).exp();
-                        largest = largest.max(a);
-                        direction += a * c.normal;
-                    }
-                }
-                if largest > 1e-6 {
-                    let d = trial.entry(v).or_insert(Vec3::ZERO);
-                    *d = (*d + direction.normalize_or_zero() * largest).clamp_length_max(MAX_PUSH_CM);
-                }
-            }
-            let after = self.contacts(&at(&trial), allowed);
-            // A push that does not lower the total excess (a tooth met from the wrong
-            // side, a lip rolled over the teeth) is not taken: the shape keeps the best.
-            if score(&after) >= score(&contacts) {
-                break;
-            }
-            (pushed, contacts) = (trial, after);
-            out.passes = pass + 1;
-            if contacts.is_empty() {
-                break;
-            }
-        }
-        if !pushed.is_empty() {
-            out.max_push_mm = 10.0 * pushed.values().map(|d| d.length()).fold(0.0, f32::max);
-            add_offsets(shape, pushed);
-        }
-        if !contacts.is_empty() {
-            (out.teeth_motion, contacts) = self.shorten_jaw(neutral, shape, allowed, contacts);
-        }
-        (out.points_after, out.excess_after_mm) = (contacts.len(), 10.0 * max_excess(&contacts));
-        Some(out)
-    }
-
-    /// Where the lips, pushed as far as they go, still meet the teeth, the teeth went
-    /// farther than the face: the shape's jaw motion fitted from the skin (a network's
-    /// `jawLeft` or `mouthRight` slides the chin less than the template's) carries the
-    /// teeth past the lips. The jaw's parts (teeth, gums, tongue) are moved by a share
-    /// of the shape's offsets on them instead: the largest share on a grid of tenths that
-    /// leaves no contact, else the one that leaves the least excess. Returns the share
-    /// and the contacts left.
-    fn shorten_jaw(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32], contacts: Vec<Contact>) -> (f32, Vec<Contact>) {
-        let on_jaw: Vec<bool> = shape.indices.iter().map(|v| self.jaw_parts.iter().any(|r| r.contains(v))).collect();
-        if !on_jaw.iter().any(|&j| j) {
-            return (1.0, contacts);
-        }
-        let base = posed(neutral, shape);
-        let with_share = |share: f32| {
-            let mut p = base.clone();
-            for ((&v, d), _) in shape.indices.iter().zip(&shape.deltas).zip(&on_jaw).filter(|(_, &j)| j) {
-                p[v as usize] -= (1.0 - share) * *d;
-            }
-            p
+        let mut out = LipClearance {
+            shape: shape.name.clone(),
+            points_before: contacts.len(),
+            excess_before_mm: 10.0 * max_excess(&contacts),
+            ..Default::default()
         };
-        let score = |c: &[Contact]| c.iter().map(|c| c.excess).sum::<f32>();
-        let mut best = (1.0, score(&contacts), contacts);
-        for step in (0..JAW_SHARE_STEPS).rev() {
-            let share = step as f32 / JAW_SHARE_STEPS as f32;
-            let c = self.contacts(&with_share(share), allowed);
-            let sc = score(&c);
-            if c.is_empty() {
-                best = (share, 0.0, c);
-                break;
-            }
-            if sc < best.1 {
-                best = (share, sc, c);
+        let mut best = (1.0, self.push_off(neutral, &base, allowed, contacts));
+        // Where the lips, pushed as far as they go, still meet the teeth, the teeth went
+        // farther than the face: the shape's jaw motion fitted from the skin (a network's
+        // `jawLeft` or `mouthRight` slides the chin less than the template's) carries the
+        // teeth past the lips. The jaw's parts (teeth, gums, tongue) then keep only a
+        // share of the shape's offsets on them: the largest share on a grid of tenths
+        // whose pushed lips clear them, else the one that leaves the least excess (if
+        // clearly less). The lips are pushed again for each share, as a shorter jaw
+        // motion meets them elsewhere (pushing first and shortening after left more).
+        let on_jaw: Vec<bool> = shape.indices.iter().map(|v| self.jaw_parts.iter().any(|r| r.contains(v))).collect();
+        // Only a tooth that moved at least as far as it is too deep can the jaw's motion
+        // have carried into the lips (lips rolled over still teeth are not): the search
+        // runs where such teeth hold most of the excess left.
+        let carried: f32 = best.1.contacts.iter().filter(|c| c.tooth_moved >= c.excess).map(|c| c.excess).sum();
+        let carried = carried >= 0.5 * best.1.score();
+        if carried && on_jaw.iter().any(|&j| j) {
+            for step in (0..JAW_SHARE_STEPS).rev() {
+                let share = step as f32 / JAW_SHARE_STEPS as f32;
+                let mut p = base.clone();
+                for ((&v, d), _) in shape.indices.iter().zip(&shape.deltas).zip(&on_jaw).filter(|(_, &j)| j) {
+                    p[v as usize] -= (1.0 - share) * *d;
+                }
+                let start = self.contacts(neutral, &p, allowed);
+                let trial = self.push_off(neutral, &p, allowed, start);
+                let clear = trial.contacts.is_empty();
+                // A share that clears is taken; one that does not must lower the excess
+                // left clearly, not trade the teeth's motion for a few µm.
+                if clear || trial.score() < SHARE_GAIN * best.1.score() {
+                    best = (share, trial);
+                }
+                if clear {
+                    break;
+                }
             }
         }
-        let (share, _, contacts) = best;
+        let (share, push) = best;
         if share < 1.0 {
             for (d, _) in shape.deltas.iter_mut().zip(&on_jaw).filter(|(_, &j)| j) {
                 *d *= share;
             }
         }
-        (share, contacts)
+        out.teeth_motion = share;
+        out.passes = push.passes;
+        (out.points_after, out.excess_after_mm) = (push.contacts.len(), 10.0 * max_excess(&push.contacts));
+        if !push.offsets.is_empty() {
+            out.max_push_mm = 10.0 * push.offsets.values().map(|d| d.length()).fold(0.0, f32::max);
+            add_offsets(shape, push.offsets);
+        }
+        Some(out)
     }
 
-    /// Tooth vertices deeper in the lips than allowed.
-    fn contacts(&self, p: &[Vec3], allowed: &[f32]) -> Vec<Contact> {
+    /// Pushes the lips of the pose `base` off the teeth, pass by pass, re-measured each time.
+    fn push_off(&self, neutral: &[Vec3], base: &[Vec3], allowed: &[f32], mut contacts: Vec<Contact>) -> Push {
+        let at = |pushed: &BTreeMap<u32, Vec3>| {
+            let mut p = base.to_vec();
+            for (&v, d) in pushed {
+                p[v as usize] += *d;
+            }
+            p
+        };
+        let mut pushed: BTreeMap<u32, Vec3> = BTreeMap::new();
+        let mut passes = 0;
+        for pass in 0..PASSES {
+            if contacts.is_empty() {
+                break;
+            }
+            // Each pass tries both ways out (the tooth's normal, the lip's motion undone:
+            // [`Contact`]) and keeps the one that lowers the excess more; neither is
+            // better on every shape (docs/assembly.md).
+            let p = at(&pushed);
+            let (score, trial, after) = [Way::ToothNormal, Way::BackAlongMotion]
+                .into_iter()
+                .map(|way| {
+                    let trial = self.push_lips(&p, &contacts, &pushed, way);
+                    let after = self.contacts(neutral, &at(&trial), allowed);
+                    (total_excess(&after), trial, after)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .expect("two ways");
+            // A push that does not lower the total excess (a tooth met from the wrong
+            // side, a lip rolled over the teeth) is not taken: the shape keeps the best.
+            if score >= total_excess(&contacts) {
+                break;
+            }
+            (pushed, contacts, passes) = (trial, after, pass + 1);
+        }
+        Push { offsets: pushed, contacts, passes }
+    }
+
+    /// The lip offsets after one more pass along `way`: every lip vertex near a contact
+    /// moves by the largest of the contacts' Gaussian-weighted excesses, in their
+    /// weighted mean direction, never farther than [`MAX_PUSH_CM`] in all.
+    fn push_lips(&self, p: &[Vec3], contacts: &[Contact], pushed: &BTreeMap<u32, Vec3>, way: Way) -> BTreeMap<u32, Vec3> {
+        let mut trial = pushed.clone();
+        for &v in &self.lips.vertices {
+            let x = p[v as usize];
+            let (mut largest, mut direction) = (0.0f32, Vec3::ZERO);
+            for c in contacts {
+                let r2 = x.distance_squared(c.at);
+                if r2 < 9.0 * SIGMA_CM * SIGMA_CM {
+                    let a = (c.excess + CLEARANCE_CM) * (-r2 / (SIGMA_CM * SIGMA_CM)).exp();
+                    largest = largest.max(a);
+                    direction += a * c.way(way);
+                }
+            }
+            if largest > 1e-6 {
+                let d = trial.entry(v).or_insert(Vec3::ZERO);
+                *d = (*d + direction.normalize_or_zero() * largest).clamp_length_max(MAX_PUSH_CM);
+            }
+        }
+        trial
+    }
+
+    /// Tooth vertices deeper in the lips than allowed, each with the way out for the lip.
+    fn contacts(&self, neutral: &[Vec3], p: &[Vec3], allowed: &[f32]) -> Vec<Contact> {
         let tol = PENETRATION_TOL_MM / 10.0;
         let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
         let normals = self.teeth_normals(p);
         let first = self.teeth[0];
+        let motion = |v: u32| p[v as usize] - neutral[v as usize];
         self.teeth
             .iter()
             .zip(allowed)
             .filter_map(|(&v, &allow)| {
                 let c = lips.closest(p[v as usize], QUERY_RADIUS_CM)?;
                 let excess = -c.signed - allow.max(tol);
-                (c.signed < 0.0 && !c.on_boundary && excess > SLACK_CM).then(|| Contact { at: c.point, normal: normals[(v - first) as usize], excess })
+                if c.signed >= 0.0 || c.on_boundary || excess <= SLACK_CM {
+                    return None;
+                }
+                let lip_motion: Vec3 = c.triangle.iter().zip(c.bary).map(|(&i, w)| w * motion(i)).sum();
+                let relative = lip_motion - motion(v);
+                let normal = normals[(v - first) as usize];
+                let back = if relative.length() >= excess { -relative.normalize() } else { normal };
+                Some(Contact { at: c.point, normal, back, excess, tooth_moved: motion(v).length() })
             })
             .collect()
     }

@@ -43,6 +43,10 @@ pub struct Closest {
     pub on_boundary: bool,
     /// The closest point itself.
     pub point: Vec3,
+    /// The triangle it lies on (template vertex ids) and its barycentric coordinates
+    /// there, to carry per-vertex quantities (the lip's motion) to the point.
+    pub triangle: [u32; 3],
+    pub bary: [f32; 3],
 }
 
 impl Patch {
@@ -218,7 +222,14 @@ impl PatchAt<'_> {
         let n: Vec3 = tri.iter().zip(bary).map(|(&i, w)| w * self.normals[i as usize]).sum();
         let d = d2.sqrt();
         let s = (x - q).dot(n);
-        Some(Closest { signed: if s < 0.0 { -d } else { d }, distance: d, on_boundary: self.on_boundary(tri, bary), point: q })
+        Some(Closest {
+            signed: if s < 0.0 { -d } else { d },
+            distance: d,
+            on_boundary: self.on_boundary(tri, bary),
+            point: q,
+            triangle: tri.map(|i| self.patch.vertices[i as usize]),
+            bary,
+        })
     }
 
     fn on_boundary(&self, tri: [u32; 3], bary: [f32; 3]) -> bool {
