@@ -38,6 +38,9 @@ def blendshapes(argv):
     p.add_argument("--compact-bottleneck", type=int, default=32, help="compact variant: shared identity projection size")
     p.add_argument("--compact-weights", default="solved", choices=["labels", "solved"],
                    help="compact variant: FACS labels, or per-step bounded least-squares weights (default)")
+    p.add_argument("--compact-label-share", type=float, default=0.0,
+                   help="compact variant with solved weights: share of the reconstruction loss taken at the FACS "
+                        "labels instead, so each shape keeps its meaning at the weights a rig is posed with (default 0)")
     p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
     p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
     p.add_argument("--compact-batch", type=int, default=16, help="compact variant: subjects per batch")
@@ -106,7 +109,7 @@ def blendshapes(argv):
         o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
                                                                     weight_decay=a.compact_weight_decay))
         net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank, bottleneck=a.compact_bottleneck,
-                                 weights=a.compact_weights)
+                                 weights=a.compact_weights, label_share=a.compact_label_share)
         summaries["compact"] = s
         export.save_tensors(net.export_tensors(), net.config, out / T.FILES["compact"], dtype, s)
         print(json.dumps(s))

@@ -9,8 +9,13 @@ personalizations draw on common identity traits, so one projection is estimated 
 on the vertices the template shape moves (its support; zero elsewhere), trained with the
 Estimation Stage loss L_rec + L_reg, where the weights are either the FACS labels
 (`weights: labels`) or, per step, the bounded least-squares weights of each scan for the
-current shapes, started from the labels (`weights: solved`: the evaluation's own solve). Exported with the support entries
-only (shape-major, vertices ascending), which rust/nets rebuilds from the template.
+current shapes, started from the labels (`weights: solved`: the evaluation's own solve).
+With `label_share` α > 0 (solved weights only) the reconstruction is
+`(1 − α) L_rec(solved) + α L_rec(labels)`: the solved weights alone let one shape drift as
+long as the combinations fit the scans (a smile that closes the lips, undone by the
+solve's other weights), while a rig is posed at the labels' weights; the label term keeps
+each shape's meaning. Exported with the support entries only (shape-major, vertices
+ascending), which rust/nets rebuilds from the template.
 """
 
 from __future__ import annotations
@@ -22,10 +27,15 @@ from . import losses
 from .data import Pack
 
 
-def default_config(pack: Pack, rank: int = 4, bottleneck: int = 32, weights: str = "labels") -> dict:
+def default_config(pack: Pack, rank: int = 4, bottleneck: int = 32, weights: str = "labels", label_share: float = 0.0) -> dict:
+    if not 0.0 <= label_share <= 1.0:
+        raise ValueError(f"label_share must lie in [0, 1], not {label_share}")
+    if label_share > 0.0 and weights != "solved":
+        raise ValueError("label_share mixes the labels into solved weights: it needs weights 'solved'")
     return {
         "kind": "compact",
         "weights": weights,
+        "label_share": label_share,
         "shapes": pack.shapes,
         "rank": rank,
         "bottleneck": bottleneck,
@@ -72,15 +82,19 @@ def compact_loss(net: Compact, pack: Pack, subjects: list[int]):
     t = pack.t
     delta = net(t["identity_coeffs"][subjects])
     solved = net.config.get("weights") == "solved"
+    share = float(net.config.get("label_share", 0.0))
     total = rec_sum = reg_sum = mm_sum = 0.0
     count = 0
     for j, d in zip(subjects, delta.unbind(0)):  # unbind: one backward stack, not a zero-filled copy per subject
         ks = pack.scans_of(j)
-        w, target = pack.labels_of(j), t["target_cf"][ks]
+        labels, target = pack.labels_of(j), t["target_cf"][ks]
+        w = labels
         if solved:  # the evaluation's weights for the current shapes, from the labels
             n = d.shape[0]
             w = losses.solve_weights(t["template_cf"] + d.detach().reshape(n, -1), target, t["scan_labels"][ks])
         rec = losses.rec_per_scan(d, t["template_cf"], w, target)
+        if share > 0.0:
+            rec = (1.0 - share) * rec + share * losses.rec_per_scan(d, t["template_cf"], labels, target)
         reg = losses.reg(d, t["reg_gm"])
         total = total + rec.sum() + losses.OMEGA_REG * reg * len(ks)
         rec_sum += float(rec.detach().sum())

@@ -411,10 +411,11 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
 
-def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4, bottleneck: int = 32, weights: str = "labels"):
+def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4, bottleneck: int = 32, weights: str = "labels",
+                  label_share: float = 0.0):
     from . import compact as C
 
-    config = C.default_config(pack, rank, bottleneck, weights)
+    config = C.default_config(pack, rank, bottleneck, weights, label_share)
     torch.manual_seed(o.seed)
     net = C.Compact(config, C.support_of(pack)).to(device)
     test = pack.subjects(TEST)
@@ -432,5 +433,6 @@ def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4
     summary["rank"] = rank
     summary["bottleneck"] = bottleneck
     summary["weights"] = weights
+    summary["label_share"] = label_share
     summary["weight_decay"] = o.weight_decay
     return net.eval(), summary

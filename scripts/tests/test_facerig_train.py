@@ -165,3 +165,26 @@ def test_compact_variant_trains_and_exports_support_entries(tmp_path):
     shape_of = sup.nonzero()[:, 0]
     rebuilt = e["b"] + torch.einsum("ke,kce->ce", h[shape_of].t(), e["U"])
     assert torch.allclose(flat, rebuilt, atol=1e-5)
+
+
+def test_compact_label_share_mixes_the_loss_at_the_labels_into_the_solved_one():
+    p = tiny_pack()
+    subjects = p.subjects(T.TRAIN)[:3]
+    torch.manual_seed(0)
+    net = C.Compact(C.default_config(p, 2, 3, "solved"), C.support_of(p))
+    with torch.no_grad():  # shapes that fit the scans only with weights other than the labels
+        net.b.normal_(0.0, 0.3)
+    losses_at = {}
+    for mode, share in [("solved", 0.0), ("labels", 0.0), ("solved", 1.0), ("solved", 0.25)]:
+        net.config = C.default_config(p, 2, 3, mode, share)
+        loss, _ = C.compact_loss(net, p, subjects)
+        losses_at[(mode, share)] = float(loss.detach())
+    solved, labels = losses_at[("solved", 0.0)], losses_at[("labels", 0.0)]
+    assert solved < labels  # the solve fits better than the labels
+    assert math.isclose(losses_at[("solved", 1.0)], labels, rel_tol=1e-5)
+    # Both carry the same regulariser, so the mix is linear in the whole loss too.
+    assert math.isclose(losses_at[("solved", 0.25)], 0.75 * solved + 0.25 * labels, rel_tol=1e-5), losses_at
+    with pytest.raises(ValueError, match="weights 'solved'"):
+        C.default_config(p, 2, 3, "labels", 0.5)
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        C.default_config(p, 2, 3, "solved", 1.5)

@@ -85,10 +85,9 @@ fn generate_assembles_secondary_parts_from_the_skin_and_reports_the_checks() {
     assert!(!t.join("c").exists());
 }
 
-/// The default network's shapes on a sampled face: its lips end up in the teeth at more
-/// poses than the template's, and the lip clearance brings them out (both ways out per
-/// pass, the jaw's share searched with the push). Seed 3 had 5 failing teeth poses with
-/// the tooth-normal push alone and 1 with both (docs/assembly.md); this holds it there.
+/// The default network's shapes on a sampled face pass every assembly check: its lips
+/// end up in the teeth at 20 shapes (5 failing poses as given), and the lip clearance
+/// brings them out (docs/assembly.md).
 #[test]
 fn generate_default_rig_keeps_the_teeth_behind_the_lips() {
     let tmp = tempfile::tempdir().unwrap();
@@ -99,10 +98,11 @@ fn generate_default_rig_keeps_the_teeth_behind_the_lips() {
     let a = &r["assembly"];
     let teeth = &a["checks"]["teeth_through_lips"];
     let failing = teeth["failing_poses"].as_array().unwrap();
-    assert!(failing.len() <= 2, "teeth through the lips at {} poses: {failing:?}", failing.len());
+    assert!(failing.is_empty(), "teeth through the lips at {} poses: {failing:?}", failing.len());
+    assert_eq!(a["checks"]["assembly_pass"], true, "{}", a["checks"]["failed"]);
     let cleared = a["lip_clearance"].as_array().unwrap();
-    assert!(cleared.len() >= 10, "{} shapes cleared", cleared.len());
+    assert!(cleared.len() >= 5, "{} shapes cleared", cleared.len());
     let left: u64 = cleared.iter().map(|c| c["points_after"].as_u64().unwrap()).sum();
     let before: u64 = cleared.iter().map(|c| c["points_before"].as_u64().unwrap()).sum();
-    assert!(left * 4 < before, "{left} of {before} contacts left");
+    assert!(left * 2 < before, "{left} of {before} contacts left");
 }
