@@ -45,6 +45,12 @@ const MAX_PUSH_CM: f32 = 0.3;
 /// A jaw share that leaves contacts is taken only if it leaves less than this share of
 /// the summed excess.
 const SHARE_GAIN: f32 = 0.75;
+/// A shape that takes a combination's push may alone sink the lips this much deeper than
+/// allowed (cm), if it did not already: a fifth of a millimetre, against the checks'
+/// 2.5 mm margin.
+const SHAPE_ALONE_TOL_CM: f32 = 0.02;
+/// A combination's push goes only into a shape at least this weight in it.
+const MIN_COMBINATION_WEIGHT: f32 = 0.3;
 /// The jaw's share of a shape's motion is searched on this many steps of [0, 1].
 const JAW_SHARE_STEPS: usize = 10;
 
@@ -119,12 +125,31 @@ pub struct LipClearance {
     /// where the pushed lips still could not clear them).
     pub teeth_motion: f32,
     pub passes: usize,
+    /// For a FACS combination: the shapes that took the push, `+`-joined (none where
+    /// each way would have made a shape alone worse: then nothing changed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub into: Option<String>,
 }
 
-/// Per blendshape, the depth (cm, 0 when outside) of every tooth vertex inside the lips
-/// of a rig at that shape at weight 1: measured on the template's own rig, it is what
-/// [`Checker::clear_teeth`] allows.
-pub struct ToothDepths(pub Vec<Vec<f32>>);
+/// The depth (cm, 0 when outside) of every tooth vertex inside the lips of a rig, per
+/// blendshape at weight 1 and per FACS combination of the checks: measured on the
+/// template's own rig, it is what [`Checker::clear_teeth`] and
+/// [`Checker::clear_combinations`] allow.
+pub struct ToothDepths {
+    pub shapes: Vec<Vec<f32>>,
+    pub combinations: Vec<Vec<f32>>,
+}
+
+/// The rig at blendshape weights `w`.
+fn weighted(neutral: &[Vec3], shapes: &[Blendshape], w: &[f32]) -> Vec<Vec3> {
+    let mut p = neutral.to_vec();
+    for (s, &wi) in shapes.iter().zip(w) {
+        if wi != 0.0 {
+            s.add_to(&mut p, wi);
+        }
+    }
+    p
+}
 
 /// The triangles of a template part, fan-triangulated and oriented so their normals
 /// point away from the part's centroid (out of a closed-ish body like the teeth).
@@ -158,9 +183,18 @@ pub(crate) fn outward_triangles(template: &Template, part: &str) -> Result<Vec<[
 }
 
 impl Checker {
-    /// The depth of every tooth vertex inside the lips at each shape at weight 1.
+    /// The depth of every tooth vertex inside the lips at each shape at weight 1 and at
+    /// each FACS combination.
     pub fn tooth_depths(&self, neutral: &[Vec3], shapes: &[Blendshape]) -> ToothDepths {
-        ToothDepths(shapes.par_iter().map(|s| self.depths_at(&posed(neutral, s))).collect())
+        ToothDepths {
+            shapes: shapes.par_iter().map(|s| self.depths_at(&posed(neutral, s))).collect(),
+            combinations: self.combinations(shapes.len()).par_iter().map(|c| self.depths_at(&weighted(neutral, shapes, &c.weights))).collect(),
+        }
+    }
+
+    /// The checks' FACS combinations (the poses after the single shapes).
+    fn combinations(&self, shapes: usize) -> &[crate::checks::Pose] {
+        &self.poses[shapes.min(self.poses.len())..]
     }
 
     /// The depth (cm, 0 outside) of every tooth vertex inside the lips at a pose.
@@ -190,13 +224,95 @@ impl Checker {
         }
         shapes
             .par_iter_mut()
-            .zip(allowed.0.par_iter())
+            .zip(allowed.shapes.par_iter())
             .filter(|(shape, _)| shape.indices.iter().any(|&v| mouth[v as usize]))
             .filter_map(|(shape, allowed)| {
                 let allowed: Vec<f32> = allowed.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect();
                 self.clear_shape(neutral, shape, &allowed)
             })
             .collect()
+    }
+
+    /// Keeps the lips off the teeth at the checks' FACS combinations too, after
+    /// [`Checker::clear_teeth`] has cleared each shape alone: a combination sums the
+    /// cleared shapes, and two shapes that each keep the lips clear can still sink them
+    /// together (`jawOpen` with `mouthClose`). The lips are pushed off at the combination,
+    /// as for one shape, and the push goes into the combination's shapes (each share
+    /// divided by the shape's weight, so the combination gets the push exactly): shared in
+    /// proportion to how much each moves the pushed lip vertices, else all of it into one,
+    /// the one that moves them most first; never so that a shape alone sinks the lips
+    /// deeper than before by more than [`SHAPE_ALONE_TOL_CM`] (if every way would, nothing
+    /// changes). Combinations are taken in order, each measured on the shapes as
+    /// the ones before left them.
+    pub fn clear_combinations(&self, neutral: &[Vec3], shapes: &mut [Blendshape], allowed: &ToothDepths) -> Vec<LipClearance> {
+        let at_rest = self.depths_at(neutral);
+        let with_rest = |a: &[f32]| -> Vec<f32> { a.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect() };
+        let mut out = Vec::new();
+        for (pose, allow) in self.combinations(shapes.len()).iter().zip(&allowed.combinations) {
+            let allow = with_rest(allow);
+            let base = weighted(neutral, shapes, &pose.weights);
+            let contacts = self.contacts(neutral, &base, &allow);
+            if contacts.is_empty() {
+                continue;
+            }
+            let mut report = LipClearance {
+                shape: pose.name.clone(),
+                points_before: contacts.len(),
+                excess_before_mm: 10.0 * max_excess(&contacts),
+                points_after: contacts.len(),
+                excess_after_mm: 10.0 * max_excess(&contacts),
+                teeth_motion: 1.0,
+                ..Default::default()
+            };
+            let push = self.push_off(neutral, &base, &allow, contacts);
+            report.passes = push.passes;
+            // The combination's shapes, the one that moves the pushed lip vertices most first:
+            // the push undoes its motion there.
+            let moves_pushed = |k: usize, w: f32| -> f32 {
+                let s = &shapes[k];
+                w * s.indices.iter().zip(&s.deltas).filter(|(v, _)| push.offsets.contains_key(*v)).map(|(_, d)| d.length()).sum::<f32>()
+            };
+            let mut candidates: Vec<(usize, f32, f32)> =
+                pose.weights.iter().copied().enumerate().filter(|&(_, w)| w >= MIN_COMBINATION_WEIGHT).map(|(k, w)| (k, w, moves_pushed(k, w))).collect();
+            candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
+            if push.passes > 0 {
+                // Shares of the push: first over every shape that moves the pushed vertices,
+                // in proportion to how much it moves them; then all of it to one shape, in
+                // that order. The first where no receiving shape alone sinks the lips deeper.
+                let total: f32 = candidates.iter().map(|c| c.2).sum();
+                let mut splits: Vec<Vec<(usize, f32, f32)>> = Vec::new();
+                if total > 0.0 {
+                    splits.push(candidates.iter().filter(|c| c.2 > 0.0).map(|&(k, w, m)| (k, w, m / total)).collect());
+                }
+                splits.extend(candidates.iter().map(|&(k, w, _)| vec![(k, w, 1.0)]));
+                for split in splits {
+                    let trials: Vec<(usize, Blendshape)> = split
+                        .iter()
+                        .map(|&(k, w, share)| {
+                            let mut trial = shapes[k].clone();
+                            add_offsets(&mut trial, push.offsets.iter().map(|(&v, &d)| (v, d * (share / w))));
+                            (k, trial)
+                        })
+                        .collect();
+                    let keeps_clear = trials.iter().all(|(k, trial)| {
+                        let alone = with_rest(&allowed.shapes[*k]);
+                        let before = max_excess(&self.contacts(neutral, &posed(neutral, &shapes[*k]), &alone));
+                        max_excess(&self.contacts(neutral, &posed(neutral, trial), &alone)) <= before.max(SHAPE_ALONE_TOL_CM)
+                    });
+                    if keeps_clear {
+                        report.into = Some(trials.iter().map(|(k, _)| shapes[*k].name.clone()).collect::<Vec<_>>().join("+"));
+                        report.max_push_mm = 10.0 * push.offsets.values().map(|d| d.length()).fold(0.0, f32::max);
+                        (report.points_after, report.excess_after_mm) = (push.contacts.len(), 10.0 * max_excess(&push.contacts));
+                        for (k, trial) in trials {
+                            shapes[k] = trial;
+                        }
+                        break;
+                    }
+                }
+            }
+            out.push(report);
+        }
+        out
     }
 
     fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32]) -> Option<LipClearance> {

@@ -66,6 +66,7 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
     // The lips, which the method made, are kept off the teeth, which the jaw carries.
     let t0 = Instant::now();
     let lips = checker.clear_teeth(&fit.positions, &mut shapes, &tooth_depths);
+    let combinations = checker.clear_combinations(&fit.positions, &mut shapes, &tooth_depths);
     let lips_s = t0.elapsed().as_secs_f64();
     let t0 = Instant::now();
     let checks = checker.measure(&fit.positions, &shapes).compare(&reference);
@@ -93,6 +94,7 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
         "neutral": &fit.report,
         "blink_closure": &blinks,
         "lip_clearance": &lips,
+        "combination_clearance": &combinations,
         "drive": &drive,
         "checks": &checks,
         "timings": { "prepare_s": prepare_s, "fit_s": fit_s, "blink_s": blink_s, "drive_s": drive_s, "lips_s": lips_s, "checks_s": checks_s },

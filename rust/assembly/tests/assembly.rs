@@ -352,3 +352,50 @@ fn teeth_carried_past_the_lips_keep_a_share_of_the_jaw_motion() {
         }
     }
 }
+
+/// Two shapes that each keep the lips clear of the teeth (both smiles pull the front lips
+/// back 1.5 mm) sink them together, at the FACS combination that holds both
+/// (`E04_AU6+AU12`). The combination's clearance pushes them off there, and neither
+/// smile alone gets worse.
+#[test]
+fn lips_two_shapes_sink_together_are_pushed_off_at_their_combination() {
+    let t = template();
+    let (checker, reference) = checker();
+    let rest = &t.neutral.positions;
+    let allowed = checker.tooth_depths(rest, &t.blendshapes);
+    let teeth = t.part("Teeth").unwrap().vertices.clone();
+    let front = teeth.clone().map(|v| rest[v as usize].z).fold(f32::MIN, f32::max);
+    let (lo, hi) = teeth.clone().map(|v| rest[v as usize].y).fold((f32::MAX, f32::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    let names = t.blendshape_names();
+    let smiles: Vec<usize> = ["mouthSmile_L", "mouthSmile_R"].iter().map(|n| names.iter().position(|m| m == n).unwrap()).collect();
+    let mut shapes = t.blendshapes.clone();
+    for &k in &smiles {
+        let mut dense = shapes[k].dense(t.vertex_count());
+        for (v, d) in dense.iter_mut().enumerate().take(t.part("MouthSocket").unwrap().vertices.end as usize) {
+            let p = rest[v];
+            if p.z > front - 0.6 && p.x.abs() < 2.0 && p.y > lo - 0.3 && p.y < hi + 0.3 {
+                d.z -= 0.15;
+            }
+        }
+        let moved: Vec<u32> = (0..dense.len() as u32).filter(|&v| dense[v as usize] != Vec3::ZERO).collect();
+        shapes[k].deltas = moved.iter().map(|&v| dense[v as usize]).collect();
+        shapes[k].indices = moved;
+    }
+    checker.clear_teeth(rest, &mut shapes, &allowed);
+    let pose = |m: &Measures, name: &str| m.poses.iter().find(|p| p.name == name).unwrap().clone();
+    let before = checker.measure(rest, &shapes);
+    let fixed = checker.clear_combinations(rest, &mut shapes, &allowed);
+    let after = checker.measure(rest, &shapes);
+    let f = fixed.iter().find(|f| f.shape == "E04_AU6+AU12").expect("the combination was not found");
+    assert!(f.points_before > 20 && f.into.as_deref().is_some_and(|s| s.starts_with("mouthSmile")), "{f:?}");
+    assert!(f.points_after * 10 < f.points_before, "{f:?}");
+    let (b, a, r) = (pose(&before, "E04_AU6+AU12"), pose(&after, "E04_AU6+AU12"), pose(reference, "E04_AU6+AU12"));
+    // Back to the template's own contacts at that combination (the allowance).
+    eprintln!("E04 tooth points in the lips: {} before, {} after, template {}", b.teeth_lips_points, a.teeth_lips_points, r.teeth_lips_points);
+    assert!(b.teeth_lips_points > r.teeth_lips_points + 50, "{b:?} vs {r:?}");
+    assert!(a.teeth_lips_points <= r.teeth_lips_points + 10, "{a:?} vs {r:?}");
+    for &k in &smiles {
+        let (b, a) = (pose(&before, names[k]), pose(&after, names[k]));
+        assert!(a.teeth_lips_points <= b.teeth_lips_points + 2 && a.teeth_lips_max_mm <= b.teeth_lips_max_mm + 0.05, "{}: {a:?} vs {b:?}", names[k]);
+    }
+}
