@@ -250,6 +250,26 @@ fn a_blink_that_slides_sideways_still_closes() {
     }
 }
 
+/// Adds to `shape` a pull of `cm` straight back on the lips in front of the front teeth
+/// (Face and mouth lining: every vertex before the mouth socket's end within 6 mm of the
+/// teeth's front, 2 cm of the midline and 3 mm of their height).
+fn pull_front_lips_back(t: &Template, shape: &mut Blendshape, cm: f32) {
+    let rest = &t.neutral.positions;
+    let teeth = t.part("Teeth").unwrap().vertices.clone();
+    let front = teeth.clone().map(|v| rest[v as usize].z).fold(f32::MIN, f32::max);
+    let (lo, hi) = teeth.clone().map(|v| rest[v as usize].y).fold((f32::MAX, f32::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    let mut dense = shape.dense(t.vertex_count());
+    for (v, d) in dense.iter_mut().enumerate().take(t.part("MouthSocket").unwrap().vertices.end as usize) {
+        let p = rest[v];
+        if p.z > front - 0.6 && p.x.abs() < 2.0 && p.y > lo - 0.3 && p.y < hi + 0.3 {
+            d.z -= cm;
+        }
+    }
+    let moved: Vec<u32> = (0..dense.len() as u32).filter(|&v| dense[v as usize] != Vec3::ZERO).collect();
+    shape.deltas = moved.iter().map(|&v| dense[v as usize]).collect();
+    shape.indices = moved;
+}
+
 /// Lips that a shape sinks onto the teeth are pushed off them, only in that shape; the
 /// template's own rig (the allowance) is left exactly as it is.
 #[test]
@@ -262,23 +282,10 @@ fn lips_sunk_into_the_teeth_are_pushed_off_them() {
     assert!(checker.clear_teeth(rest, &mut own, &allowed).is_empty(), "the template's own lips were moved");
     assert_eq!(own, t.blendshapes);
 
-    // mouthSmile_L with the lips (Face and mouth lining in front of the front teeth)
-    // pulled 2.5 mm back into the teeth.
-    let teeth = t.part("Teeth").unwrap().vertices.clone();
-    let front = teeth.clone().map(|v| rest[v as usize].z).fold(f32::MIN, f32::max);
-    let (lo, hi) = teeth.clone().map(|v| rest[v as usize].y).fold((f32::MAX, f32::MIN), |(a, b), y| (a.min(y), b.max(y)));
+    // mouthSmile_L with the lips pulled 2.5 mm back into the teeth.
     let k = t.blendshape_names().iter().position(|n| *n == "mouthSmile_L").unwrap();
     let mut shapes = t.blendshapes.clone();
-    let mut dense = shapes[k].dense(t.vertex_count());
-    for (v, d) in dense.iter_mut().enumerate().take(t.part("MouthSocket").unwrap().vertices.end as usize) {
-        let p = rest[v];
-        if p.z > front - 0.6 && p.x.abs() < 2.0 && p.y > lo - 0.3 && p.y < hi + 0.3 {
-            d.z -= 0.25;
-        }
-    }
-    let moved: Vec<u32> = (0..dense.len() as u32).filter(|&v| dense[v as usize] != Vec3::ZERO).collect();
-    shapes[k].deltas = moved.iter().map(|&v| dense[v as usize]).collect();
-    shapes[k].indices = moved;
+    pull_front_lips_back(t, &mut shapes[k], 0.25);
     let sunk = shapes[k].clone();
     let fixed = checker.clear_teeth(rest, &mut shapes, &allowed);
     assert_eq!(fixed.len(), 1, "{fixed:?}");
@@ -363,23 +370,11 @@ fn lips_two_shapes_sink_together_are_pushed_off_at_their_combination() {
     let (checker, reference) = checker();
     let rest = &t.neutral.positions;
     let allowed = checker.tooth_depths(rest, &t.blendshapes);
-    let teeth = t.part("Teeth").unwrap().vertices.clone();
-    let front = teeth.clone().map(|v| rest[v as usize].z).fold(f32::MIN, f32::max);
-    let (lo, hi) = teeth.clone().map(|v| rest[v as usize].y).fold((f32::MAX, f32::MIN), |(a, b), y| (a.min(y), b.max(y)));
     let names = t.blendshape_names();
     let smiles: Vec<usize> = ["mouthSmile_L", "mouthSmile_R"].iter().map(|n| names.iter().position(|m| m == n).unwrap()).collect();
     let mut shapes = t.blendshapes.clone();
     for &k in &smiles {
-        let mut dense = shapes[k].dense(t.vertex_count());
-        for (v, d) in dense.iter_mut().enumerate().take(t.part("MouthSocket").unwrap().vertices.end as usize) {
-            let p = rest[v];
-            if p.z > front - 0.6 && p.x.abs() < 2.0 && p.y > lo - 0.3 && p.y < hi + 0.3 {
-                d.z -= 0.15;
-            }
-        }
-        let moved: Vec<u32> = (0..dense.len() as u32).filter(|&v| dense[v as usize] != Vec3::ZERO).collect();
-        shapes[k].deltas = moved.iter().map(|&v| dense[v as usize]).collect();
-        shapes[k].indices = moved;
+        pull_front_lips_back(t, &mut shapes[k], 0.15);
     }
     checker.clear_teeth(rest, &mut shapes, &allowed);
     let pose = |m: &Measures, name: &str| m.poses.iter().find(|p| p.name == name).unwrap().clone();
@@ -391,7 +386,6 @@ fn lips_two_shapes_sink_together_are_pushed_off_at_their_combination() {
     assert!(f.points_after * 10 < f.points_before, "{f:?}");
     let (b, a, r) = (pose(&before, "E04_AU6+AU12"), pose(&after, "E04_AU6+AU12"), pose(reference, "E04_AU6+AU12"));
     // Back to the template's own contacts at that combination (the allowance).
-    eprintln!("E04 tooth points in the lips: {} before, {} after, template {}", b.teeth_lips_points, a.teeth_lips_points, r.teeth_lips_points);
     assert!(b.teeth_lips_points > r.teeth_lips_points + 50, "{b:?} vs {r:?}");
     assert!(a.teeth_lips_points <= r.teeth_lips_points + 10, "{a:?} vs {r:?}");
     for &k in &smiles {
