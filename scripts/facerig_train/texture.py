@@ -38,12 +38,14 @@ MANIFEST = "texture_nets.json"
 TRAIN, TEST = 0, 1
 
 
-def default_config(role: str, resolution: int, channels=(16, 32, 64), res_blocks: int = 4) -> dict:
+def default_config(role: str, resolution: int, channels=(16, 32, 64), res_blocks: int = 4, strain_features: bool = False) -> dict:
     io = {"albedo": (9, 3, 0.1), "detail": (12, 3, 1.0), "super_res": (5, 5, 0.1)}[role]
+    extra = {"strain_features": True} if strain_features else {}
     return {
+        **extra,
         "kind": "super_res" if role == "super_res" else "texture_net",
         "role": role,
-        "in_channels": io[0],
+        "in_channels": io[0] + (STRAIN_CHANNELS if strain_features else 0),
         "out_channels": io[1],
         "channels": list(channels),
         "res_blocks": res_blocks,
@@ -223,6 +225,63 @@ def inputs(cfg, b):
     return torch.cat([b["albedo_n"], b["geometry"] * cfg["geometry_scale"], b["offset"] * cfg["offset_scale"]], 1)
 
 
+STRAIN_CHANNELS = 3
+STRAIN_CLAMP = 1.0
+
+
+def strain_features(geometry, offset):
+    """The surface strain the offset makes, per texel, from the geometry images (cm):
+    `ln J` (area ratio), `ln λ_u`, `ln λ_v` (stretch along the image's x and y), from the
+    UV metric `M = [du·du, du·dv; du·dv, dv·dv]` of the neutral `G` and the expression
+    `G + O`, with forward differences (the last column / row repeats the one before).
+    Clamped to ±1. A deterministic layer, not learned: a small network trained for minutes
+    on a CPU does not learn to differentiate its geometry input, and strain is what the
+    skin's specular, pores and wrinkles respond to. `rust/nets/src/strain.rs` is the same."""
+    def diffs(p):
+        du = p[..., :, 1:] - p[..., :, :-1]
+        du = torch.cat([du, du[..., :, -1:]], -1)
+        dv = p[..., 1:, :] - p[..., :-1, :]
+        dv = torch.cat([dv, dv[..., -1:, :]], -2)
+        return du, dv
+
+    def metric(p):
+        du, dv = diffs(p)
+        a, b, c = (du * du).sum(1, keepdim=True), (du * dv).sum(1, keepdim=True), (dv * dv).sum(1, keepdim=True)
+        return a, c, (a * c - b * b).clamp_min(0)
+
+    an, cn, dn = metric(geometry)
+    ae, ce, de = metric(geometry + offset)
+    eps, eps_det = 1e-6, 1e-10
+    ln_j = 0.5 * torch.log((de + eps_det) / (dn + eps_det))
+    ln_u = 0.5 * torch.log((ae + eps) / (an + eps))
+    ln_v = 0.5 * torch.log((ce + eps) / (cn + eps))
+    return torch.cat([ln_j, ln_u, ln_v], 1).clamp(-STRAIN_CLAMP, STRAIN_CLAMP)
+
+
+def detail_inputs(cfg, b, albedo):
+    """Network 2's input: network 1's, its albedo, and (`strain_features`) the strain."""
+    xs = [inputs(cfg, b), albedo]
+    if cfg.get("strain_features"):
+        xs.append(strain_features(b["geometry"], b["offset"]))
+    return torch.cat(xs, 1)
+
+
+def add_strain_features(net2):
+    """Widens network 2's head by the strain channels, their weights zero: the same function
+    until training moves them."""
+    if net2.config.get("strain_features"):
+        return net2
+    head = net2.head
+    wide = nn.Conv2d(head.in_channels + STRAIN_CHANNELS, head.out_channels, head.kernel_size, head.stride, head.padding)
+    with torch.no_grad():
+        wide.weight.zero_()
+        wide.weight[:, : head.in_channels] = head.weight
+        wide.bias.copy_(head.bias)
+    net2.head = wide
+    net2.config = dict(net2.config, in_channels=head.in_channels + STRAIN_CHANNELS, strain_features=True)
+    return net2
+
+
 def low_pass(d, k: int = 5):
     """The low-frequency displacement target: a k x k box blur."""
     return F.avg_pool2d(F.pad(d, (k // 2,) * 4, mode="replicate"), k, 1)
@@ -232,12 +291,22 @@ def masked_l1(a, b, mask):
     return ((a - b).abs() * mask).sum() / (mask.sum() * a.shape[1]).clamp_min(1)
 
 
+def masked_rmse(a, b, mask):
+    """Root of the masked mean square: its minimizer is the conditional *mean*, which is
+    what RMSE and PSNR reward (masked L1's is the median, zero for a wrinkle pattern
+    whose phase the inputs do not fix)."""
+    return (((a - b) ** 2 * mask).sum() / (mask.sum() * a.shape[1]).clamp_min(1) + 1e-12).sqrt()
+
+
+CHANGE_LOSSES = {"l1": masked_l1, "rmse": masked_rmse}
+
+
 def step_losses(net1, net2, b):
     """L1 losses of both networks on a batch (network 2 sees network 1's albedo, detached)."""
     x1 = inputs(net1.config, b)
     albedo = b["albedo_n"] + net1(x1)
     l1_albedo = masked_l1(albedo, b["albedo"], b["mask"])
-    x2 = torch.cat([inputs(net2.config, b), albedo.detach().clamp(0, 1)], 1)
+    x2 = detail_inputs(net2.config, b, albedo.detach().clamp(0, 1))
     y = net2(x2)
     low = low_pass(b["displacement"])
     l1_detail = (masked_l1(y[:, :1], b["specular"], b["mask"]) + masked_l1(y[:, 1:2], low, b["mask"])
@@ -281,12 +350,12 @@ def train(a, argv):
     work.mkdir(parents=True, exist_ok=True)
     ch = [int(c) for c in a.channels.split(",")]
     net1 = TextureNet(default_config("albedo", r, ch, a.res_blocks))
-    net2 = TextureNet(default_config("detail", r, ch, a.res_blocks))
+    net2 = TextureNet(default_config("detail", r, ch, a.res_blocks, strain_features=a.strain_features))
     params = list(net1.parameters()) + list(net2.parameters())
     opt = torch.optim.Adam(params, lr=a.lr, betas=(0.5, 0.999))
     D1 = D2 = opt_d = None
     if a.adv_weight > 0:
-        D1, D2 = Discriminator(9 + 3), Discriminator(12 + 3)
+        D1, D2 = Discriminator(9 + 3), Discriminator(net2.config["in_channels"] + 3)
         opt_d = torch.optim.Adam(list(D1.parameters()) + list(D2.parameters()), lr=a.lr, betas=(0.5, 0.999))
     train_ks, test_ks = pack.expressions(TRAIN), pack.expressions(TEST)
     gv = torch.Generator().manual_seed(12345)
@@ -479,6 +548,8 @@ def finetune_detail(a, argv):
     pack = TexturePack(Path(a.pack))
     out = Path(a.out)
     net1, net2 = export.load(out / FILES["albedo"]), export.load(out / FILES["detail"])
+    if a.strain_features:
+        net2 = add_strain_features(net2)
     net1.eval()
     net2.train()
     opt = torch.optim.Adam(net2.parameters(), lr=a.lr, betas=(0.5, 0.999))
@@ -486,19 +557,20 @@ def finetune_detail(a, argv):
     gv = torch.Generator().manual_seed(12345)
     vk = [test_ks[i] for i in torch.randperm(len(test_ks), generator=gv)[: a.val_crops].tolist()]
     es = pack.t["expr_subject"].long()
+    change_loss = CHANGE_LOSSES[a.change_loss]
 
     def losses(b, ks):
         with torch.no_grad():
             a_e = (b["albedo_n"] + net1(inputs(net1.config, b))).clamp(0, 1)
             b0 = dict(b, offset=torch.zeros_like(b["offset"]))
             a_0 = (b["albedo_n"] + net1(inputs(net1.config, b0))).clamp(0, 1)
-        y_e = net2(torch.cat([inputs(net2.config, b), a_e], 1))
-        y_0 = net2(torch.cat([inputs(net2.config, b0), a_0], 1))
+        y_e = net2(detail_inputs(net2.config, b, a_e))
+        y_0 = net2(detail_inputs(net2.config, b0, a_0))
         low = low_pass(b["displacement"])
         l2 = (masked_l1(y_e[:, :1], b["specular"], b["mask"]) + masked_l1(y_e[:, 1:2], low, b["mask"])
               + masked_l1(y_e[:, 2:3], b["displacement"] - low, b["mask"]))
-        d_spec = masked_l1(y_e[:, :1] - y_0[:, :1], b["specular"] - b["specular_n"], b["mask"])
-        d_disp = masked_l1((y_e[:, 1:2] + y_e[:, 2:3]) - (y_0[:, 1:2] + y_0[:, 2:3]), b["displacement"] - b["displacement_n"], b["mask"])
+        d_spec = change_loss(y_e[:, :1] - y_0[:, :1], b["specular"] - b["specular_n"], b["mask"])
+        d_disp = change_loss((y_e[:, 1:2] + y_e[:, 2:3]) - (y_0[:, 1:2] + y_0[:, 2:3]), b["displacement"] - b["displacement_n"], b["mask"])
         return l2, d_spec, d_disp
 
     def with_neutral(b, ks, y0s, x0s):
@@ -530,7 +602,7 @@ def finetune_detail(a, argv):
     while it < a.iterations and (a.max_minutes is None or time.time() - t0 < a.max_minutes * 60):
         ks = [train_ks[i] for i in torch.randint(0, len(train_ks), (a.batch,), generator=g).tolist()]
         l2, ds, dd = losses(crops(ks, g), ks)
-        loss = l2 + a.delta_weight * (ds + dd)
+        loss = a.absolute_weight * l2 + a.delta_weight * (ds + dd)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -541,8 +613,8 @@ def finetune_detail(a, argv):
             net2.eval()
             with torch.no_grad():
                 v = [losses(b, None) for b in val_sets]
-                vn = [(float(masked_l1(torch.zeros_like(b["specular"]), b["specular"] - b["specular_n"], b["mask"])),
-                       float(masked_l1(torch.zeros_like(b["displacement"]), b["displacement"] - b["displacement_n"], b["mask"]))) for b in val_sets]
+                vn = [(float(change_loss(torch.zeros_like(b["specular"]), b["specular"] - b["specular_n"], b["mask"])),
+                       float(change_loss(torch.zeros_like(b["displacement"]), b["displacement"] - b["displacement_n"], b["mask"]))) for b in val_sets]
             net2.train()
             m = lambda xs: sum(float(x) for x in xs) / len(xs)  # noqa: E731
             val = {"val_l2": m([x[0] for x in v]), "val_delta_spec": m([x[1] for x in v]), "val_delta_disp": m([x[2] for x in v]),
@@ -560,10 +632,13 @@ def finetune_detail(a, argv):
                                                                                                 "train_delta_disp", "val_delta_disp", "val_delta_disp_neutral"])
     m = json.loads((out / MANIFEST).read_text())
     summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "delta_weight": a.delta_weight,
-               "validation": val, "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
+               "change_loss": a.change_loss, "absolute_weight": a.absolute_weight,
+               "strain_features": bool(net2.config.get("strain_features")), "validation": val, "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
     training = dict(m.get("networks", {}), detail_finetune=summary)
     export.save(net2, out / FILES["detail"], getattr(torch, a.dtype), training)
-    write_manifest(out, {"detail_finetune": summary})
+    # A fine-tune continues the one before: keep the earlier runs, oldest first.
+    earlier = m.get("detail_finetune_earlier", []) + ([m["detail_finetune"]] if "detail_finetune" in m else [])
+    write_manifest(out, {"detail_finetune": summary, "detail_finetune_earlier": earlier})
     return summary
 
 
@@ -629,7 +704,7 @@ def fixture(out: Path):
     g = torch.Generator().manual_seed(3)
     nets = {
         "albedo": TextureNet(default_config("albedo", 16, (4, 8, 8), 1)),
-        "detail": TextureNet(default_config("detail", 16, (4, 8, 8), 1)),
+        "detail": TextureNet(default_config("detail", 16, (4, 8, 8), 1, strain_features=True)),
         "super_res": SuperRes(default_config("super_res", 16, (6,), 1)),
     }
     tensors, meta = {}, {}
@@ -643,7 +718,12 @@ def fixture(out: Path):
             tensors[f"{name}.{k}"] = v
         meta[f"config.{name}"] = json.dumps(net.config, sort_keys=True)
     x1 = torch.rand(2, 9, 16, 16, generator=g)
-    x2 = torch.rand(2, 12, 18, 14, generator=g)  # not a multiple of 4: padded and cropped
+    x2 = torch.rand(2, 12 + STRAIN_CHANNELS, 18, 14, generator=g)  # not a multiple of 4: padded and cropped
+    # A curved sheet (cm) and an offset that stretches and shears it, some texels past the clamp.
+    yy, xx = torch.meshgrid(torch.linspace(-1, 1, 11), torch.linspace(-1, 1, 13), indexing="ij")
+    sheet = torch.stack([2 * xx, 2 * yy, 0.5 * (xx ** 2 + yy ** 2)])[None]
+    strain_offset = 0.3 * torch.rand(1, 3, 11, 13, generator=g) * torch.stack([xx, yy, xx * yy])[None] + 0.02 * torch.randn(1, 3, 11, 13, generator=g)
+    tensors.update({"input.strain_geometry": sheet, "input.strain_offset": strain_offset, "output.strain": strain_features(sheet, strain_offset)})
     xs = torch.rand(1, 5, 10, 12, generator=g)
     with torch.no_grad():
         tensors.update({"input.albedo": x1, "output.albedo": nets["albedo"](x1), "input.detail": x2,
@@ -665,6 +745,13 @@ def main(argv):
     p.add_argument("--finetune-detail", action="store_true", help="fine-tune the exported network 2 in --out on its change "
                                                                   "G(e) - G(0) against the true change (network 1 fixed)")
     p.add_argument("--delta-weight", type=float, default=4.0, help="--finetune-detail: weight of the change terms")
+    p.add_argument("--change-loss", choices=sorted(CHANGE_LOSSES), default="l1",
+                   help="--finetune-detail: loss of the change terms (rmse: the conditional mean, what PSNR measures; "
+                        "l1: the median)")
+    p.add_argument("--absolute-weight", type=float, default=1.0, help="--finetune-detail: weight of network 2's own L1 on the absolute maps")
+    p.add_argument("--strain-features", action="store_true",
+                   help="network 2 also sees the offset's strain (ln J, ln stretch along u and v; strain_features); "
+                        "with --finetune-detail, widens the exported network 2's head by zero weights first")
     p.add_argument("--compare-upscalers", action="store_true", help="PSNR of nearest, bilinear, Lanczos-3 and the network "
                                                                     "on --val-crops test expressions of --pack / --hi-pack")
     p.add_argument("--fixture", type=Path, default=None, help="write the golden parity fixture here and exit")

@@ -45,7 +45,8 @@ def tiny_pack(path, seed=0):
 def args(tmp_path, **kw):
     a = dict(pack=str(tmp_path / "pack.safetensors"), out=str(tmp_path / "models"), work=str(tmp_path / "work"), iterations=30,
              max_minutes=None, lr=2e-3, batch=4, crop=16, channels="8,16", res_blocks=1, albedo_weight=4.0, adv_weight=0.0,
-             val_every=15, val_crops=4, checkpoint_every=10, seed=0, threads=1, fresh=True, dtype="float32", delta_weight=4.0)
+             val_every=15, val_crops=4, checkpoint_every=10, seed=0, threads=1, fresh=True, dtype="float32", delta_weight=4.0,
+             change_loss="l1", absolute_weight=1.0, strain_features=False)
     a.update(kw)
     return SimpleNamespace(**a)
 
@@ -91,6 +92,63 @@ def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
     f = X.finetune_detail(args(tmp_path, iterations=6, val_every=3, delta_weight=4.0), [])
     assert f["iterations"] == 6 and f["validation"]["val_delta_disp"] >= 0
     assert "detail_finetune" in json.loads((tmp_path / "models" / X.MANIFEST).read_text())
+    f = X.finetune_detail(args(tmp_path, iterations=4, val_every=2, change_loss="rmse", absolute_weight=0.25), [])
+    assert f["change_loss"] == "rmse" and f["absolute_weight"] == 0.25 and f["validation"]["val_delta_disp_neutral"] > 0
+    # With --strain-features the fine-tune widens network 2 and exports the wider network.
+    f = X.finetune_detail(args(tmp_path, iterations=2, val_every=2, strain_features=True), [])
+    net2 = export.load(tmp_path / "models" / X.FILES["detail"])
+    assert f["strain_features"] and net2.config["strain_features"] and net2.config["in_channels"] == 12 + X.STRAIN_CHANNELS
+    manifest = json.loads((tmp_path / "models" / X.MANIFEST).read_text())
+    assert [e["change_loss"] for e in manifest["detail_finetune_earlier"]] == ["l1", "rmse"]  # the runs before, kept
+    # ... and from scratch: network 2 built with them trains, the discriminator sized to match.
+    s3 = X.train(args(tmp_path, iterations=2, val_every=2, strain_features=True, adv_weight=0.1, crop=32), [])
+    assert s3["iterations"] == 2
+
+
+def test_strain_features_measure_stretch_and_widening_keeps_the_network():
+    """A sheet stretched 1.25x along x and 0.8x along y: ln lambda_u, ln lambda_v and their
+    sum ln J; a zero offset gives zero strain; the widened network 2 (zero weights on the
+    new channels) computes what it did before."""
+    yy, xx = torch.meshgrid(torch.arange(6.0), torch.arange(7.0), indexing="ij")
+    sheet = torch.stack([0.1 * xx, 0.1 * yy, torch.zeros_like(xx)])[None]
+    offset = torch.stack([0.025 * xx, -0.02 * yy, torch.zeros_like(xx)])[None]
+    f = X.strain_features(sheet, offset)
+    u, v = torch.log(torch.tensor(1.25)), torch.log(torch.tensor(0.8))
+    assert torch.allclose(f[0, 1], u.expand(6, 7), atol=1e-4) and torch.allclose(f[0, 2], v.expand(6, 7), atol=1e-4)
+    assert torch.allclose(f[0, 0], (u + v).expand(6, 7), atol=1e-4)
+    assert float(X.strain_features(sheet, torch.zeros_like(offset)).abs().max()) < 1e-6
+    torch.manual_seed(0)
+    net = X.TextureNet(X.default_config("detail", R, (4, 8), 1)).eval()
+    x = torch.rand(1, 12, 16, 16)
+    with torch.no_grad():
+        before = net(x)
+        wide = X.add_strain_features(net)
+        assert wide.config["in_channels"] == 15 and wide.head.weight.shape[1] == 15
+        assert torch.allclose(wide(torch.cat([x, torch.rand(1, 3, 16, 16)], 1)), before, atol=1e-6)
+
+
+def test_rmse_change_loss_learns_the_mean_and_l1_the_median():
+    """A wrinkle-like change whose sign the inputs do not fix (sharp furrows, broad low
+    ridges, as the synthetic skin's profile): the RMSE loss moves a constant prediction to
+    the mean, which lowers the RMSE; L1 moves it to the median, zero."""
+    g = torch.Generator().manual_seed(3)
+    s = torch.randn(1, 1, 64, 64, generator=g)
+    target = torch.where(s > 0, -s.clamp(max=2) ** 1.3, 0.3 * (-s).clamp(max=2))
+    mask = torch.ones_like(target)
+    fitted = {}
+    for name, loss in X.CHANGE_LOSSES.items():
+        c = torch.zeros(1, requires_grad=True)
+        opt = torch.optim.Adam([c], lr=0.02)
+        for _ in range(600):
+            opt.zero_grad()
+            loss(c.expand_as(target), target, mask).backward()
+            opt.step()
+        fitted[name] = float(c)
+    assert abs(fitted["rmse"] - float(target.mean())) < 0.02
+    assert abs(fitted["l1"] - float(target.median())) < 0.02
+    assert float(target.mean()) < -0.2
+    rmse = lambda c: float(((target - c) ** 2).mean().sqrt())  # noqa: E731
+    assert rmse(fitted["rmse"]) < rmse(0.0) < rmse(fitted["l1"]) + 1e-3
 
 
 def test_adversarial_option_runs(tmp_path):

@@ -254,8 +254,23 @@ fn dynamic_textures_bake_generate_blend_and_eval() {
     let face = rows.iter().find(|r| r["map"] == "albedo" && r["region"] == "face").unwrap();
     assert!(face["rmse_dynamic"].as_f64().unwrap() < face["rmse_static"].as_f64().unwrap(), "{face}");
 
-    // Both evaluations share their selection (`EvalSelection`): an empty one is refused.
-    for command in [&["textures", "eval"][..], &["texture-nets", "eval"][..]] {
+    // The bound rebuilds the database's skins (it refuses if they differ from the files)
+    // and predicts with the mean change over redrawn hidden patterns: no worse than the
+    // neutral (the conditional mean minimizes the squared error), better where wrinkles form.
+    let o = run(&["texture-nets", "bound", "--dataset", &p("db"), "--split", "train", "--limit", "1", "--draws", "4", "--out", &p("bound")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bound: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("bound/bound.json")).unwrap()).unwrap();
+    assert!(bound["rebuild_max_error_mm"].as_f64().unwrap() < 0.01, "{}", bound["rebuild_max_error_mm"]);
+    let rows = bound["rows"].as_array().unwrap();
+    let row = |map: &str, predictor: &str, region: &str| rows.iter().find(|r| r["map"] == map && r["predictor"] == predictor && r["region"] == region).unwrap_or_else(|| panic!("no {map} {predictor} {region}"));
+    for map in ["albedo", "specular", "displacement"] {
+        let r = row(map, "neutral + mean change", "compress");
+        assert!(r["rmse_bound"].as_f64().unwrap() < r["rmse_neutral"].as_f64().unwrap(), "{r}");
+    }
+    assert!(row("specular", "neutral × mean ratio", "stretch, no static lines")["count"].as_u64().unwrap() > 0);
+
+    // The evaluations share their selection (`EvalSelection`): an empty one is refused.
+    for command in [&["textures", "eval"][..], &["texture-nets", "eval"][..], &["texture-nets", "bound"][..]] {
         let o = run(&[command, &["--dataset", &p("db"), "--split", "test", "--limit", "0"][..]].concat());
         assert!(!o.status.success() && stderr(&o).contains("no subjects in the test split"), "{command:?}: {}", stderr(&o));
     }

@@ -5,7 +5,8 @@
 //! - Network 1 (`albedo`): neutral albedo, neutral geometry image and the expression's
 //!   offset geometry image (face tile 1001, channel-first) → albedo offset; the expression
 //!   albedo is the neutral plus it.
-//! - Network 2 (`detail`): the same inputs plus network 1's albedo → specular intensity and
+//! - Network 2 (`detail`): the same inputs plus network 1's albedo (and, with
+//!   `strain_features`, the offset's strain, `crate::strain`) → specular intensity and
 //!   low- and high-frequency displacement (summed).
 //! - `super_res`: a 2× up-scaler of maps (compared with Lanczos-3, docs/texture-nets.md).
 //!
@@ -48,6 +49,9 @@ pub struct TextureNetConfig {
     pub out_scale: f64,
     /// Texels per side of the face tile the network was trained at (its texel density).
     pub resolution: usize,
+    /// Network 2 only: its input ends with the offset's strain (`crate::strain`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub strain_features: bool,
 }
 
 fn one() -> f64 {
@@ -297,7 +301,11 @@ impl TextureNetworks {
         let albedo_out = (a + self.albedo.forward(&x1)?)?.clamp(0f32, 1f32)?;
         let g2 = (self.tensor(geometry, 3, r)? * self.detail.config.geometry_scale)?;
         let o2 = (self.tensor(offset, 3, r)? * self.detail.config.offset_scale)?;
-        let x2 = Tensor::cat(&[&self.tensor(albedo, 3, r)?, &g2, &o2, &albedo_out], 1)?;
+        let mut x2 = vec![self.tensor(albedo, 3, r)?, g2, o2, albedo_out.clone()];
+        if self.detail.config.strain_features {
+            x2.push(self.tensor(&crate::strain::strain_features(geometry, offset, r, r), crate::strain::STRAIN_CHANNELS, r)?);
+        }
+        let x2 = Tensor::cat(&x2, 1)?;
         let d = self.detail.forward(&x2)?;
         let specular = d.narrow(1, 0, 1)?.clamp(0f32, 1f32)?;
         let displacement = (d.narrow(1, 1, 1)? + d.narrow(1, 2, 1)?)?;

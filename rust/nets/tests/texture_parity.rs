@@ -50,6 +50,24 @@ fn texture_networks_match_pytorch_on_the_golden_fixture() {
     assert_eq!(get("output.detail").dims(), &[2, 3, 18, 14]);
 }
 
+#[test]
+fn strain_features_match_pytorch_on_the_golden_fixture() {
+    let (bytes, info) = fixture();
+    let cfg: TextureNetConfig = serde_json::from_str(&info["config.detail"]).unwrap();
+    assert!(cfg.strain_features && cfg.in_channels == 12 + facerig_nets::strain::STRAIN_CHANNELS, "{cfg:?}");
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, &Device::Cpu).unwrap();
+    let get = |name: &str| -> Vec<f32> { vb.get_unchecked_dtype(name, DType::F32).unwrap().flatten_all().unwrap().to_vec1().unwrap() };
+    let dims = vb.get_unchecked_dtype("input.strain_geometry", DType::F32).unwrap().dims().to_vec();
+    let (h, w) = (dims[2], dims[3]);
+    let ours = facerig_nets::strain::strain_features(&get("input.strain_geometry"), &get("input.strain_offset"), h, w);
+    let theirs = get("output.strain");
+    let d = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(d < TOLERANCE, "strain features: max abs diff {d}");
+    // The fixture strains most texels measurably and within the clamp.
+    let spread = theirs.iter().filter(|v| v.abs() > 0.01 && v.abs() < 1.0).count();
+    assert!(spread > theirs.len() / 2, "strain fixture exercises the features: {spread} of {}", theirs.len());
+}
+
 fn shipped() -> Option<TextureNetworks> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
     if !TextureNetworks::has(&dir) {

@@ -321,3 +321,37 @@ fn datasets_without_textures_still_read() {
     assert!(ds.texture_files(s).is_empty() && ds.contact_sheet_path(s).is_none());
     assert!(ds.texture_path(s, TextureKey::Neutral, "albedo", 1001).unwrap_err().to_string().contains("declares no textures"));
 }
+
+/// Redrawing a subject's hidden patterns (wrinkle fields and pore layout) leaves what the
+/// texture networks see unchanged away from the static lines, the neutral albedo, while
+/// it moves the expression's wrinkles and the pores: the premise of `texture-nets bound`.
+#[test]
+fn redrawn_hidden_patterns_change_the_wrinkles_but_not_the_neutral_albedo_away_from_static_lines() {
+    let (_dir, root) = database();
+    let (skin_true, expressions, subject) = subject_skin(root, 0);
+    let keys = skin_true.keys().with_hidden_patterns_redrawn(&mut skin::redraw_rng(SEED, 0, 0));
+    let sources = skin::static_sources(population(), &template().blendshape_names(), &subject);
+    let redrawn = SubjectSkin::new(atlas(), skin_true.params.clone(), keys, &subject.neutral, &sources);
+    let tile = &atlas().face;
+    let away: Vec<usize> = (0..tile.texel_count())
+        .filter(|&i| tile.kind[i] == skin::atlas::TexelKind::Skin && { let r = &tile.regions[i]; r.forehead.max(r.glabella).max(r.crows_feet) == 0.0 })
+        .collect();
+    assert!(away.len() > 1000, "skin texels away from the static lines: {}", away.len());
+    let (a, b) = (&skin_true.neutral_maps()[0], &redrawn.neutral_maps()[0]);
+    for &i in &away {
+        assert_eq!(a.albedo.data[3 * i..3 * i + 3], b.albedo.data[3 * i..3 * i + 3], "neutral albedo at texel {i}");
+    }
+    let differs = |x: &[f32], y: &[f32]| away.iter().filter(|&&i| (x[i] - y[i]).abs() > 1e-4).count();
+    assert!(differs(&a.displacement.data, &b.displacement.data) > away.len() / 20, "pores move with the redraw");
+    // The expression with the most wrinkles: the redraw moves them (same amount, new places).
+    let (_, geometry) = expressions
+        .iter()
+        .max_by_key(|(_, g)| skin_true.expression_maps(g).wrinkle.iter().filter(|w| w.abs() > 0.01).count())
+        .unwrap();
+    let (wa, wb) = (skin_true.expression_maps(geometry).wrinkle, redrawn.expression_maps(geometry).wrinkle);
+    let energy = |w: &[f32]| away.iter().map(|&i| (w[i] as f64).powi(2)).sum::<f64>();
+    let moved = away.iter().map(|&i| ((wa[i] - wb[i]) as f64).powi(2)).sum::<f64>();
+    assert!(energy(&wa) > 0.0 && energy(&wb) > 0.0);
+    assert!(moved > 0.5 * energy(&wa), "wrinkles moved: {moved} against energy {}", energy(&wa));
+    assert!((energy(&wb) / energy(&wa) - 1.0).abs() < 0.5, "same amount of wrinkles: {} vs {}", energy(&wb), energy(&wa));
+}

@@ -11,6 +11,7 @@ pub mod sample;
 pub mod synth;
 pub mod template;
 pub mod texture_nets;
+pub mod texture_nets_bound;
 pub mod textures;
 pub mod textures_eval;
 pub mod train;

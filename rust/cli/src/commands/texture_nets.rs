@@ -28,6 +28,10 @@ pub enum TextureNetsCommand {
     /// neutral maps against the true expression maps (PSNR, SSIM, RMSE) in the face,
     /// compressed and stretched regions.
     Eval(EvalArgs),
+    /// Upper bound of what any predictor of the expression maps from a neutral albedo and
+    /// geometry can gain over the neutral maps on a synthetic database: the conditional
+    /// mean over redraws of the skin's hidden wrinkle and pore patterns.
+    Bound(super::texture_nets_bound::BoundArgs),
 }
 
 #[derive(Args)]
@@ -65,6 +69,7 @@ pub fn run(cmd: TextureNetsCommand, t: &TemplateArgs) -> Result<()> {
     match cmd {
         TextureNetsCommand::Data(a) => data(a, t),
         TextureNetsCommand::Eval(a) => eval(a, t),
+        TextureNetsCommand::Bound(a) => super::texture_nets_bound::run(a, t),
     }
 }
 
@@ -106,7 +111,7 @@ fn aligned_scan(ds: &Dataset, s: &SubjectMeta, name: &str, neutral: &[Vec3], set
     Ok(rigid.apply_all(&scan))
 }
 
-fn map_path(ds: &Dataset, s: &SubjectMeta, key: TextureKey, kind: SkinMap) -> Result<PathBuf> {
+pub(super) fn map_path(ds: &Dataset, s: &SubjectMeta, key: TextureKey, kind: SkinMap) -> Result<PathBuf> {
     Ok(ds.texture_path(s, key, kind.name(), TILE)?)
 }
 
@@ -293,8 +298,23 @@ fn ssim_map(a: &[f32], b: &[f32], r: usize) -> Vec<f32> {
     out
 }
 
+/// The evaluation's regions of one expression (face, compressed, stretched), from the
+/// relative edge-length change of its true noiseless geometry.
+pub(super) fn expression_masks(
+    region: &facerig_textures::dynamic::FaceRegion,
+    raster: &facerig_textures::dynamic::Rasterizer,
+    covered: &[bool],
+    truth_lengths: &[f32],
+    geometry_true: &[Vec3],
+    threshold: f32,
+) -> [Vec<bool>; 3] {
+    use facerig_textures::dynamic::{vertex_influence, Units};
+    let strain = raster.rasterize(&vertex_influence(truth_lengths, &region.rings.mean_lengths(geometry_true), Units::Relative));
+    super::textures_eval::region_masks(covered, &strain, threshold)
+}
+
 fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
-    use facerig_textures::dynamic::{vertex_influence, FaceRegion, Units};
+    use facerig_textures::dynamic::FaceRegion;
     let started = Instant::now();
     let super::textures_eval::Selected { ds, truth, subjects, resolution: src } = a.selection.open()?;
     let dir = facerig_nets::models_dir(a.models.as_deref())?;
@@ -336,8 +356,7 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
         for e in ds.facs_expressions(s) {
             let weights = &st.meta.facs.get(&e.name).with_context(|| format!("truth of {} has no {}", s.id, e.name))?.weights;
             let geometry_true = facerig_synth::perform::expression(&pop, &truth_subject, weights);
-            let strain = raster.rasterize(&vertex_influence(&truth_lengths, &region.rings.mean_lengths(&geometry_true), Units::Relative));
-            let masks: [Vec<bool>; 3] = super::textures_eval::region_masks(&covered, &strain, a.selection.region_threshold);
+            let masks = expression_masks(&region, &raster, &covered, &truth_lengths, &geometry_true, a.selection.region_threshold);
             let aligned = aligned_scan(&ds, s, &e.name, &neutral, &setup)?;
             let offset = space.offset_image(&neutral, &aligned);
             let t0 = Instant::now();

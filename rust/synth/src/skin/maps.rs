@@ -105,6 +105,15 @@ impl Keys {
             specular: rng.random(),
         }
     }
+
+    /// The same keys with the noise that decides *where* expressions change the maps
+    /// redrawn: the wrinkle patterns (coarse and fine band-pass fields) and the pore
+    /// layout. Nothing a neutral albedo and geometry show fixes these outside the static
+    /// lines, so the mean over redraws is the best any predictor of an expression's change
+    /// from those inputs can do (`texture-nets bound`).
+    pub fn with_hidden_patterns_redrawn(self, rng: &mut impl rand::Rng) -> Keys {
+        Keys { coarse: rng.random(), fine: rng.random(), pores: rng.random(), ..self }
+    }
 }
 
 /// Per-texel neutral quantities of one tile.

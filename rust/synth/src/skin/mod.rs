@@ -60,6 +60,20 @@ pub fn texture_rng(seed: u64, index: usize) -> ChaCha8Rng {
     rng
 }
 
+/// A stream for redrawing a subject's hidden patterns (`Keys::with_hidden_patterns_redrawn`),
+/// one per `draw`, apart from every stream `synth` uses.
+pub fn redraw_rng(seed: u64, index: usize, draw: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x41DD_E400_0000_0000 ^ draw.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    rng.set_stream(1 + index as u64);
+    rng
+}
+
+/// The subject's noiseless positions in the expressions whose wrinkles become its static
+/// lines ([`STATIC_SOURCES`]).
+pub fn static_sources(population: &Population, names: &[&str], subject: &Subject) -> Vec<Vec<glam::Vec3>> {
+    STATIC_SOURCES.iter().map(|aus| expression(population, subject, &au_weights(names, aus))).collect()
+}
+
 /// Label weights (1 on the shapes of the given action units).
 pub fn au_weights(names: &[&str], aus: &[&str]) -> Vec<f32> {
     let mut w = vec![0.0f32; names.len()];
@@ -87,8 +101,7 @@ pub fn subject_skin<'a>(
     let latent = skin_population.latent(&subject.identity, &idiosyncratic);
     let params = SkinParams::from_latent(&latent);
     let keys = Keys::draw(rng);
-    let sources: Vec<Vec<glam::Vec3>> = STATIC_SOURCES.iter().map(|aus| expression(population, subject, &au_weights(names, aus))).collect();
-    let skin = SubjectSkin::new(atlas, params.clone(), keys, &subject.neutral, &sources);
+    let skin = SubjectSkin::new(atlas, params.clone(), keys, &subject.neutral, &static_sources(population, names, subject));
     let truth = SkinTruth { id: subject.id.clone(), skin_model_version: SKIN_MODEL_VERSION, idiosyncratic, latent, params };
     (skin, truth)
 }
