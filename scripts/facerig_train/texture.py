@@ -328,10 +328,10 @@ def validation(net1, net2, pack: TexturePack, batches):
     return {k: v / len(batches) for k, v in s.items()}
 
 
-def plot(csv_path: Path, png: Path, title: str, keys):
+def plot(csv_path: Path, png: Path, title: str, keys, ylabel: str = "masked L1"):
     from .train import curves
 
-    plt, fig, ax, _ = curves(csv_path, title, [(k, k) for k in keys], "masked L1")
+    plt, fig, ax, _ = curves(csv_path, title, [(k, k) for k in keys], ylabel)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(png, dpi=100)
@@ -629,7 +629,8 @@ def finetune_detail(a, argv):
             log.write(row)
     bar.close()
     plot(work / "log.csv", work / "loss.png", "network 2 fine-tune (change vs the true change)", ["train_delta_spec", "val_delta_spec", "val_delta_spec_neutral",
-                                                                                                "train_delta_disp", "val_delta_disp", "val_delta_disp_neutral"])
+                                                                                                "train_delta_disp", "val_delta_disp", "val_delta_disp_neutral"],
+         ylabel={"l1": "masked L1", "rmse": "masked RMSE"}[a.change_loss])
     m = json.loads((out / MANIFEST).read_text())
     summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "delta_weight": a.delta_weight,
                "change_loss": a.change_loss, "absolute_weight": a.absolute_weight,
