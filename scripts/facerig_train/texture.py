@@ -720,7 +720,7 @@ def fixture(out: Path):
         meta[f"config.{name}"] = json.dumps(net.config, sort_keys=True)
     x1 = torch.rand(2, 9, 16, 16, generator=g)
     x2 = torch.rand(2, 12 + STRAIN_CHANNELS, 18, 14, generator=g)  # not a multiple of 4: padded and cropped
-    # A curved sheet (cm) and an offset that stretches and shears it, some texels past the clamp.
+    # A curved sheet (cm) and an offset that stretches and shears it (within the clamp).
     yy, xx = torch.meshgrid(torch.linspace(-1, 1, 11), torch.linspace(-1, 1, 13), indexing="ij")
     sheet = torch.stack([2 * xx, 2 * yy, 0.5 * (xx ** 2 + yy ** 2)])[None]
     strain_offset = 0.3 * torch.rand(1, 3, 11, 13, generator=g) * torch.stack([xx, yy, xx * yy])[None] + 0.02 * torch.randn(1, 3, 11, 13, generator=g)

@@ -38,12 +38,9 @@ struct Metric {
 
 /// The first fundamental form of the image `p(c, y, x)` at one texel, in texel units.
 fn metric(p: &impl Fn(usize, usize, usize) -> f32, y: usize, x: usize, h: usize, w: usize) -> Metric {
-    // Forward differences; the last column / row uses the one before (a 1-texel image has none).
-    let xu = if x + 1 < w { x } else { x.saturating_sub(1) };
-    let yv = if y + 1 < h { y } else { y.saturating_sub(1) };
-    let d = |c: usize, (y0, x0): (usize, usize), (y1, x1): (usize, usize)| if (y0, x0) == (y1, x1) { 0.0 } else { p(c, y1, x1) - p(c, y0, x0) };
-    let du: [f32; 3] = std::array::from_fn(|c| d(c, (y, xu), (y, (xu + 1).min(w - 1))));
-    let dv: [f32; 3] = std::array::from_fn(|c| d(c, (yv, x), ((yv + 1).min(h - 1), x)));
+    // Forward differences; the last column / row uses the one before (a 1-texel side has none).
+    let du: [f32; 3] = std::array::from_fn(|c| if w > 1 { let x0 = x.min(w - 2); p(c, y, x0 + 1) - p(c, y, x0) } else { 0.0 });
+    let dv: [f32; 3] = std::array::from_fn(|c| if h > 1 { let y0 = y.min(h - 2); p(c, y0 + 1, x) - p(c, y0, x) } else { 0.0 });
     let dot = |a: &[f32; 3], b: &[f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let (uu, uv, vv) = (dot(&du, &du), dot(&du, &dv), dot(&dv, &dv));
     Metric { uu, vv, det: (uu * vv - uv * uv).max(0.0) }

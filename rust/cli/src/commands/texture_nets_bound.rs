@@ -64,11 +64,12 @@ struct Sums {
     count: u64,
 }
 
-/// Mean and unbiased variance (0 for a single draw) of the draws at one texel.
-fn mean_and_variance(x: &[f32]) -> (f32, f32) {
-    let k = x.len() as f32;
-    let mean = x.iter().sum::<f32>() / k;
-    let variance = if x.len() > 1 { x.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / (k - 1.0) } else { 0.0 };
+/// Mean and unbiased variance (0 for a single draw) of `x(d)` over the `draws` at one
+/// texel, without collecting them (this runs per texel, channel and expression).
+fn mean_and_variance(draws: usize, x: impl Fn(usize) -> f32) -> (f32, f32) {
+    let k = draws as f32;
+    let mean = (0..draws).map(&x).sum::<f32>() / k;
+    let variance = if draws > 1 { (0..draws).map(|d| (x(d) - mean).powi(2)).sum::<f32>() / (k - 1.0) } else { 0.0 };
     (mean, variance)
 }
 
@@ -136,11 +137,12 @@ pub fn run(a: BoundArgs, t: &TemplateArgs) -> Result<()> {
             for (m, kind) in SkinMap::ALL.into_iter().enumerate() {
                 let truth_map = read(TextureKey::Facs(&e.name), kind)?;
                 let neutral = &neutral_files[m];
-                let change = |i: usize| -> Vec<f32> { expressions.iter().zip(&neutrals).map(|(x, z)| x[m][i] - z[m][i]).collect() };
-                let mut predictions = vec![(Predictor::MeanChange, (0..neutral.len()).map(|i| mean_and_variance(&change(i))).map(|(c, v)| (c, v, 1.0)).collect::<Vec<_>>())];
+                let k = redrawn.len();
+                let change = |i: usize| mean_and_variance(k, |d| expressions[d][m][i] - neutrals[d][m][i]);
+                let mut predictions = vec![(Predictor::MeanChange, (0..neutral.len()).map(change).map(|(c, v)| (c, v, 1.0)).collect::<Vec<_>>())];
                 if kind == SkinMap::Specular {
-                    let ratio = |i: usize| -> Vec<f32> { expressions.iter().zip(&neutrals).map(|(x, z)| x[m][i] / z[m][i].max(1e-3)).collect() };
-                    predictions.push((Predictor::MeanRatio, (0..neutral.len()).map(|i| { let (r, v) = mean_and_variance(&ratio(i)); (r, v, neutral[i]) }).collect()));
+                    let ratio = |i: usize| mean_and_variance(k, |d| expressions[d][m][i] / neutrals[d][m][i].max(1e-3));
+                    predictions.push((Predictor::MeanRatio, (0..neutral.len()).map(|i| { let (r, v) = ratio(i); (r, v, neutral[i]) }).collect()));
                 }
                 let channels = kind.channels();
                 for (predictor, moments) in &predictions {
