@@ -5,9 +5,10 @@ each exported file and reads these state-dict names.
 - `TextureNet` (pix2pixHD-style): 3x3 head conv, 4x4 stride-2 convs down, instance-norm
   residual blocks, transposed 4x4 stride-2 convs up, the head's features added back (a long
   skip), 3x3 output conv times `out_scale`.
-  Network 1 (`albedo`): [neutral albedo 3, neutral geometry 3, expression offset 3] -> albedo
-  offset (added to the neutral albedo). Network 2 (`detail`): the same 9 + network 1's albedo
-  3 -> specular, low-frequency displacement, high-frequency displacement (summed).
+  Network 1 (`albedo`): [neutral albedo 3, neutral geometry 3, expression offset 3] (+ the
+  offset's strain 3 with `strain_features`) -> albedo offset (added to the neutral albedo).
+  Network 2 (`detail`): the same 9 + network 1's albedo 3 (+ strain 3) -> specular,
+  low-frequency displacement, high-frequency displacement (summed).
 - `SuperRes`: 2x up-scaler, nearest-neighbour up plus a learned residual.
 - `Discriminator`: pix2pixHD's multi-scale PatchGAN (LSGAN, feature matching), optional
   (`--adv-weight`).
@@ -195,28 +196,31 @@ class TexturePack:
     def expressions(self, split: int) -> list[int]:
         return torch.nonzero(self.expr_split == split).flatten().tolist()
 
-    def crops(self, ks, size: int, g: torch.Generator):
-        """Random crops (centred on covered texels) of expressions `ks`: inputs and targets."""
+    def crops(self, ks, size: int, g: torch.Generator, neutral_maps: bool = False):
+        """Random crops (centred on covered texels) of expressions `ks`: inputs and targets
+        (and, `neutral_maps`, the subject's neutral specular and displacement)."""
         r = self.resolution
         idx = torch.randint(0, self.covered_yx.shape[0], (len(ks),), generator=g)
         yx = self.covered_yx[idx]
         y0 = (yx[:, 0] - size // 2).clamp(0, r - size)
         x0 = (yx[:, 1] - size // 2).clamp(0, r - size)
-        return self.gather(ks, y0.tolist(), x0.tolist(), size)
+        return self.gather(ks, y0.tolist(), x0.tolist(), size, neutral_maps)
 
-    def gather(self, ks, y0s, x0s, size):
+    def gather(self, ks, y0s, x0s, size, neutral_maps: bool = False):
         t = self.t
         es = t["expr_subject"].long()
-        out = {k: [] for k in ("albedo_n", "geometry", "offset", "albedo", "specular", "displacement", "mask")}
+        per_subject = {"albedo_n": "neutral_albedo", "geometry": "neutral_geometry"}
+        if neutral_maps:
+            per_subject.update(specular_n="neutral_specular", displacement_n="neutral_displacement")
+        per_expression = {"offset": "expr_offset", "albedo": "expr_albedo", "specular": "expr_specular", "displacement": "expr_displacement"}
+        out = {k: [] for k in [*per_subject, *per_expression, "mask"]}
         for k, y0, x0 in zip(ks, y0s, x0s):
             s = int(es[k])
             sl = (slice(None), slice(y0, y0 + size), slice(x0, x0 + size))
-            out["albedo_n"].append(t["neutral_albedo"][s][sl])
-            out["geometry"].append(t["neutral_geometry"][s][sl])
-            out["offset"].append(t["expr_offset"][k][sl])
-            out["albedo"].append(t["expr_albedo"][k][sl])
-            out["specular"].append(t["expr_specular"][k][sl])
-            out["displacement"].append(t["expr_displacement"][k][sl])
+            for key, name in per_subject.items():
+                out[key].append(t[name][s][sl])
+            for key, name in per_expression.items():
+                out[key].append(t[name][k][sl])
             out["mask"].append(self.covered[y0:y0 + size, x0:x0 + size][None])
         return {k: torch.stack(v).float() for k, v in out.items()}
 
@@ -258,28 +262,37 @@ def strain_features(geometry, offset):
     return torch.cat([ln_j, ln_u, ln_v], 1).clamp(-STRAIN_CLAMP, STRAIN_CLAMP)
 
 
-def detail_inputs(cfg, b, albedo):
-    """Network 2's input: network 1's, its albedo, and (`strain_features`) the strain."""
-    xs = [inputs(cfg, b), albedo]
+def with_strain(cfg, b, xs):
+    """`xs` concatenated, with the offset's strain last where the network takes it."""
     if cfg.get("strain_features"):
-        xs.append(strain_features(b["geometry"], b["offset"]))
+        xs = xs + [strain_features(b["geometry"], b["offset"])]
     return torch.cat(xs, 1)
 
 
-def add_strain_features(net2):
-    """Widens network 2's head by the strain channels, their weights zero: the same function
-    until training moves them."""
-    if net2.config.get("strain_features"):
-        return net2
-    head = net2.head
+def albedo_inputs(cfg, b):
+    """Network 1's input: the 9 channels and (`strain_features`) the strain."""
+    return with_strain(cfg, b, [inputs(cfg, b)])
+
+
+def detail_inputs(cfg, b, albedo):
+    """Network 2's input: network 1's 9 channels, its albedo, and (`strain_features`) the strain."""
+    return with_strain(cfg, b, [inputs(cfg, b), albedo])
+
+
+def add_strain_features(net):
+    """Widens a network's head by the strain channels (its last inputs), their weights zero:
+    the same function until training moves them."""
+    if net.config.get("strain_features"):
+        return net
+    head = net.head
     wide = nn.Conv2d(head.in_channels + STRAIN_CHANNELS, head.out_channels, head.kernel_size, head.stride, head.padding)
     with torch.no_grad():
         wide.weight.zero_()
         wide.weight[:, : head.in_channels] = head.weight
         wide.bias.copy_(head.bias)
-    net2.head = wide
-    net2.config = dict(net2.config, in_channels=head.in_channels + STRAIN_CHANNELS, strain_features=True)
-    return net2
+    net.head = wide
+    net.config = dict(net.config, in_channels=head.in_channels + STRAIN_CHANNELS, strain_features=True)
+    return net
 
 
 def low_pass(d, k: int = 5):
@@ -303,7 +316,7 @@ CHANGE_LOSSES = {"l1": masked_l1, "rmse": masked_rmse}
 
 def step_losses(net1, net2, b):
     """L1 losses of both networks on a batch (network 2 sees network 1's albedo, detached)."""
-    x1 = inputs(net1.config, b)
+    x1 = albedo_inputs(net1.config, b)
     albedo = b["albedo_n"] + net1(x1)
     l1_albedo = masked_l1(albedo, b["albedo"], b["mask"])
     x2 = detail_inputs(net2.config, b, albedo.detach().clamp(0, 1))
@@ -349,13 +362,13 @@ def train(a, argv):
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     ch = [int(c) for c in a.channels.split(",")]
-    net1 = TextureNet(default_config("albedo", r, ch, a.res_blocks))
+    net1 = TextureNet(default_config("albedo", r, ch, a.res_blocks, strain_features=a.strain_features))
     net2 = TextureNet(default_config("detail", r, ch, a.res_blocks, strain_features=a.strain_features))
     params = list(net1.parameters()) + list(net2.parameters())
     opt = torch.optim.Adam(params, lr=a.lr, betas=(0.5, 0.999))
     D1 = D2 = opt_d = None
     if a.adv_weight > 0:
-        D1, D2 = Discriminator(9 + 3), Discriminator(net2.config["in_channels"] + 3)
+        D1, D2 = Discriminator(net1.config["in_channels"] + 3), Discriminator(net2.config["in_channels"] + 3)
         opt_d = torch.optim.Adam(list(D1.parameters()) + list(D2.parameters()), lr=a.lr, betas=(0.5, 0.999))
     train_ks, test_ks = pack.expressions(TRAIN), pack.expressions(TEST)
     gv = torch.Generator().manual_seed(12345)
@@ -556,14 +569,13 @@ def finetune_detail(a, argv):
     train_ks, test_ks = pack.expressions(TRAIN), pack.expressions(TEST)
     gv = torch.Generator().manual_seed(12345)
     vk = [test_ks[i] for i in torch.randperm(len(test_ks), generator=gv)[: a.val_crops].tolist()]
-    es = pack.t["expr_subject"].long()
     change_loss = CHANGE_LOSSES[a.change_loss]
 
     def losses(b, ks):
         with torch.no_grad():
-            a_e = (b["albedo_n"] + net1(inputs(net1.config, b))).clamp(0, 1)
+            a_e = (b["albedo_n"] + net1(albedo_inputs(net1.config, b))).clamp(0, 1)
             b0 = dict(b, offset=torch.zeros_like(b["offset"]))
-            a_0 = (b["albedo_n"] + net1(inputs(net1.config, b0))).clamp(0, 1)
+            a_0 = (b["albedo_n"] + net1(albedo_inputs(net1.config, b0))).clamp(0, 1)
         y_e = net2(detail_inputs(net2.config, b, a_e))
         y_0 = net2(detail_inputs(net2.config, b0, a_0))
         low = low_pass(b["displacement"])
@@ -573,19 +585,8 @@ def finetune_detail(a, argv):
         d_disp = change_loss((y_e[:, 1:2] + y_e[:, 2:3]) - (y_0[:, 1:2] + y_0[:, 2:3]), b["displacement"] - b["displacement_n"], b["mask"])
         return l2, d_spec, d_disp
 
-    def with_neutral(b, ks, y0s, x0s):
-        t = pack.t
-        b["specular_n"] = torch.stack([t["neutral_specular"][int(es[k])][:, y:y + a.crop, x:x + a.crop] for k, y, x in zip(ks, y0s, x0s)]).float()
-        b["displacement_n"] = torch.stack([t["neutral_displacement"][int(es[k])][:, y:y + a.crop, x:x + a.crop] for k, y, x in zip(ks, y0s, x0s)]).float()
-        return b
-
     def crops(ks, g):
-        r = pack.resolution
-        idx = torch.randint(0, pack.covered_yx.shape[0], (len(ks),), generator=g)
-        yx = pack.covered_yx[idx]
-        y0 = (yx[:, 0] - a.crop // 2).clamp(0, r - a.crop).tolist()
-        x0 = (yx[:, 1] - a.crop // 2).clamp(0, r - a.crop).tolist()
-        return with_neutral(pack.gather(ks, y0, x0, a.crop), ks, y0, x0)
+        return pack.crops(ks, a.crop, g, neutral_maps=True)
 
     gv = torch.Generator().manual_seed(12345)
     val_sets = [crops(vk[i:i + a.batch], gv) for i in range(0, len(vk), a.batch)]
@@ -631,15 +632,86 @@ def finetune_detail(a, argv):
     plot(work / "log.csv", work / "loss.png", "network 2 fine-tune (change vs the true change)", ["train_delta_spec", "val_delta_spec", "val_delta_spec_neutral",
                                                                                                 "train_delta_disp", "val_delta_disp", "val_delta_disp_neutral"],
          ylabel={"l1": "masked L1", "rmse": "masked RMSE"}[a.change_loss])
-    m = json.loads((out / MANIFEST).read_text())
     summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "delta_weight": a.delta_weight,
                "change_loss": a.change_loss, "absolute_weight": a.absolute_weight,
                "strain_features": bool(net2.config.get("strain_features")), "validation": val, "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
-    training = dict(m.get("networks", {}), detail_finetune=summary)
-    export.save(net2, out / FILES["detail"], getattr(torch, a.dtype), training)
-    # A fine-tune continues the one before: keep the earlier runs, oldest first.
-    earlier = m.get("detail_finetune_earlier", []) + ([m["detail_finetune"]] if "detail_finetune" in m else [])
-    write_manifest(out, {"detail_finetune": summary, "detail_finetune_earlier": earlier})
+    save_finetune(out, "detail", net2, summary, a.dtype)
+    return summary
+
+
+def save_finetune(out: Path, role: str, net, summary: dict, dtype: str):
+    """Exports a fine-tuned network and records its run in the manifest as `<role>_finetune`.
+    A fine-tune continues the one before: the earlier runs stay, oldest first, in
+    `<role>_finetune_earlier`, so the shipped weights' whole lineage is on record."""
+    m = json.loads((out / MANIFEST).read_text())
+    key = f"{role}_finetune"
+    export.save(net, out / FILES[role], getattr(torch, dtype), dict(m.get("networks", {}), **{key: summary}))
+    earlier = m.get(f"{key}_earlier", []) + ([m[key]] if key in m else [])
+    write_manifest(out, {key: summary, f"{key}_earlier": earlier})
+
+
+def finetune_albedo(a, argv):
+    """Network 1, fine-tuned on its offset `ΔA` against the true change `A_true - A_N` with
+    --change-loss (rmse: the conditional mean, what the PSNR measures; l1 is L_1 itself,
+    since `A_N + ΔA - A_true = ΔA - (A_true - A_N)`); --strain-features widens its head by
+    zero weights first. Network 2 is left as it is. Starts from the export in --out."""
+    from .train import CsvLog
+
+    torch.manual_seed(a.seed + 11)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    pack = TexturePack(Path(a.pack))
+    out = Path(a.out)
+    net1 = export.load(out / FILES["albedo"])
+    if a.strain_features:
+        net1 = add_strain_features(net1)
+    net1.train()
+    opt = torch.optim.Adam(net1.parameters(), lr=a.lr, betas=(0.5, 0.999))
+    train_ks, test_ks = pack.expressions(TRAIN), pack.expressions(TEST)
+    change_loss = CHANGE_LOSSES[a.change_loss]
+
+    def loss(b):
+        return change_loss(net1(albedo_inputs(net1.config, b)), b["albedo"] - b["albedo_n"], b["mask"])
+
+    gv = torch.Generator().manual_seed(12345)
+    vk = [test_ks[i] for i in torch.randperm(len(test_ks), generator=gv)[: a.val_crops].tolist()]
+    val_sets = [pack.crops(vk[i:i + a.batch], a.crop, gv) for i in range(0, len(vk), a.batch)]
+    work = Path(a.work)
+    work.mkdir(parents=True, exist_ok=True)
+    log = CsvLog(work / "log.csv", ["iteration", "elapsed_s", "train_change", "val_change", "val_change_neutral", "val_gain_db"], append=False)
+    g = torch.Generator().manual_seed(a.seed + 11)
+    from tqdm import tqdm
+
+    t0, it, val = time.time(), 0, None
+    bar = tqdm(total=a.iterations, desc="albedo fine-tune", dynamic_ncols=True, mininterval=2.0)
+    while it < a.iterations and (a.max_minutes is None or time.time() - t0 < a.max_minutes * 60):
+        ks = [train_ks[i] for i in torch.randint(0, len(train_ks), (a.batch,), generator=g).tolist()]
+        l = loss(pack.crops(ks, a.crop, g))
+        opt.zero_grad(set_to_none=True)
+        l.backward()
+        opt.step()
+        it += 1
+        bar.update(1)
+        row = {"iteration": it, "elapsed_s": f"{time.time() - t0:.1f}", "train_change": f"{float(l):.6f}"} if it % 10 == 0 else None
+        if it % a.val_every == 0 or it == a.iterations:
+            net1.eval()
+            with torch.no_grad():
+                v = sum(float(loss(b)) for b in val_sets) / len(val_sets)
+                vn = sum(float(change_loss(torch.zeros_like(b["albedo"]), b["albedo"] - b["albedo_n"], b["mask"])) for b in val_sets) / len(val_sets)
+            net1.train()
+            # The gain over the neutral albedo, in dB when the loss is the RMSE: the target's measure on crops.
+            val = {"val_change": v, "val_change_neutral": vn, "val_gain_db": 20 * math.log10(vn / max(v, 1e-12))}
+            bar.write(f"albedo fine-tune {it}: " + ", ".join(f"{k} {x:.5f}" for k, x in val.items()))
+            row = {"iteration": it, "elapsed_s": f"{time.time() - t0:.1f}", "train_change": f"{float(l):.6f}", **{k: f"{x:.6f}" for k, x in val.items()}}
+        if row:
+            log.write(row)
+    bar.close()
+    plot(work / "log.csv", work / "loss.png", "network 1 fine-tune (albedo change vs the true change)", ["train_change", "val_change", "val_change_neutral"],
+         ylabel={"l1": "masked L1", "rmse": "masked RMSE"}[a.change_loss])
+    summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "change_loss": a.change_loss,
+               "strain_features": bool(net1.config.get("strain_features")), "validation": val,
+               "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
+    save_finetune(out, "albedo", net1, summary, a.dtype)
     return summary
 
 
@@ -704,7 +776,7 @@ def fixture(out: Path):
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(3)
     nets = {
-        "albedo": TextureNet(default_config("albedo", 16, (4, 8, 8), 1)),
+        "albedo": TextureNet(default_config("albedo", 16, (4, 8, 8), 1, strain_features=True)),
         "detail": TextureNet(default_config("detail", 16, (4, 8, 8), 1, strain_features=True)),
         "super_res": SuperRes(default_config("super_res", 16, (6,), 1)),
     }
@@ -718,7 +790,7 @@ def fixture(out: Path):
         for k, v in net.state_dict().items():
             tensors[f"{name}.{k}"] = v
         meta[f"config.{name}"] = json.dumps(net.config, sort_keys=True)
-    x1 = torch.rand(2, 9, 16, 16, generator=g)
+    x1 = torch.rand(2, 9 + STRAIN_CHANNELS, 16, 16, generator=g)
     x2 = torch.rand(2, 12 + STRAIN_CHANNELS, 18, 14, generator=g)  # not a multiple of 4: padded and cropped
     # A curved sheet (cm) and an offset that stretches and shears it (within the clamp).
     yy, xx = torch.meshgrid(torch.linspace(-1, 1, 11), torch.linspace(-1, 1, 13), indexing="ij")
@@ -726,6 +798,15 @@ def fixture(out: Path):
     strain_offset = 0.3 * torch.rand(1, 3, 11, 13, generator=g) * torch.stack([xx, yy, xx * yy])[None] + 0.02 * torch.randn(1, 3, 11, 13, generator=g)
     tensors.update({"input.strain_geometry": sheet, "input.strain_offset": strain_offset, "output.strain": strain_features(sheet, strain_offset)})
     xs = torch.rand(1, 5, 10, 12, generator=g)
+    # The whole cascade as `TextureNetworks::predict` runs it (scales, strain, clamps).
+    yy, xx = torch.meshgrid(torch.linspace(-1, 1, 12), torch.linspace(-1, 1, 12), indexing="ij")
+    b = {"albedo_n": 0.3 + 0.4 * torch.rand(1, 3, 12, 12, generator=g), "geometry": torch.stack([6 * xx, 6 * yy, 1.5 * (xx ** 2 + yy ** 2)])[None]}
+    b["offset"] = 0.4 * torch.stack([xx * yy, -yy, xx])[None] + 0.02 * torch.randn(1, 3, 12, 12, generator=g)
+    with torch.no_grad():
+        a_e = (b["albedo_n"] + nets["albedo"](albedo_inputs(nets["albedo"].config, b))).clamp(0, 1)
+        y = nets["detail"](detail_inputs(nets["detail"].config, b, a_e))
+    tensors.update({"input.cascade_albedo": b["albedo_n"], "input.cascade_geometry": b["geometry"], "input.cascade_offset": b["offset"],
+                    "output.cascade_albedo": a_e, "output.cascade_specular": y[:, :1].clamp(0, 1), "output.cascade_displacement": y[:, 1:2] + y[:, 2:3]})
     with torch.no_grad():
         tensors.update({"input.albedo": x1, "output.albedo": nets["albedo"](x1), "input.detail": x2,
                         "output.detail": nets["detail"](x2), "input.super_res": xs, "output.super_res": nets["super_res"](xs)})
@@ -745,14 +826,16 @@ def main(argv):
     p.add_argument("--super-res", action="store_true", help="train the up-scaler instead")
     p.add_argument("--finetune-detail", action="store_true", help="fine-tune the exported network 2 in --out on its change "
                                                                   "G(e) - G(0) against the true change (network 1 fixed)")
+    p.add_argument("--finetune-albedo", action="store_true", help="fine-tune the exported network 1 in --out on its offset against "
+                                                                  "the true albedo change with --change-loss (network 2 untouched)")
     p.add_argument("--delta-weight", type=float, default=4.0, help="--finetune-detail: weight of the change terms")
     p.add_argument("--change-loss", choices=sorted(CHANGE_LOSSES), default="l1",
-                   help="--finetune-detail: loss of the change terms (rmse: the conditional mean, what PSNR measures; "
+                   help="--finetune-detail / --finetune-albedo: loss of the change terms (rmse: the conditional mean, what PSNR measures; "
                         "l1: the median)")
     p.add_argument("--absolute-weight", type=float, default=1.0, help="--finetune-detail: weight of network 2's own L1 on the absolute maps")
     p.add_argument("--strain-features", action="store_true",
-                   help="network 2 also sees the offset's strain (ln J, ln stretch along u and v; strain_features); "
-                        "with --finetune-detail, widens the exported network 2's head by zero weights first")
+                   help="the networks also see the offset's strain (ln J, ln stretch along u and v; strain_features); "
+                        "with --finetune-detail or --finetune-albedo, widens that exported network's head by zero weights first")
     p.add_argument("--compare-upscalers", action="store_true", help="PSNR of nearest, bilinear, Lanczos-3 and the network "
                                                                     "on --val-crops test expressions of --pack / --hi-pack")
     p.add_argument("--fixture", type=Path, default=None, help="write the golden parity fixture here and exit")
@@ -787,6 +870,9 @@ def main(argv):
         return
     if a.finetune_detail:
         print(json.dumps(finetune_detail(a, argv)))
+        return
+    if a.finetune_albedo:
+        print(json.dumps(finetune_albedo(a, argv)))
         return
     s = train_super_res(a, argv) if a.super_res else train(a, argv)
     print(json.dumps(s))

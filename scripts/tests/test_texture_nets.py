@@ -100,9 +100,25 @@ def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
     assert f["strain_features"] and net2.config["strain_features"] and net2.config["in_channels"] == 12 + X.STRAIN_CHANNELS
     manifest = json.loads((tmp_path / "models" / X.MANIFEST).read_text())
     assert [e["change_loss"] for e in manifest["detail_finetune_earlier"]] == ["l1", "rmse"]  # the runs before, kept
-    # ... and from scratch: network 2 built with them trains, the discriminator sized to match.
+    # Network 1's fine-tune: widened the same way, its change RMSE falls on the test crops
+    # (the tiny pack's reddening is a function of the offset), and its lineage is kept.
+    albedo_before = export.load(tmp_path / "models" / X.FILES["albedo"])
+    f1 = X.finetune_albedo(args(tmp_path, iterations=40, val_every=20, change_loss="rmse", strain_features=True), [])
+    net1 = export.load(tmp_path / "models" / X.FILES["albedo"])
+    assert f1["strain_features"] and net1.config["strain_features"] and net1.config["in_channels"] == 9 + X.STRAIN_CHANNELS
+    assert f1["validation"]["val_change"] < f1["validation"]["val_change_neutral"] and f1["validation"]["val_gain_db"] > 0
+    b = X.TexturePack(tmp_path / "pack.safetensors").crops(X.TexturePack(tmp_path / "pack.safetensors").expressions(X.TEST), 16, torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        rmse = lambda net: float(X.masked_rmse(net(X.albedo_inputs(net.config, b)), b["albedo"] - b["albedo_n"], b["mask"]))  # noqa: E731
+        assert rmse(net1) < rmse(albedo_before)
+    f1 = X.finetune_albedo(args(tmp_path, iterations=2, val_every=2, change_loss="rmse", strain_features=True), [])
+    assert len(json.loads((tmp_path / "models" / X.MANIFEST).read_text())["albedo_finetune_earlier"]) == 1
+    # Network 2's fine-tune runs on top of the strain-fed network 1.
+    assert X.finetune_detail(args(tmp_path, iterations=2, val_every=2), [])["iterations"] == 2
+    # ... and from scratch: both networks built with them train, the discriminators sized to match.
     s3 = X.train(args(tmp_path, iterations=2, val_every=2, strain_features=True, adv_weight=0.1, crop=32), [])
     assert s3["iterations"] == 2
+    assert export.load(tmp_path / "models" / X.FILES["albedo"]).config["in_channels"] == 9 + X.STRAIN_CHANNELS
 
 
 def test_strain_features_measure_stretch_and_widening_keeps_the_network():

@@ -42,13 +42,13 @@ fn main() {
             nets.detail.forward(&x2).unwrap();
         });
         println!("{r}: network 1 (albedo) median {m1:.1} ms (best {b1:.1}); network 2 (specular, displacement) median {m2:.1} ms (best {b2:.1})");
-        if nets.detail.config.strain_features {
+        if nets.albedo.config.strain_features || nets.detail.config.strain_features {
             let g: Vec<f32> = (0..3 * r * r).map(|i| ((i % 101) as f32).sin()).collect();
             let o: Vec<f32> = g.iter().map(|v| 0.01 * v).collect();
             let (ms, bs) = time(runs, || {
                 strain_features(&g, &o, r, r);
             });
-            println!("{r}: network 2's strain features median {ms:.1} ms (best {bs:.1})");
+            println!("{r}: strain features (once for both networks) median {ms:.1} ms (best {bs:.1})");
         }
     }
     for r in [256usize, 512] {

@@ -3,11 +3,12 @@
 //! config (`facerig_config` in each file) these load.
 //!
 //! - Network 1 (`albedo`): neutral albedo, neutral geometry image and the expression's
-//!   offset geometry image (face tile 1001, channel-first) → albedo offset; the expression
-//!   albedo is the neutral plus it.
-//! - Network 2 (`detail`): the same inputs plus network 1's albedo (and, with
-//!   `strain_features`, the offset's strain, `crate::strain`) → specular intensity and
-//!   low- and high-frequency displacement (summed).
+//!   offset geometry image (face tile 1001, channel-first), and with `strain_features` the
+//!   offset's strain (`crate::strain`) → albedo offset; the expression albedo is the
+//!   neutral plus it.
+//! - Network 2 (`detail`): network 1's nine image channels plus its albedo (and, with
+//!   `strain_features`, the strain) → specular intensity and low- and high-frequency
+//!   displacement (summed).
 //! - `super_res`: a 2× up-scaler of maps (compared with Lanczos-3, docs/texture-nets.md).
 //!
 //! Every network is a pix2pixHD-style encoder–decoder: a 3×3 head convolution, 4×4
@@ -49,7 +50,7 @@ pub struct TextureNetConfig {
     pub out_scale: f64,
     /// Texels per side of the face tile the network was trained at (its texel density).
     pub resolution: usize,
-    /// Network 2 only: its input ends with the offset's strain (`crate::strain`).
+    /// The network's input ends with the offset's strain (`crate::strain`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub strain_features: bool,
 }
@@ -281,6 +282,12 @@ impl TextureNetworks {
         Ok(TextureNetworks { dir: dir.to_owned(), albedo, detail, super_res, use_super_res, device })
     }
 
+    /// Two networks already loaded, on the CPU, with Lanczos-3 up-scaling (what the golden
+    /// fixture's cascade test runs).
+    pub fn from_networks(albedo: TextureNet, detail: TextureNet) -> TextureNetworks {
+        TextureNetworks { dir: PathBuf::new(), albedo, detail, super_res: None, use_super_res: false, device: Device::Cpu }
+    }
+
     /// The networks' resolution (face-tile texels per side).
     pub fn resolution(&self) -> usize {
         self.albedo.config.resolution
@@ -297,15 +304,23 @@ impl TextureNetworks {
         let a = self.tensor(albedo, 3, r)?;
         let g = (self.tensor(geometry, 3, r)? * self.albedo.config.geometry_scale)?;
         let o = (self.tensor(offset, 3, r)? * self.albedo.config.offset_scale)?;
-        let x1 = Tensor::cat(&[&a, &g, &o], 1)?;
+        // The strain is a fixed function of the geometry: computed once for both networks.
+        let strain = if self.albedo.config.strain_features || self.detail.config.strain_features {
+            Some(self.tensor(&crate::strain::strain_features(geometry, offset, r, r), crate::strain::STRAIN_CHANNELS, r)?)
+        } else {
+            None
+        };
+        let with_strain = |mut xs: Vec<Tensor>, config: &TextureNetConfig| -> Result<Tensor, NetsError> {
+            if let (true, Some(s)) = (config.strain_features, &strain) {
+                xs.push(s.clone());
+            }
+            Ok(Tensor::cat(&xs, 1)?)
+        };
+        let x1 = with_strain(vec![a.clone(), g, o], &self.albedo.config)?;
         let albedo_out = (a + self.albedo.forward(&x1)?)?.clamp(0f32, 1f32)?;
         let g2 = (self.tensor(geometry, 3, r)? * self.detail.config.geometry_scale)?;
         let o2 = (self.tensor(offset, 3, r)? * self.detail.config.offset_scale)?;
-        let mut x2 = vec![self.tensor(albedo, 3, r)?, g2, o2, albedo_out.clone()];
-        if self.detail.config.strain_features {
-            x2.push(self.tensor(&crate::strain::strain_features(geometry, offset, r, r), crate::strain::STRAIN_CHANNELS, r)?);
-        }
-        let x2 = Tensor::cat(&x2, 1)?;
+        let x2 = with_strain(vec![self.tensor(albedo, 3, r)?, g2, o2, albedo_out.clone()], &self.detail.config)?;
         let d = self.detail.forward(&x2)?;
         let specular = d.narrow(1, 0, 1)?.clamp(0f32, 1f32)?;
         let displacement = (d.narrow(1, 1, 1)? + d.narrow(1, 2, 1)?)?;

@@ -68,6 +68,33 @@ fn strain_features_match_pytorch_on_the_golden_fixture() {
     assert!(spread > theirs.len() / 2, "strain fixture exercises the features: {spread} of {}", theirs.len());
 }
 
+#[test]
+fn the_cascade_matches_pytorch_with_strain_fed_to_both_networks() {
+    // `predict` builds each network's input itself (scales, strain last, network 1's clamped
+    // albedo into network 2): the order and scaling must be PyTorch's.
+    let (bytes, info) = fixture();
+    let dev = Device::Cpu;
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, &dev).unwrap();
+    let net = |role: &str| {
+        let cfg: TextureNetConfig = serde_json::from_str(&info[&format!("config.{role}")]).unwrap();
+        assert!(cfg.strain_features, "{role}: the fixture feeds strain to both networks");
+        TextureNet::load(vb.pp(role), cfg, UpsampleImpl::Phases).unwrap()
+    };
+    let nets = TextureNetworks::from_networks(net("albedo"), net("detail"));
+    let get = |name: &str| -> Vec<f32> { vb.get_unchecked_dtype(name, DType::F32).unwrap().flatten_all().unwrap().to_vec1().unwrap() };
+    let r = vb.get_unchecked_dtype("input.cascade_albedo", DType::F32).unwrap().dims()[3];
+    let maps = nets.predict(&get("input.cascade_albedo"), &get("input.cascade_geometry"), &get("input.cascade_offset"), r).unwrap();
+    for (name, ours) in [("albedo", &maps.albedo), ("specular", &maps.specular), ("displacement", &maps.displacement)] {
+        let theirs = get(&format!("output.cascade_{name}"));
+        assert_eq!(ours.len(), theirs.len(), "{name}");
+        let d = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(d < TOLERANCE, "cascade {name}: max abs diff {d}");
+    }
+    // The fixture's albedo moves measurably, so the comparison covers network 1's output.
+    let moved = maps.albedo.iter().zip(&get("input.cascade_albedo")).filter(|(a, b)| (*a - *b).abs() > 1e-3).count();
+    assert!(moved > maps.albedo.len() / 2, "{moved} of {} albedo texels moved", maps.albedo.len());
+}
+
 fn shipped() -> Option<TextureNetworks> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
     if !TextureNetworks::has(&dir) {
