@@ -317,10 +317,10 @@ impl TextureNetworks {
             Ok(Tensor::cat(&xs, 1)?)
         };
         let x1 = with_strain(vec![a.clone(), g, o], &self.albedo.config)?;
-        let albedo_out = (a + self.albedo.forward(&x1)?)?.clamp(0f32, 1f32)?;
+        let albedo_out = (&a + self.albedo.forward(&x1)?)?.clamp(0f32, 1f32)?;
         let g2 = (self.tensor(geometry, 3, r)? * self.detail.config.geometry_scale)?;
         let o2 = (self.tensor(offset, 3, r)? * self.detail.config.offset_scale)?;
-        let x2 = with_strain(vec![self.tensor(albedo, 3, r)?, g2, o2, albedo_out.clone()], &self.detail.config)?;
+        let x2 = with_strain(vec![a, g2, o2, albedo_out.clone()], &self.detail.config)?;
         let d = self.detail.forward(&x2)?;
         let specular = d.narrow(1, 0, 1)?.clamp(0f32, 1f32)?;
         let displacement = (d.narrow(1, 1, 1)? + d.narrow(1, 2, 1)?)?;

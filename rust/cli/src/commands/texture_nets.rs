@@ -425,16 +425,16 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
         for name in REGIONS {
             let Some(x) = acc.get(&(kind, name)) else { continue };
             let (rs, rg) = ((x.se_static / x.count as f64).sqrt(), (x.se_gen / x.count as f64).sqrt());
-            let psnr = |e: f64| 20.0 * (1.0 / e.max(1e-12)).log10();
+            let (psnr, gain) = (super::textures_eval::psnr_db, super::textures_eval::gain_db(rs, rg));
             let ssim = |v: f64| if x.ssim_count > 0 { format!("{:.4}", v / x.ssim_count as f64) } else { "".into() };
             md += &format!(
                 "| {} | {name} | {} | {rs:.5} | {rg:.5} | {:.2} | {:.2} | {:+.2} | {} | {} | {:.0} % |\n",
-                kind.name(), x.count, psnr(rs), psnr(rg), 20.0 * (rs / rg.max(1e-12)).log10(), ssim(x.ssim_static), ssim(x.ssim_gen),
+                kind.name(), x.count, psnr(rs), psnr(rg), gain, ssim(x.ssim_static), ssim(x.ssim_gen),
                 100.0 * x.better as f64 / x.expressions.max(1) as f64
             );
             rows.push(serde_json::json!({
                 "map": kind.name(), "region": name, "count": x.count, "rmse_neutral": rs, "rmse_networks": rg,
-                "psnr_neutral": psnr(rs), "psnr_networks": psnr(rg), "gain_db": 20.0 * (rs / rg.max(1e-12)).log10(),
+                "psnr_neutral": psnr(rs), "psnr_networks": psnr(rg), "gain_db": gain,
                 "ssim_neutral": (x.ssim_count > 0).then(|| x.ssim_static / x.ssim_count as f64),
                 "ssim_networks": (x.ssim_count > 0).then(|| x.ssim_gen / x.ssim_count as f64),
                 "expressions_improved": x.better as f64 / x.expressions.max(1) as f64,

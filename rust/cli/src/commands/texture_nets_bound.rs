@@ -190,15 +190,15 @@ pub fn run(a: BoundArgs, t: &TemplateArgs) -> Result<()> {
         let rn = (x.se_neutral / x.count as f64).sqrt();
         let rp = ((x.se_predicted - x.sampling).max(0.0) / x.count as f64).sqrt();
         let raw = (x.se_predicted / x.count as f64).sqrt();
-        let psnr = |e: f64| 20.0 * (1.0 / e.max(1e-12)).log10();
-        let gain = 20.0 * (rn / rp.max(1e-12)).log10();
+        let psnr = super::textures_eval::psnr_db;
+        let gain = super::textures_eval::gain_db(rn, rp);
         let predictor_name = match predictor {
             Predictor::MeanChange => "neutral + mean change",
             Predictor::MeanRatio => "neutral × mean ratio",
         };
         md += &format!(
             "| {} | {predictor_name} | {} | {} | {rn:.5} | {rp:.5} | {:.2} | {:.2} | {gain:+.2} | {:+.2} |\n",
-            kind.name(), REGIONS[*ri], x.count, psnr(rn), psnr(rp), 20.0 * (rn / raw.max(1e-12)).log10()
+            kind.name(), REGIONS[*ri], x.count, psnr(rn), psnr(rp), super::textures_eval::gain_db(rn, raw)
         );
         rows.push(serde_json::json!({
             "map": kind.name(), "predictor": predictor_name, "region": REGIONS[*ri], "count": x.count,

@@ -130,6 +130,17 @@ fn parse_variant(s: &str) -> Result<BakeOptions> {
     Ok(BakeOptions { units, temperature, reference_floor: num(2)?.unwrap_or(floor), strained_threshold: threshold, exponent: num(3)?.unwrap_or(1.0) })
 }
 
+/// PSNR (dB) of an RMSE at peak 1: albedo and specular in [0, 1], displacement per 1 mm
+/// (`psnr_peak` in eval.json). Every texture evaluation reports against this peak.
+pub(super) fn psnr_db(rmse: f64) -> f64 {
+    20.0 * (1.0 / rmse.max(1e-12)).log10()
+}
+
+/// Gain (dB) of `rmse` over `reference_rmse`: the PSNR difference at any peak.
+pub(super) fn gain_db(reference_rmse: f64, rmse: f64) -> f64 {
+    20.0 * (reference_rmse / rmse.max(1e-12)).log10()
+}
+
 /// The regions of one expression: every covered texel, and the covered texels its true
 /// strain (`strain`: R compress, G stretch, relative) reaches `threshold` in.
 pub fn region_masks(covered: &[bool], strain: &facerig_textures::io::Texture, threshold: f32) -> [Vec<bool>; 3] {
@@ -223,8 +234,6 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     }
     bar.finish();
 
-    let peak = |k: SkinMap| if k == SkinMap::Displacement { 1.0f64 } else { 1.0 };
-    let psnr = |rmse: f64, k: SkinMap| 20.0 * (peak(k) / rmse.max(1e-12)).log10();
     let reports: Vec<VariantReport> = variants
         .iter()
         .zip(&sums)
@@ -242,9 +251,9 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
                         texels: s.count / kind.channels() as u64,
                         rmse_static: rs,
                         rmse_dynamic: rd,
-                        psnr_static: psnr(rs, kind),
-                        psnr_dynamic: psnr(rd, kind),
-                        gain_db: 20.0 * (rs / rd.max(1e-12)).log10(),
+                        psnr_static: psnr_db(rs),
+                        psnr_dynamic: psnr_db(rd),
+                        gain_db: gain_db(rs, rd),
                         dynamic_better_share: s.dynamic_better as f64 / s.expressions.max(1) as f64,
                     });
                 }
