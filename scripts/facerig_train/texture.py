@@ -312,6 +312,7 @@ def masked_rmse(a, b, mask):
 
 
 CHANGE_LOSSES = {"l1": masked_l1, "rmse": masked_rmse}
+CHANGE_LOSS_LABELS = {"l1": "masked L1", "rmse": "masked RMSE"}  # the loss curves' y axis
 
 
 def step_losses(net1, net2, b):
@@ -631,7 +632,7 @@ def finetune_detail(a, argv):
     bar.close()
     plot(work / "log.csv", work / "loss.png", "network 2 fine-tune (change vs the true change)", ["train_delta_spec", "val_delta_spec", "val_delta_spec_neutral",
                                                                                                 "train_delta_disp", "val_delta_disp", "val_delta_disp_neutral"],
-         ylabel={"l1": "masked L1", "rmse": "masked RMSE"}[a.change_loss])
+         ylabel=CHANGE_LOSS_LABELS[a.change_loss])
     summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "delta_weight": a.delta_weight,
                "change_loss": a.change_loss, "absolute_weight": a.absolute_weight,
                "strain_features": bool(net2.config.get("strain_features")), "validation": val, "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
@@ -707,7 +708,7 @@ def finetune_albedo(a, argv):
             log.write(row)
     bar.close()
     plot(work / "log.csv", work / "loss.png", "network 1 fine-tune (albedo change vs the true change)", ["train_change", "val_change", "val_change_neutral"],
-         ylabel={"l1": "masked L1", "rmse": "masked RMSE"}[a.change_loss])
+         ylabel=CHANGE_LOSS_LABELS[a.change_loss])
     summary = {"iterations": it, "train_seconds": round(time.time() - t0, 1), "lr": a.lr, "batch": a.batch, "crop": a.crop, "change_loss": a.change_loss,
                "strain_features": bool(net1.config.get("strain_features")), "validation": val,
                "command": "python -m facerig_train textures " + " ".join(shlex.quote(x) for x in argv)}
