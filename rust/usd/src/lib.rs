@@ -1,5 +1,5 @@
 //! facerig-usd-writer: writes a [`Rig`] as OpenUSD (usda, usdc or usdz) with the
-//! `openusd` crate, in the layout of DESIGN.md's "Rig output layout":
+//! `openusd` crate, in the layout of docs/design.md#usd-stage:
 //!
 //! ```text
 //! /FaceRig                    SkelRoot, kind component, apiSchemas [FaceRigAPI]
