@@ -1,6 +1,6 @@
 //! The dynamic (wrinkle) skin network, as plain data, and its MaterialX document.
 //!
-//! DESIGN.md "Dynamic textures": `T = T_N + Σ_i α_i [Ic_i (T_C − T_N) + Is_i (T_S − T_N)]`
+//! docs/design.md#runtime-blend: `T = T_N + Σ_i α_i [Ic_i (T_C − T_N) + Is_i (T_S − T_N)]`
 //! for albedo, specular and displacement. [`skin_network`] turns a [`DynamicSkin`] into one
 //! list of MaterialX nodes; the USD writer (inline `ND_*` Shader prims under the Skin
 //! Material) and [`mtlx_document`] (`skin.mtlx`) both print that list, so the two cannot
@@ -35,7 +35,7 @@ pub const SURFACE: &str = "SR_skin";
 pub const DISPLACEMENT: &str = "DS_skin";
 /// Prefix of the weight inputs: `bs_<blendshape name>`.
 pub const WEIGHT_PREFIX: &str = "bs_";
-/// Displacement maps are in millimetres, the stage in centimetres (DESIGN.md "Units").
+/// Displacement maps are in millimetres, the stage in centimetres (docs/design.md#units).
 pub const DISPLACEMENT_SCALE: f32 = 0.1;
 /// The MaterialX version the document declares (the pip wheel and Blender's are 1.39.x).
 pub const MTLX_VERSION: &str = "1.39";
@@ -353,7 +353,7 @@ pub fn weight_node(shape: &str) -> String {
     format!("weight_{shape}")
 }
 
-/// The dynamic skin in the rig folder's file layout (DESIGN.md "Rig output layout"):
+/// The dynamic skin in the rig folder's file layout (docs/design.md#rig-output):
 /// `textures/<map>.1001.<ext>`, `textures/<map>_compress.1001.<ext>`,
 /// `textures/<map>_stretch.1001.<ext>` (albedo PNG, specular and displacement EXR) and
 /// `textures/influence_NN.1001.png`, two of `shapes` per influence texture in order.
