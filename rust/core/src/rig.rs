@@ -165,7 +165,7 @@ pub struct Material {
     pub dynamic: Option<DynamicSkin>,
 }
 
-/// DESIGN.md "Dynamic textures": neutral, compress and stretch maps plus packed
+/// docs/design.md#dynamic-textures: neutral, compress and stretch maps plus packed
 /// per-blendshape influence maps, blended at run time as
 /// `T = T_N + Σ_i α_i [Ic_i (T_C − T_N) + Is_i (T_S − T_N)]`.
 /// Every file is relative to the rig file and covers UV tile 1001 (the `Face` part).
