@@ -1,4 +1,4 @@
-//! The texture networks (DESIGN.md, "Texture networks"; docs/texture-nets.md), in candle
+//! The texture networks (docs/design.md#texture-networks; docs/texture-nets.md), in candle
 //! for inference; trained by `scripts/facerig_train/texture.py`, whose state-dict names and
 //! config (`facerig_config` in each file) these load.
 //!
