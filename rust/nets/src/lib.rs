@@ -1,5 +1,5 @@
-//! facerig-nets: the blendshape generation networks of Li et al. 2020 (DESIGN.md,
-//! "Blendshape model") — inference in candle, the training-data export the PyTorch
+//! facerig-nets: the blendshape generation networks of Li et al. 2020
+//! (docs/design.md#blendshape-model) — inference in candle, the training-data export the PyTorch
 //! training package (`scripts/facerig_train`) reads, and weight loading.
 //!
 //! - [`face`]: the face region's geometry images, sampling taps, branches, regularizer weights.
