@@ -1,7 +1,7 @@
 //! What the networks see of the face: the face region's vertices, its geometry images
 //! (the identity offset `S_0^j − S_0` of a neutral), the bilinear taps that sample an
 //! image back at each vertex, the split of the 55 shapes into the two generator branches,
-//! and the regularizer's weights `g_i`, `m_i` (DESIGN.md, "Blendshape model").
+//! and the regularizer's weights `g_i`, `m_i` (docs/design.md#blendshape-losses).
 //!
 //! Training (through the exported pack) and inference use these same functions, so the
 //! network's inputs and the sampling of its outputs match exactly.
@@ -246,7 +246,7 @@ pub fn branches(deltas: &[Vec<Vec3>]) -> (Vec<usize>, Vec<usize>) {
     (a, b)
 }
 
-/// The regularizer's weights (DESIGN.md): `g_i = λ_g / Σ_x ‖S_i(x)‖` with `max_i g_i = 1`,
+/// The regularizer's weights (docs/design.md#blendshape-losses): `g_i = λ_g / Σ_x ‖S_i(x)‖` with `max_i g_i = 1`,
 /// and `m_i(x) = λ_i / ‖S_i(x)‖` on the vertices the shape moves (`max_x m_i = 1`), 4 where
 /// it does not. A shape that does not move the face region gets `g_i = 0`, `m_i = 0` (its
 /// offset is fixed at zero, nothing to regularize).
@@ -323,7 +323,7 @@ pub fn personalize(
 
 /// Least-squares identity coefficients of a neutral: `c = argmin Σ_x ‖S_0 + Σ_k c_k M_k(x)
 /// − neutral(x)‖²` over the face region, with the template's identity modes `M_k`. The
-/// compact variant's input (DESIGN.md, "Blendshape model").
+/// compact variant's input (docs/design.md#compact-variant).
 #[derive(Clone, Debug)]
 pub struct IdentityProjector {
     face: Range<u32>,
