@@ -3,7 +3,7 @@
 //! images → sampled at the face-region vertices → template shape + offset.
 //!
 //! Vertices outside the face region (part `Face`) keep the template delta: the secondary
-//! parts follow the face in the assembly stage (DESIGN.md, "Assembly"), not here.
+//! parts follow the face in the assembly stage (docs/design.md#assembly), not here.
 
 use crate::face::{personalize, FaceSpace};
 use crate::model::{Generator, NetworkFile, UpsampleImpl, WeightPredictor};
