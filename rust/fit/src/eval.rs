@@ -1,4 +1,4 @@
-//! The evaluation protocol (DESIGN.md, "Evaluation"; docs/baselines.md): a scan is
+//! The evaluation protocol (docs/design.md#evaluation; docs/baselines.md): a scan is
 //! rigidly aligned to the subject's neutral (Kabsch, no scale) on the rigid vertices,
 //! the blending weights are solved by bounded least squares in [0, 1] on the face region
 //! (part `Face`, vertices 0–9408), and the error is the mean per-vertex Euclidean
