@@ -1,4 +1,4 @@
-//! The reconstruction benchmark (DESIGN.md, "Evaluation"; the paper's Table 2): for each
+//! The reconstruction benchmark (docs/design.md#evaluation; the paper's Table 2): for each
 //! method, every subject's FACS and performance scans are aligned, their weights solved
 //! in [0, 1] with that method's blendshapes, and the mean per-vertex error (mm, face
 //! region) is averaged per split, with per-region errors.
