@@ -22,7 +22,7 @@
 //!
 //! Parts outside the solved region (eyeballs, teeth, gums and tongue, lacrimal fluid,
 //! eye blend and occlusion, lashes) get the template delta unchanged (delta transfer),
-//! until the assembly stage drives them from the face (DESIGN.md, "Assembly").
+//! until the assembly stage drives them from the face (docs/design.md#assembly).
 
 use crate::triangles::{area, d, frame, frame_of};
 use crate::FitError;
