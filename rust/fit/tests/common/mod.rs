@@ -15,7 +15,7 @@ pub fn template() -> &'static Template {
     T.get_or_init(|| Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template"))
 }
 
-/// FACS expressions (DATA.md's AU table, plus single-side and combination ones) as
+/// FACS expressions (docs/design.md#facs-action-units, plus single-side and combination ones) as
 /// shape indices.
 pub fn facs_expressions(t: &Template) -> Vec<(String, Vec<usize>)> {
     let lr = |s: &str| vec![format!("{s}_L"), format!("{s}_R")];
