@@ -8,10 +8,10 @@
 use facerig_core::Template;
 use std::ops::Range;
 
-/// Upper teeth (DATA.md: 32 shells, upper 17039–19246, lower 19247–21450).
+/// Upper teeth (docs/design.md#part-subranges: 32 shells, upper 17039–19246, lower 19247–21450).
 pub const TEETH_UPPER: Range<u32> = 17039..19247;
 pub const TEETH_LOWER: Range<u32> = 19247..21451;
-/// Sclera vertices of each eyeball (DATA.md: the iris follows the sclera in each part).
+/// Sclera vertices of each eyeball (docs/design.md#part-subranges: the iris follows the sclera in each part).
 pub const SCLERA: [Range<u32>; 2] = [21451..22221, 23021..23791];
 
 /// Face vertices within this distance (template neutral) of a drive region's parts
