@@ -1,7 +1,7 @@
 //! facerig-assembly: the secondary parts of the template (eyeballs, lacrimal fluid, eye
 //! blend, eye occlusion, lashes, teeth, gums and tongue, mouth and eye sockets) placed
 //! for a subject from its skin alone, driven by its blendshapes, and checked
-//! (DESIGN.md, "Assembly"; docs/assembly.md).
+//! (docs/design.md#assembly; docs/assembly.md).
 
 pub mod assemble;
 pub mod blink;
