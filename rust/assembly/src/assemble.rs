@@ -1,4 +1,4 @@
-//! Fit to the neutral and drive by the face (DESIGN.md, "Assembly"; docs/assembly.md).
+//! Fit to the neutral and drive by the face (docs/design.md#assembly; docs/assembly.md).
 //!
 //! Neutral: the identity PCA is fitted to the scan's skin (Face + HeadNeck) by ridge
 //! least squares, `c = (MᵀM + σ² I)⁻¹ Mᵀ (scan − S₀)`; the secondary parts are taken
