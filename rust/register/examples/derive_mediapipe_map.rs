@@ -60,7 +60,7 @@ fn main() {
     let surface = Surface::new(pos, &triangles, None, None);
     let face_bvh = Bvh::new(pos, &face_triangles);
 
-    // The narrow face (vertices 0–6705, DATA.md): centre and half-size of the close-ups.
+    // The narrow face (vertices 0–6705, docs/design.md#part-subranges): centre and half-size of the close-ups.
     let narrow = &pos[..6706];
     let (lo, hi) = narrow.iter().fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(a, b), &p| (a.min(p), b.max(p)));
     let face_center = (lo + hi) * 0.5;
