@@ -16,7 +16,7 @@ fn template() -> &'static Template {
     T.get_or_init(|| Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template"))
 }
 
-/// The narrow face area (DATA.md): the region the error targets are stated for.
+/// The narrow face area (docs/design.md#part-subranges): the region the error targets are stated for.
 const NARROW_FACE: std::ops::Range<usize> = 0..6706;
 
 fn points(s: &SyntheticScan) -> Vec<Landmark> {
