@@ -1,4 +1,4 @@
-//! The capture database (DESIGN.md, "Capture database layout"): `dataset.json`, and per
+//! The capture database (docs/design.md#capture-database): `dataset.json`, and per
 //! subject a neutral scan, FACS scans and performance scans, all in template topology.
 //!
 //! This reader is what training and evaluation use. It reaches `subjects/` only: it
