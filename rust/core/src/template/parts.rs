@@ -1,4 +1,4 @@
-//! The 17 parts of ICT-FaceKit (DATA.md, "Parts"): contiguous vertex ranges, and faces
+//! The 17 parts of ICT-FaceKit (docs/design.md#template-parts): contiguous vertex ranges, and faces
 //! given to the part of their highest vertex index, which reproduces the upstream face
 //! ranges exactly; the loader checks that it does.
 
