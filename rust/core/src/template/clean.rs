@@ -1,4 +1,4 @@
-//! Cleaning of the template's expression deltas (DATA.md, "Facts measured on the data").
+//! Cleaning of the template's expression deltas (docs/design.md#template-facts).
 //!
 //! The expression OBJs carry float noise: a shape "moves" thousands of vertices by
 //! less than a micrometre. A delta is kept only where its length exceeds
