@@ -70,7 +70,7 @@ fn parts_cover_every_vertex_and_face_exactly_once() {
     }
     assert!(vertex_owner.iter().all(|&n| n == 1));
     assert!(face_owner.iter().all(|&n| n == 1));
-    // DATA.md: 360 faces mix two parts.
+    // docs/design.md#part-seams: 360 faces mix two parts.
     let mixed = (0..t.neutral.face_count())
         .filter(|&f| {
             let vs = t.neutral.faces.face(f);
@@ -95,9 +95,9 @@ fn cleaned_deltas_are_finite_sparse_and_pupils_stay_in_their_eyeball() {
         let b = t.blendshape(shape).unwrap();
         assert!(b.indices.iter().all(|i| range.contains(i)), "{shape} moves vertices outside {part}");
         let c = t.cleaning.iter().find(|c| c.name == shape).unwrap();
-        assert!(c.outside_part > 0, "{shape}: DATA.md says it moves vertices outside its eyeball");
+        assert!(c.outside_part > 0, "{shape}: docs/design.md#template-facts says it moves vertices outside its eyeball");
     }
-    // DATA.md figures, recomputed: jawOpen is the largest shape (teeth and tongue move).
+    // docs/design.md#template-facts figures, recomputed: jawOpen is the largest shape (teeth and tongue move).
     let jaw = t.blendshape("jawOpen").unwrap();
     assert!((jaw.max_delta() - 4.2).abs() < 0.05, "jawOpen max {}", jaw.max_delta());
     assert!(jaw.indices.len() > 15_000);
@@ -108,7 +108,7 @@ fn cleaned_deltas_are_finite_sparse_and_pupils_stay_in_their_eyeball() {
     // Gaze shapes move lids, not eyeballs.
     let eyeball = t.part("EyeballLeft").unwrap().vertices.clone();
     assert!(t.blendshape("eyeLookUp_L").unwrap().indices.iter().all(|i| !eyeball.contains(i)));
-    // Identity modes: DATA.md says mean |mode 0| is 0.33 cm, max 1.5 cm.
+    // Identity modes: docs/design.md#template-files says mean |mode 0| is 0.33 cm, max 1.5 cm.
     let m0 = t.identity_mode(0);
     let mean = m0.iter().map(|d| d.length()).sum::<f32>() / m0.len() as f32;
     assert!((mean - 0.33).abs() < 0.02, "mode 0 mean {mean}");
