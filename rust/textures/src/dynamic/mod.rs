@@ -1,4 +1,4 @@
-//! Dynamic (wrinkle) textures, DESIGN.md "Dynamic textures": static neutral maps plus
+//! Dynamic (wrinkle) textures, docs/design.md#dynamic-textures: static neutral maps plus
 //! compress and stretch maps, blended at run time by the blendshape weights through
 //! per-blendshape influence maps. Deterministic code: it works on any set of expression
 //! textures (scans, the synthetic database, the texture networks).
