@@ -1,5 +1,5 @@
-//! Compress and stretch maps from a subject's expression textures (DESIGN.md "Dynamic
-//! textures", extraction): per texel a softmax over the K expressions of their
+//! Compress and stretch maps from a subject's expression textures
+//! (docs/design.md#extraction): per texel a softmax over the K expressions of their
 //! influence, `Î_k = exp(I_k/τ) / Σ_j exp(I_j/τ)`, and `T_C = Σ_k Î_c,k T_k` (compress),
 //! `T_S = Σ_k Î_s,k T_k` (stretch), for every map kind (albedo, specular, displacement).
 //!
