@@ -1,4 +1,4 @@
-//! Influence maps (DESIGN.md "Dynamic textures"): how much an expression (or a
+//! Influence maps (docs/design.md#influence): how much an expression (or a
 //! blendshape at weight 1) compresses or stretches the skin at each texel.
 //!
 //! Per vertex, with `E` the mean one-ring edge length ([`super::EdgeRings::mean_lengths`]):
