@@ -1,4 +1,4 @@
-//! The run-time blend (DESIGN.md "Dynamic textures"):
+//! The run-time blend (docs/design.md#runtime-blend):
 //!
 //! ```text
 //! T = T_N + Σ_i α_i [Î_c,i (T_C − T_N) + Î_s,i (T_S − T_N)]
