@@ -1,4 +1,4 @@
-"""The blendshape networks (DESIGN.md, "Blendshape model"), in PyTorch for training.
+"""The blendshape networks (docs/design.md#blendshape-networks), in PyTorch for training.
 
 The Rust crate `facerig-nets` (candle) builds the same networks from the config stored in
 each exported safetensors file and loads these state-dict names directly, so keep the two
