@@ -1,4 +1,4 @@
-"""The compact variant (DESIGN.md, "Blendshape model"): the neutral's identity coefficients
+"""The compact variant (docs/design.md#compact-variant): the neutral's identity coefficients
 `c` (least squares on the template's 100 identity modes, `identity_coeffs` in the pack) ->
 per shape a reduced-rank linear map to its offsets on the face region:
 
