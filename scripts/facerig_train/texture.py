@@ -1,4 +1,4 @@
-"""The texture networks (DESIGN.md, "Texture networks"; docs/texture-nets.md), in PyTorch
+"""The texture networks (docs/design.md#texture-networks; docs/texture-nets.md), in PyTorch
 for training; rust/nets/src/texture.rs builds the same layers from the config stored in
 each exported file and reads these state-dict names.
 
