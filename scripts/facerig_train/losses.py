@@ -1,4 +1,4 @@
-"""Losses of DESIGN.md, "Blendshape model" (x runs over the face region's V vertices; every
+"""Losses of docs/design.md#blendshape-losses (x runs over the face region's V vertices; every
 sum over x is divided by V, which scales all terms alike and keeps omega_reg = 1 and
 omega_FT = 0.1 as specified):
 
