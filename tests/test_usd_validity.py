@@ -1,5 +1,5 @@
 """The generated rig opens in Pixar's USD, passes every registered validator with zero
-findings, and has the layout of DESIGN.md ("Rig output layout"). The validators do not
+findings, and has the layout of docs/design.md#usd-stage. The validators do not
 check blendshape bookkeeping, so that is checked here."""
 
 import subprocess
