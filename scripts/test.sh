@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Runs every test of the project: the Rust workspace (unit, integration, CLI) and the
-# Python suites in tests/ (USD validity with usd-core, Blender import with bpy).
+# Runs every test of the project: the Rust workspace (unit, integration, CLI), the
+# Python suites in tests/ (USD validity with usd-core, Blender import with bpy), the render
+# validation, and the training package's tests (scripts/tests, PyTorch). Under CI=true a
+# test whose environment is missing fails instead of skipping.
 # Works on a fresh clone: it builds and installs what it needs first.
 #
 #   bash scripts/test.sh
@@ -28,3 +30,10 @@ if compgen -G "tests/test_*.py" >/dev/null; then
   FACERIG_SKIP_CARGO_BUILD=1 .venv/bin/python -m pytest validation/tests -q
   .venv/bin/python -m validation run --config reduced --out out/validation-ci
 fi
+
+# The training package (scripts/facerig_train: blendshape and texture networks in PyTorch).
+# .venv-train is ~6 GB, kept once per user and linked (scripts/train-env.sh): 3.4 min to
+# install on a fresh machine, seconds in a later clone; the tests take ~50 s.
+echo "==> Training package tests (torch)" >&2
+bash scripts/train-env.sh
+.venv-train/bin/python -m pytest scripts/tests -q

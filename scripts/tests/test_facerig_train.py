@@ -1,16 +1,22 @@
 """Tests of the training package (scripts/facerig_train). They need torch (.venv-train, see
-scripts/train-env.sh) and skip cleanly without it; the main suite (tests/) does not collect
-them.   .venv-train/bin/python -m pytest scripts/tests -q
+scripts/train-env.sh) and skip cleanly without it, except under CI=true (scripts/test.sh makes
+it), where a missing torch fails. The main suite (tests/) does not collect them.
+  .venv-train/bin/python -m pytest scripts/tests -q
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("safetensors")
+if os.environ.get("CI") == "true":  # scripts/test.sh makes .venv-train: missing torch is a failure
+    import safetensors  # noqa: F401
+    import torch
+else:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("safetensors")
 
 from facerig_train import compact as C  # noqa: E402
 from facerig_train import export, losses  # noqa: E402

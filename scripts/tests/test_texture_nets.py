@@ -1,16 +1,22 @@
 """Tests of the texture networks' training (scripts/facerig_train/texture.py). Need torch
-(.venv-train); skip without it.   .venv-train/bin/python -m pytest scripts/tests -q
+(.venv-train); skip without it, except under CI=true (scripts/test.sh makes it), where it fails.
+  .venv-train/bin/python -m pytest scripts/tests -q
 """
 
 from __future__ import annotations
 
 import json
+import os
 from types import SimpleNamespace
 
 import pytest
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("safetensors")
+if os.environ.get("CI") == "true":  # scripts/test.sh makes .venv-train: missing torch is a failure
+    import safetensors  # noqa: F401
+    import torch
+else:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("safetensors")
 
 from facerig_train import export  # noqa: E402
 from facerig_train import texture as X  # noqa: E402
