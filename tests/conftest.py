@@ -17,6 +17,18 @@ os.environ["PXR_PLUGINPATH_NAME"] = os.pathsep.join(
 )
 BINARY = REPO / "target" / "release" / "facerig-usd"
 BLENDER_PYTHON = REPO / ".venv-blender" / "bin" / "python"
+# scripts/test.sh makes every environment the tests need: under CI=true a missing one fails.
+CI = os.environ.get("CI") == "true"
+
+
+def require_blender():
+    """Skips without the Blender environment, except under CI=true, where it fails."""
+    if BLENDER_PYTHON.exists():
+        return
+    why = f"no Blender environment ({BLENDER_PYTHON}): run `bash scripts/python-env.sh`"
+    if CI:
+        pytest.fail(f"CI=true and {why}", pytrace=False)
+    pytest.skip(why)
 # The subject every shared rig is made from (a sampled identity: no scan file needed).
 SUBJECT = ["--seed", "7", "--sigma", "1.0"]
 

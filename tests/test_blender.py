@@ -9,11 +9,18 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdGeom, UsdSkel
 
-from conftest import BLENDER_PYTHON, REPO, skel_deformed
+from conftest import BLENDER_PYTHON, CI, REPO, require_blender, skel_deformed
 
+# Without .venv-blender: skipped, except under CI=true (scripts/test.sh makes it), where the
+# fixture below fails every test.
 pytestmark = pytest.mark.skipif(
-    not BLENDER_PYTHON.exists(), reason="no Blender environment: run `bash scripts/python-env.sh`"
+    not BLENDER_PYTHON.exists() and not CI, reason="no Blender environment: run `bash scripts/python-env.sh`"
 )
+
+
+@pytest.fixture(autouse=True, scope="module")  # before the module-scoped import below
+def _blender():
+    require_blender()
 
 
 def blender_import(rig, tmp_path):

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd, UsdShade, UsdSkel, UsdValidation
 
-from conftest import BLENDER_PYTHON, REPO, make_dynamic_rig
+from conftest import BLENDER_PYTHON, REPO, make_dynamic_rig, require_blender
 
 SKIN = "/FaceRig/Looks/Skin"
 GRAPH = "NG_skin_dynamic"
@@ -429,8 +429,7 @@ def test_fixture_is_deterministic(dynamic_fixture_binary, tmp_path, dynamic_rig)
 
 @pytest.fixture(scope="module")
 def blender_check(rig):
-    if not BLENDER_PYTHON.exists():
-        pytest.skip("no Blender environment: run `bash scripts/python-env.sh`")
+    require_blender()  # a skip without .venv-blender, a failure under CI=true
     p = subprocess.run(
         [str(BLENDER_PYTHON), str(REPO / "tests" / "blender_mtlx_check.py"), str(rig), str(rig.parent / "skin.mtlx")],
         capture_output=True, text=True, timeout=600,
