@@ -64,7 +64,7 @@ pub struct BakeOptions {
 impl Default for BakeOptions {
     /// Relative influence, τ = 0.02 (2 % strain), floor 0.02, exponent 1.5: the choice
     /// measured in
-    /// docs/dynamic-textures.md (the only one there with every gain ≥ 3 dB).
+    /// docs/dynamic-textures.md (on population version 1 the only one there with every gain ≥ 3 dB).
     fn default() -> Self {
         BakeOptions { units: Units::Relative, temperature: 0.02, reference_floor: 0.02, strained_threshold: 0.02, exponent: 1.5 }
     }
