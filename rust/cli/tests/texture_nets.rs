@@ -18,6 +18,8 @@ fn stderr(o: &std::process::Output) -> String {
 fn generate_with_texture_networks_writes_finite_maps_of_the_requested_size() {
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
     if !models.join(facerig_nets::texture::ALBEDO_FILE).is_file() {
+        // models/ is in the repository: under CI=true a missing network is a failure.
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true and no shipped texture networks in {}", models.display());
         eprintln!("no shipped texture networks: skipped");
         return;
     }

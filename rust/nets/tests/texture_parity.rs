@@ -98,6 +98,8 @@ fn the_cascade_matches_pytorch_with_strain_fed_to_both_networks() {
 fn shipped() -> Option<TextureNetworks> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
     if !TextureNetworks::has(&dir) {
+        // models/ is in the repository: under CI=true a missing network is a failure.
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true and no shipped texture networks in {}", dir.display());
         eprintln!("no shipped texture networks in {}: skipped", dir.display());
         return None;
     }
