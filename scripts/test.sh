@@ -32,8 +32,9 @@ if compgen -G "tests/test_*.py" >/dev/null; then
 fi
 
 # The training package (scripts/facerig_train: blendshape and texture networks in PyTorch).
-# .venv-train is ~6 GB, kept once per user and linked (scripts/train-env.sh): 3.4 min to
-# install on a fresh machine, seconds in a later clone; the tests take ~50 s.
+# torch is ~6 GB, installed once per user (scripts/train-env.sh): 3.4 min on a fresh
+# machine, ~10 s for .venv-train in a later clone; the 15 tests took 48 s at load 7 and
+# 161 s at load 10 on the 2 cores.
 echo "==> Training package tests (torch)" >&2
 bash scripts/train-env.sh
 .venv-train/bin/python -m pytest scripts/tests -q
