@@ -1,6 +1,7 @@
-//! Iris colours for `generate --iris`. The eye textures are generic (the template's UVs
-//! with flat colours); only the iris colour is a choice. Linear RGB, chosen from
-//! photographed iris tones converted from sRGB.
+//! Iris colours for `generate --iris`. The eye textures are generated on the template's
+//! UVs (`facerig_core::eyes`); the iris colour is the one choice: the base tone of the
+//! iris texture's fibres. Linear RGB, chosen from photographed iris tones converted from
+//! sRGB.
 
 use glam::Vec3;
 
@@ -52,10 +53,17 @@ fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
-/// Sets the rig's `Iris` material to `iris`; an error if the rig has no Iris material.
+/// Sets the rig's iris to `iris`: the `Iris` material reads an iris texture of that
+/// colour; an error if the rig has no Iris material.
 pub fn set_iris(rig: &mut facerig_core::rig::Rig, iris: Iris) -> Result<(), String> {
+    use facerig_core::eyes::{iris_texture, IRIS_TEXTURE};
     let m = rig.materials.iter_mut().find(|m| m.name == "Iris").ok_or("the rig has no Iris material")?;
-    m.diffuse = facerig_core::rig::Diffuse::Color(iris.colour());
+    m.diffuse = facerig_core::rig::Diffuse::Texture(IRIS_TEXTURE.into());
+    let texture = iris_texture(iris.colour());
+    match rig.textures.iter_mut().find(|t| t.file == IRIS_TEXTURE) {
+        Some(t) => *t = texture,
+        None => rig.textures.push(texture),
+    }
     Ok(())
 }
 
@@ -83,7 +91,7 @@ mod default_tests {
     fn the_rig_default_is_brown() {
         // facerig-core's materials() cannot name this crate; keep the two in step.
         let c = super::Iris::Brown.colour();
-        let want = glam::Vec3::new(0.125, 0.042, 0.016);
+        let want = facerig_core::rig::DEFAULT_IRIS;
         assert!(c.abs_diff_eq(want, 1.5e-3), "{c}");
     }
 }

@@ -1,7 +1,9 @@
 //! facerig-core: the plain data and stages the rest of facerig-usd builds on: mesh
 //! I/O, the ICT-FaceKit template, identity sampling and geometry images.
 
+pub mod arkit;
 pub mod dataset;
+pub mod eyes;
 pub mod fsutil;
 pub mod geometry_image;
 pub mod identity;

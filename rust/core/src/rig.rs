@@ -11,6 +11,7 @@
 //! originals, so the seams stay closed in every pose. `RigMesh::template_vertices`
 //! maps every point back to its template vertex.
 
+pub use crate::eyes::RigTexture;
 use crate::template::{Blendshape, Template};
 use glam::{Mat4, Quat, Vec2, Vec3};
 use std::collections::BTreeMap;
@@ -59,6 +60,9 @@ pub struct Rig {
     pub skeleton: Skeleton,
     pub animation: Animation,
     pub materials: Vec<Material>,
+    /// Generated textures the materials read (eyes, lashes: [`crate::eyes`]); the writer
+    /// writes them beside the rig file.
+    pub textures: Vec<RigTexture>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -160,9 +164,23 @@ pub struct Material {
     pub opacity: f32,
     pub clearcoat: f32,
     pub ior: f32,
+    /// Opacity read from a texture (replaces `opacity`), with an optional alpha test.
+    pub opacity_map: Option<OpacityMap>,
     /// The dynamic (wrinkle) skin set driven by the blendshape weights; only the face
     /// skin (`Skin`, UV tile 1001) has one, and only when `generate` made one.
     pub dynamic: Option<DynamicSkin>,
+}
+
+/// Opacity from one channel of a texture (UsdPreviewSurface `opacity` ← UsdUVTexture,
+/// `opacityThreshold`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpacityMap {
+    /// Relative to the rig file; raw (linear) data unless it is the diffuse texture's alpha.
+    pub file: String,
+    /// `r` (a single-channel mask) or `a` (the alpha of an RGBA texture).
+    pub channel: &'static str,
+    /// 0: blended; > 0: a texel is opaque where the opacity exceeds it, else clear.
+    pub threshold: f32,
 }
 
 /// docs/design.md#dynamic-textures: neutral, compress and stretch maps plus packed
@@ -383,6 +401,7 @@ impl Rig {
             skeleton,
             animation,
             materials: materials(),
+            textures: crate::eyes::default_textures(DEFAULT_IRIS),
         })
     }
 
@@ -496,8 +515,13 @@ fn material_for_part(part: &str) -> &'static str {
     }
 }
 
-/// Generic materials (linear colours; the template's MTL where it has a sensible value).
+/// The default iris colour (linear; brown, `generate --iris`'s default).
+pub const DEFAULT_IRIS: Vec3 = Vec3::new(0.125, 0.042, 0.016);
+
+/// Generic materials (linear colours; the template's MTL where it has a sensible value);
+/// the eyes and lashes read the generated textures of [`crate::eyes`].
 fn materials() -> Vec<Material> {
+    use crate::eyes::{IRIS_TEXTURE, LASHES_OPACITY_THRESHOLD, LASHES_TEXTURE, OCCLUSION_TEXTURE, SCLERA_TEXTURE};
     let m = |name: &str, diffuse: Diffuse, roughness: f32, opacity: f32, clearcoat: f32| Material {
         name: name.to_owned(),
         diffuse,
@@ -505,21 +529,28 @@ fn materials() -> Vec<Material> {
         opacity,
         clearcoat,
         ior: 1.4,
+        opacity_map: None,
         dynamic: None,
     };
+    let map = |m: Material, file: &str, channel: &'static str, threshold: f32| Material {
+        opacity_map: Some(OpacityMap { file: file.to_owned(), channel, threshold }),
+        ..m
+    };
     let c = |r, g, b| Diffuse::Color(Vec3::new(r, g, b));
+    let t = |f: &str| Diffuse::Texture(f.to_owned());
     vec![
-        m("Skin", Diffuse::Texture(SKIN_ALBEDO_TILES[0].into()), 0.5, 1.0, 0.0),
-        m("SkinHead", Diffuse::Texture(SKIN_ALBEDO_TILES[1].into()), 0.5, 1.0, 0.0),
+        m("Skin", t(SKIN_ALBEDO_TILES[0]), 0.5, 1.0, 0.0),
+        m("SkinHead", t(SKIN_ALBEDO_TILES[1]), 0.5, 1.0, 0.0),
         m("GumsTongue", c(0.30, 0.03, 0.06), 0.35, 1.0, 0.0),
         m("Teeth", c(0.80, 0.80, 0.80), 0.3, 1.0, 0.0),
-        m("Sclera", c(0.80, 0.78, 0.75), 0.25, 1.0, 1.0),
+        // Clear over the cornea (the texture's alpha), so the iris behind it shows.
+        map(m("Sclera", t(SCLERA_TEXTURE), 0.25, 1.0, 1.0), SCLERA_TEXTURE, "a", 0.0),
         // Brown, the default of `generate --iris` (facerig_assembly::Iris, which sets the others).
-        m("Iris", c(0.125, 0.042, 0.016), 0.25, 1.0, 1.0),
+        m("Iris", t(IRIS_TEXTURE), 0.25, 1.0, 1.0),
         m("LacrimalFluid", c(0.50, 0.50, 0.50), 0.05, 0.1, 0.0),
         m("EyeBlend", c(0.50, 0.50, 0.50), 0.5, 0.2, 0.0),
-        m("EyeOcclusion", c(0.0, 0.0, 0.0), 1.0, 0.25, 0.0),
-        m("Lashes", c(0.01, 0.01, 0.01), 0.6, 1.0, 0.0),
+        map(m("EyeOcclusion", c(0.0, 0.0, 0.0), 1.0, 1.0, 0.0), OCCLUSION_TEXTURE, "r", 0.0),
+        map(m("Lashes", c(0.01, 0.01, 0.01), 0.6, 1.0, 0.0), LASHES_TEXTURE, "r", LASHES_OPACITY_THRESHOLD),
     ]
 }
 
@@ -625,7 +656,7 @@ pub fn gaze_rotations(names: &[String], weights: &[f32], eye_centres: [Vec3; 2])
 
 /// The FACS tour: shape `i` is 0 at frame `10 i`, 1 at `10 i + 5` and 0 at `10 (i + 1)`;
 /// samples sit at those keys, the rest interpolates linearly.
-fn facs_tour(names: &[String], skeleton: &Skeleton) -> Animation {
+pub(crate) fn facs_tour(names: &[String], skeleton: &Skeleton) -> Animation {
     let n = names.len();
     let half = FRAMES_PER_SHAPE / 2;
     let eye_centres = [

@@ -3,20 +3,21 @@
 //!
 //! ```text
 //! cargo run --release --ignore-rust-version -p facerig-usd-writer --example dynamic_fixture -- \
-//!     OUT [--format usdc|usda|usdz] [--shapes N] [--size PX] [--animate-weights]
+//!     OUT [--format usdc|usda|usdz] [--shapes N] [--size PX] [--animate-weights] [--shape-names ict|arkit]
 //! ```
 //!
 //! OUT gets `rig.<format>`, `skin.mtlx` and `textures/` in the rig output layout: the
 //! template rig (sampled identity, template blendshapes), the first N blendshapes (default
 //! all 55) in the influence textures, maps of PX² texels (default 32) with structure that
 //! differs per file, in the files' real encodings (16-bit sRGB PNG albedo, half `Y` EXR
-//! specular and displacement in mm, 16-bit linear RGBA PNG influence).
+//! specular and displacement in mm, 16-bit linear RGBA PNG influence). `--shape-names arkit`
+//! writes it with Apple ARKit's shape names (docs/arkit.md).
 
 use facerig_core::identity::sample_identity;
 use facerig_core::rig::{Rig, SkinMap};
 use facerig_core::{LoadOptions, Silent, Template};
 use facerig_textures::io::{write_exr, write_png, ExrOptions, PngOptions, Texture};
-use facerig_usd_writer::{skin, textures, write_rig_with, write_skin_mtlx, Format, LayerInfo, WriteOptions};
+use facerig_usd_writer::{skin, textures, write_rig_with, write_skin_mtlx_with, Format, LayerInfo, WriteOptions};
 use std::path::{Path, PathBuf};
 
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
@@ -70,11 +71,12 @@ fn main() -> Result<()> {
             "--shapes" => shapes = value()?.parse()?,
             "--size" => size = value()?.parse()?,
             "--animate-weights" => options.animate_material_weights = true,
+            "--shape-names" => options.shape_names = value()?.parse()?,
             _ if out.is_none() && !a.starts_with('-') => out = Some(PathBuf::from(&a)),
             _ => return Err(format!("unknown argument {a}").into()),
         }
     }
-    let out = out.ok_or("usage: dynamic_fixture OUT [--format F] [--shapes N] [--size PX] [--animate-weights]")?;
+    let out = out.ok_or("usage: dynamic_fixture OUT [--format F] [--shapes N] [--size PX] [--animate-weights] [--shape-names ict|arkit]")?;
 
     let template = Template::load(&LoadOptions::default(), &Silent)?;
     let (_, neutral) = sample_identity(&template, 11, 1.0);
@@ -90,7 +92,7 @@ fn main() -> Result<()> {
     let info = LayerInfo { generator: "facerig-usd".into(), version: env!("CARGO_PKG_VERSION").into(), ..Default::default() };
     let path = out.join(format!("rig.{}", format.extension()));
     write_rig_with(&rig, &info, &path, &options)?;
-    write_skin_mtlx(&rig, &out)?;
+    write_skin_mtlx_with(&rig, &out, &options)?;
     println!("{}", path.display());
     Ok(())
 }

@@ -98,9 +98,33 @@ pub struct LayerInfo {
     pub inputs: BTreeMap<String, String>,
 }
 
+/// Which names the rig's blendshapes get in the file.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ShapeNames {
+    /// The template's (ICT-FaceKit's) 55 names, as the rig has them.
+    #[default]
+    Ict,
+    /// Apple ARKit's names (`facerig_core::arkit::rename_rig`: 49 renamed, two pairs merged
+    /// into `browInnerUp` and `cheekPuff`, the pupils kept; docs/arkit.md).
+    Arkit,
+}
+
+impl std::str::FromStr for ShapeNames {
+    type Err = String;
+    fn from_str(s: &str) -> Result<ShapeNames, String> {
+        match s {
+            "ict" => Ok(ShapeNames::Ict),
+            "arkit" => Ok(ShapeNames::Arkit),
+            _ => Err(format!("unknown shape names {s:?} (expected ict or arkit)")),
+        }
+    }
+}
+
 /// Choices beyond the rig itself.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct WriteOptions {
+    /// The blendshapes' names in the file (default: the template's).
+    pub shape_names: ShapeNames,
     /// Also time-sample the dynamic skin's `inputs:bs_*` from the SkelAnimation's weights,
     /// so a MaterialX renderer plays the wrinkles without a driver. Off by default: it is a
     /// copy of `blendShapeWeights` (one sample per weight and key), and an engine binds the
@@ -115,6 +139,14 @@ pub fn build_stage(rig: &Rig, info: &LayerInfo, identifier: &str) -> Result<usd:
 
 /// [`build_stage`] with options.
 pub fn build_stage_with(rig: &Rig, info: &LayerInfo, identifier: &str, options: &WriteOptions) -> Result<usd::Stage, WriteError> {
+    let renamed;
+    let rig = match options.shape_names {
+        ShapeNames::Ict => rig,
+        ShapeNames::Arkit => {
+            renamed = facerig_core::arkit::rename_rig(rig);
+            &renamed
+        }
+    };
     let net = skin::rig_skin_network(rig).map_err(|message| WriteError::Author { what: "the dynamic skin".into(), message })?;
     author(rig, info, identifier, net.as_ref(), options)
         .map_err(|e| WriteError::Author { what: "the rig stage".into(), message: e.to_string() })
@@ -126,6 +158,19 @@ pub const SKIN_MTLX: &str = "skin.mtlx";
 /// Writes `dir/skin.mtlx`, the dynamic skin network as MaterialX, when the rig has a
 /// dynamic skin; returns its path (`None`, and nothing written, otherwise).
 pub fn write_skin_mtlx(rig: &Rig, dir: &Path) -> Result<Option<PathBuf>, WriteError> {
+    write_skin_mtlx_with(rig, dir, &WriteOptions::default())
+}
+
+/// [`write_skin_mtlx`] with the rig file's options (the shape names of its `bs_*` weights).
+pub fn write_skin_mtlx_with(rig: &Rig, dir: &Path, options: &WriteOptions) -> Result<Option<PathBuf>, WriteError> {
+    let renamed;
+    let rig = match options.shape_names {
+        ShapeNames::Ict => rig,
+        ShapeNames::Arkit => {
+            renamed = facerig_core::arkit::rename_rig(rig);
+            &renamed
+        }
+    };
     let Some(net) = skin::rig_skin_network(rig).map_err(|message| WriteError::Author { what: "the dynamic skin".into(), message })?
     else {
         return Ok(None);
@@ -153,6 +198,8 @@ pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteEr
 /// [`write_rig`] with options.
 pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteOptions) -> Result<(), WriteError> {
     let format = Format::from_path(path)?;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    write_rig_textures(rig, dir)?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("rig.usdc");
     let write_err = |message: String| WriteError::Write { path: path.to_owned(), message };
     match format {
@@ -187,6 +234,22 @@ pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteO
         }
     }
     Ok(())
+}
+
+/// Writes the rig's generated textures ([`Rig::textures`]: eyes, lashes) as PNGs under
+/// `dir` (the rig file's folder); returns their paths.
+pub fn write_rig_textures(rig: &Rig, dir: &Path) -> Result<Vec<PathBuf>, WriteError> {
+    let mut out = Vec::new();
+    for t in &rig.textures {
+        let path = dir.join(&t.file);
+        let werr = |e: std::io::Error| WriteError::Write { path: path.clone(), message: e.to_string() };
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(werr)?;
+        }
+        std::fs::write(&path, textures::encode_texture_png(t)).map_err(werr)?;
+        out.push(path);
+    }
+    Ok(out)
 }
 
 fn author(
@@ -291,27 +354,38 @@ fn author_material(stage: &usd::Stage, m: &Material) -> Result<shade::Material, 
     let material = shade::Material::define(stage, path.as_str())?;
     let surface = shade::Shader::define(stage, format!("{path}/PreviewSurface").as_str())?;
     surface.create_id_attr()?.set(Value::token("UsdPreviewSurface"))?;
+    let st = || -> Result<shade::Output, BoxError> {
+        let reader_path = format!("{path}/TexCoordReader");
+        if let Some(reader) = shade::Shader::get(stage, reader_path.as_str())? {
+            return Ok(reader.output("result"));
+        }
+        let reader = shade::Shader::define(stage, reader_path.as_str())?;
+        reader.create_id_attr()?.set(Value::token("UsdPrimvarReader_float2"))?;
+        reader.create_input("varname", "string")?.into_attribute().set(Value::String("st".into()))?;
+        Ok(reader.create_output("result", "float2")?)
+    };
+    let texture = |name: &str, file: &str, color_space: &str| -> Result<shade::Shader, BoxError> {
+        let st = st()?;
+        let tex = shade::Shader::define(stage, format!("{path}/{name}").as_str())?;
+        tex.create_id_attr()?.set(Value::token("UsdUVTexture"))?;
+        tex.create_input("file", "asset")?.into_attribute().set(Value::AssetPath(sdf::AssetPath::new(format!("./{file}"))))?;
+        tex.create_input("st", "float2")?.connect_to(&st)?;
+        tex.create_input("sourceColorSpace", "token")?.into_attribute().set(Value::token(color_space))?;
+        // Each UV tile is its own file: repeat maps u in [k, k+1] onto it.
+        tex.create_input("wrapS", "token")?.into_attribute().set(Value::token("repeat"))?;
+        tex.create_input("wrapT", "token")?.into_attribute().set(Value::token("repeat"))?;
+        Ok(tex)
+    };
+    let mut diffuse_texture = None;
     match &m.diffuse {
         Diffuse::Color(c) => {
             surface.create_input("diffuseColor", "color3f")?.into_attribute().set(Value::Vec3f(v3(*c)))?;
         }
         Diffuse::Texture(file) => {
-            let reader = shade::Shader::define(stage, format!("{path}/TexCoordReader").as_str())?;
-            reader.create_id_attr()?.set(Value::token("UsdPrimvarReader_float2"))?;
-            reader.create_input("varname", "string")?.into_attribute().set(Value::String("st".into()))?;
-            let st = reader.create_output("result", "float2")?;
-            let tex = shade::Shader::define(stage, format!("{path}/Albedo").as_str())?;
-            tex.create_id_attr()?.set(Value::token("UsdUVTexture"))?;
-            tex.create_input("file", "asset")?
-                .into_attribute()
-                .set(Value::AssetPath(sdf::AssetPath::new(format!("./{file}"))))?;
-            tex.create_input("st", "float2")?.connect_to(&st)?;
-            tex.create_input("sourceColorSpace", "token")?.into_attribute().set(Value::token("sRGB"))?;
-            // Each skin tile is its own file: repeat maps u in [k, k+1] onto it.
-            tex.create_input("wrapS", "token")?.into_attribute().set(Value::token("repeat"))?;
-            tex.create_input("wrapT", "token")?.into_attribute().set(Value::token("repeat"))?;
+            let tex = texture("Albedo", file, "sRGB")?;
             let rgb = tex.create_output("rgb", "float3")?;
             surface.create_input("diffuseColor", "color3f")?.connect_to(&rgb)?;
+            diffuse_texture = Some(file);
         }
     }
     let float = |name: &str, v: f32| -> Result<(), BoxError> {
@@ -321,8 +395,23 @@ fn author_material(stage: &usd::Stage, m: &Material) -> Result<shade::Material, 
     float("roughness", m.roughness)?;
     float("metallic", 0.0)?;
     float("ior", m.ior)?;
-    if m.opacity < 1.0 {
-        float("opacity", m.opacity)?;
+    match &m.opacity_map {
+        Some(map) => {
+            // The diffuse texture's alpha, or a mask of its own (raw data).
+            let tex = match &diffuse_texture {
+                Some(file) if **file == map.file && map.channel == "a" => {
+                    shade::Shader::get(stage, format!("{path}/Albedo").as_str())?.ok_or("no Albedo texture")?
+                }
+                _ => texture("Opacity", &map.file, "raw")?,
+            };
+            let out = tex.create_output(map.channel, "float")?;
+            surface.create_input("opacity", "float")?.connect_to(&out)?;
+            if map.threshold > 0.0 {
+                float("opacityThreshold", map.threshold)?;
+            }
+        }
+        None if m.opacity < 1.0 => float("opacity", m.opacity)?,
+        None => {}
     }
     if m.clearcoat > 0.0 {
         float("clearcoat", m.clearcoat)?;

@@ -183,8 +183,10 @@ pub fn skin_network(blendshapes: &[String], material: &Material, dynamic: &Dynam
             if !known.contains(s.as_str()) {
                 return Err(format!("influence texture {} names {s:?}, which is not a blendshape of the rig", tex.file));
             }
+            // A shape may drive more than one channel pair (an ARKit-named rig's merged
+            // shape drives the influence of both its ICT halves): one weight all the same.
             if weights.contains(s) {
-                return Err(format!("blendshape {s:?} is in more than one influence channel pair"));
+                continue;
             }
             check_identifier(&SkinNetwork::weight_input(s))?;
             weights.push(s.clone());
@@ -225,17 +227,20 @@ pub fn skin_network(blendshapes: &[String], material: &Material, dynamic: &Dynam
 
     // acc = Σ_k infl_k ⊙ (α_a, α_a, α_b, α_b)
     let mut acc: Option<String> = None;
+    let mut weight_nodes = BTreeSet::new();
     for (k, tex) in dynamic.influence.iter().enumerate() {
         let infl = format!("influence_{k:02}");
         nodes.push(image(infl.clone(), Vector4, &tex.file, RAW));
         let mut pair = |slot: usize| match &tex.shapes[slot] {
             Some(s) => {
                 let name = weight_node(s);
-                nodes.push(node(name.clone(), "convert", "ND_convert_float_vector2".into(), Vector2, vec![input(
-                    "in",
-                    Float,
-                    Source::Interface(SkinNetwork::weight_input(s)),
-                )]));
+                if weight_nodes.insert(name.clone()) {
+                    nodes.push(node(name.clone(), "convert", "ND_convert_float_vector2".into(), Vector2, vec![input(
+                        "in",
+                        Float,
+                        Source::Interface(SkinNetwork::weight_input(s)),
+                    )]));
+                }
                 Source::Node(name)
             }
             None => Source::Value(MxValue::Vector2([0.0, 0.0])),
@@ -520,6 +525,7 @@ mod tests {
             diffuse: Diffuse::Texture("textures/albedo.1001.png".into()),
             roughness: 0.5,
             opacity: 1.0,
+            opacity_map: None,
             clearcoat: 0.0,
             ior: 1.4,
             dynamic: Some(dynamic),
@@ -701,6 +707,20 @@ mod tests {
     }
 
     #[test]
+    fn a_shape_in_two_channel_pairs_is_one_weight_read_once() {
+        // An ARKit-named rig's merged shape (browInnerUp = browInnerUp_L + _R) drives the
+        // influence channels of both halves.
+        let all = names(4);
+        let mut d = standard_dynamic_skin(&all);
+        d.influence[1].shapes[0] = Some("shape0".into());
+        let shapes: Vec<String> = all.iter().filter(|s| *s != "shape2").cloned().collect();
+        let m = material(d);
+        let net = skin_network(&shapes, &m, m.dynamic.as_ref().unwrap()).unwrap();
+        assert_eq!(net.weights, ["shape0", "shape1", "shape3"]);
+        assert_eq!(net.nodes.iter().filter(|n| n.name == "weight_shape0").count(), 1);
+    }
+
+    #[test]
     fn bad_dynamic_skins_are_errors() {
         let all = names(3);
         let check = |edit: &dyn Fn(&mut DynamicSkin), want: &str| {
@@ -711,7 +731,6 @@ mod tests {
             assert!(e.contains(want), "{e}");
         };
         check(&|d| d.influence[0].shapes[0] = Some("nope".into()), "not a blendshape");
-        check(&|d| d.influence[1].shapes[0] = Some("shape0".into()), "more than one");
         check(&|d| d.influence.clear(), "no influence texture");
         check(&|d| d.influence[1].shapes = [None, None], "names no blendshape");
         check(&|d| d.maps.swap(0, 1), "in that order");

@@ -95,6 +95,29 @@ pub fn encode_solid_png(rgb: [u8; 3], size: u32) -> Vec<u8> {
     out
 }
 
+/// A generated rig texture as PNG (deterministic bytes): grey, RGB or RGBA, 8-bit; colour
+/// channels are tagged sRGB, a single channel (a data mask) is not.
+pub fn encode_texture_png(t: &facerig_core::rig::RigTexture) -> Vec<u8> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, t.width, t.height);
+        enc.set_color(match t.channels {
+            1 => png::ColorType::Grayscale,
+            2 => png::ColorType::GrayscaleAlpha,
+            3 => png::ColorType::Rgb,
+            _ => png::ColorType::Rgba,
+        });
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Best);
+        if t.channels >= 3 {
+            enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        }
+        let mut w = enc.write_header().expect("in-memory PNG header");
+        w.write_image_data(&t.data).expect("in-memory PNG data");
+    }
+    out
+}
+
 /// Checks the albedo inputs without writing anything (so errors come before any work).
 pub fn check_albedo(albedo: Option<&Path>) -> Result<[Option<(PathBuf, PngSummary)>; 2], WriteError> {
     let Some(albedo) = albedo else { return Ok([None, None]) };

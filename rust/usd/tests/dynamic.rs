@@ -108,7 +108,7 @@ fn animated_weights_copy_the_skel_animation() {
     let rig = dynamic_rig(2);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("rig.usdc");
-    write_rig_with(&rig, &LayerInfo::default(), &path, &WriteOptions { animate_material_weights: true }).unwrap();
+    write_rig_with(&rig, &LayerInfo::default(), &path, &WriteOptions { animate_material_weights: true, ..Default::default() }).unwrap();
     let stage = usd::Stage::open(path.to_str().unwrap()).unwrap();
     let input = stage.prim("/FaceRig/Looks/Skin").unwrap().attribute(format!("inputs:bs_{}", rig.blendshape_names[1]));
     let a = &rig.animation;
