@@ -15,16 +15,22 @@ same rig file, byte for byte. See docs/python-api.md.
 """
 
 from ._errors import FacerigError, FileError, InputError
-from ._facerig import (
-    BLENDSHAPE_METHODS,
-    Mesh,
-    Rig,
-    Template,
-    __version__,
-    eval,
-    generate,
-    read_mesh,
-)
+
+_NATIVE = ("BLENDSHAPE_METHODS", "Mesh", "Rig", "Template", "__version__", "eval", "generate", "read_mesh")
+
+
+def __getattr__(name):
+    # The native module is imported on first use, so that `facerig.blender` (the Blender
+    # add-on, pure Python: it runs inside Blender's own Python, which need not have the
+    # wheel's extension) and `facerig.arkit` import without it.
+    if name in _NATIVE:
+        from . import _facerig
+
+        value = getattr(_facerig, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'facerig' has no attribute {name!r}")
+
 
 __all__ = [
     "BLENDSHAPE_METHODS",
