@@ -173,10 +173,11 @@ def mi_mesh(tm, bsdf):
     mesh = m.Mesh(tm.name, len(tm.positions), len(tm.faces), props=props, has_vertex_normals=True,
                   has_vertex_texcoords=True)
     params = m.traverse(mesh)
-    params["vertex_positions"] = m.Float(tm.positions.ravel())
-    params["vertex_normals"] = m.Float(tm.normals.ravel())
-    params["vertex_texcoords"] = m.Float(tm.uv.ravel())
-    params["faces"] = m.UInt(tm.faces.ravel())
+    # Each buffer takes the variant's own array type (scalar_rgb: drjit.scalar.ArrayXf, where
+    # mi.Float is a Python float and refuses an array; llvm_ad_rgb: the JIT arrays).
+    for key, values in (("vertex_positions", tm.positions), ("vertex_normals", tm.normals),
+                        ("vertex_texcoords", tm.uv), ("faces", tm.faces)):
+        params[key] = type(params[key])(values.ravel())
     params.update()
     return mesh
 
