@@ -29,6 +29,7 @@ CONFIGS = [
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--bin", default=BIN, help="the facerig-usd binary (default: target/release)")
     ap.add_argument("--data", default=os.path.join(ROOT, "out", "real-scans-data"))
     a = ap.parse_args()
     scan = os.path.join(a.data, "meshmonk", "demo", "demoFace.obj")
@@ -44,7 +45,7 @@ def main():
             for k in range(a.repeats):
                 out = os.path.join(tmp, f"r{k}")
                 t = time.time()
-                p = subprocess.run([BIN, "register", "--scan", scan, "--out", out, "--force"] + args, capture_output=True, text=True)
+                p = subprocess.run([a.bin, "register", "--scan", scan, "--out", out, "--force"] + args, capture_output=True, text=True)
                 walls.append(time.time() - t)
                 if p.returncode != 0:
                     sys.exit(f"error: {name}: {p.stderr.strip().splitlines()[-1]}")

@@ -20,6 +20,8 @@ root = os.path.dirname(mp.__file__)
 for m in ("face_landmark/face_landmark_with_attention.tflite", "face_detection/face_detection_short_range.tflite"):
     assert os.path.isfile(os.path.join(root, "modules", m)), m
 mp.solutions.face_mesh.FaceMesh(static_image_mode=True, max_num_faces=1, refine_landmarks=True).close()
+import dlib, face_recognition_models
+dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
 PY
 }
 

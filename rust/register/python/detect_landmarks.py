@@ -14,11 +14,14 @@ Two ways to call it:
       every line of stdin holding a JSON list of image paths one line {"results": [...]};
       exits at the end of stdin.
 
-Each result is null (no face) or {"score": S, "points": [[x_px, y_px], ... 478]}: S is the
-face detector's confidence (0 when the mesh found a face the detector did not), the points
-are MediaPipe's canonical face-mesh landmarks with irises, in pixels (x right, y down, the
-image's top-left corner at 0, 0; a pixel's centre at +0.5). Images are any format OpenCV
-reads (the Rust side writes binary PPM).
+Each result is null (no face) or {"score": S, "points": [[x_px, y_px], ... 478], "ibug68":
+[[x_px, y_px], ... 68] or null}: S is the face detector's confidence (0 when the mesh found a
+face the detector did not), the points are MediaPipe's canonical face-mesh landmarks with
+irises, in pixels (x right, y down, the image's top-left corner at 0, 0; a pixel's centre at
++0.5). "ibug68": dlib's 68-point shape predictor (`shape_predictor_68_face_landmarks.dat`
+from the face-recognition-models package, trained on iBUG 300-W: the iBUG annotation
+convention itself) on the face dlib's HOG detector finds, null where it finds none or dlib
+is not installed. Images are any format OpenCV reads (the Rust side writes binary PPM).
 """
 
 import json
@@ -30,6 +33,12 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 import cv2  # noqa: E402  (installed with mediapipe: opencv-contrib-python)
 import mediapipe as mp  # noqa: E402
+
+try:  # optional: the iBUG-convention points (brows) where dlib and its model are there
+    import dlib  # noqa: E402
+    import face_recognition_models  # noqa: E402
+except ImportError:
+    dlib = None
 
 
 def face_oval():
@@ -44,6 +53,20 @@ class Detector:
             static_image_mode=True, max_num_faces=1, refine_landmarks=True, min_detection_confidence=0.3
         )
         self.faces = mp.solutions.face_detection.FaceDetection(model_selection=0, min_detection_confidence=0.3)
+        self.ibug = None
+        if dlib is not None:
+            self.ibug = (dlib.get_frontal_face_detector(), dlib.shape_predictor(face_recognition_models.pose_predictor_model_location()))
+
+    def ibug68(self, rgb):
+        if self.ibug is None:
+            return None
+        boxes = self.ibug[0](rgb, 1)
+        if len(boxes) == 0:
+            return None
+        box = max(boxes, key=lambda b: b.area())
+        shape = self.ibug[1](rgb, box)
+        # dlib's part coordinates are integer pixel indices: + 0.5 is the pixel's centre.
+        return [[p.x + 0.5, p.y + 0.5] for p in shape.parts()]
 
     def detect(self, path):
         bgr = cv2.imread(path, cv2.IMREAD_COLOR)
@@ -58,14 +81,14 @@ class Detector:
         points = [[round(p.x * w, 3), round(p.y * h, 3)] for p in lm]
         detections = self.faces.process(rgb).detections or []
         score = max((d.score[0] for d in detections), default=0.0)
-        return {"score": round(float(score), 4), "points": points}
+        return {"score": round(float(score), 4), "points": points, "ibug68": self.ibug68(rgb)}
 
     def run(self, paths):
         return [self.detect(p) for p in paths]
 
 
 def main(argv):
-    header = {"mediapipe": mp.__version__, "face_oval": face_oval()}
+    header = {"mediapipe": mp.__version__, "face_oval": face_oval(), "dlib": dlib.__version__ if dlib is not None else None}
     detector = Detector()
     if argv:
         paths = argv

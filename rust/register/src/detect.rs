@@ -103,7 +103,28 @@ pub struct Face2d {
     pub score: f64,
     /// [`MEDIAPIPE_POINTS`] points in pixels (x right, y down, pixel centres at +0.5).
     pub points: Vec<[f32; 2]>,
+    /// dlib's 68 iBUG points on the same image (its shape predictor trained on iBUG
+    /// 300-W: the annotators' own convention), where dlib is installed and its face
+    /// detector found the face; only the brows (17–26) are used.
+    #[serde(default)]
+    pub ibug68: Option<Vec<[f32; 2]>>,
 }
+
+/// MediaPipe's eyebrow contours (the face mesh's FACEMESH_*_EYEBROW chains; outer to inner
+/// on the subject's right, inner to outer on the left, as iBUG orders 17–21 and 22–26):
+/// (iBUG index, upper-chain point, lower-chain point).
+pub const MEDIAPIPE_BROWS: [(usize, usize, usize); 10] = [
+    (17, 70, 46),
+    (18, 63, 53),
+    (19, 105, 52),
+    (20, 66, 65),
+    (21, 107, 55),
+    (22, 336, 285),
+    (23, 296, 295),
+    (24, 334, 282),
+    (25, 293, 283),
+    (26, 300, 276),
+];
 
 #[derive(Deserialize)]
 struct Ready {
@@ -616,8 +637,10 @@ pub struct Detected {
     /// Template vertex ↔ scan point, one per kept MediaPipe point seen reliably.
     pub correspondences: Vec<(u32, Vec3)>,
     /// The 68 Multi-PIE landmarks (template `landmarks()` order); `None` where the table
-    /// has no entry (the jaw line 0–16 and the brows 17–26) or the point was not seen
-    /// reliably: 41 at most.
+    /// has no entry (the jaw line 0–16) or the point was not seen reliably. The brows
+    /// 17–26 (no table entry: the template render has no eyebrows) are dlib's iBUG points
+    /// (medoid over the close-ups, within [`BROW_GATE_CM`] of MediaPipe's brow contours),
+    /// on textured renders only; `None` without dlib or an albedo: 51 at most.
     pub landmarks68: Vec<Option<Vec3>>,
     /// Every MediaPipe point's lift (medoid over the close-ups), `None` where unreliable.
     pub mediapipe: Vec<Option<Vec3>>,
@@ -644,6 +667,10 @@ pub struct Detected {
 const LIFT_GATE_CM: f32 = 1.2;
 /// A final pair farther than max(4 × median residual, this) (cm) from the fitted pose is dropped.
 const PAIR_GATE_CM: f32 = 0.8;
+/// A close-up lift of a dlib brow point is used only this near (cm, template scale) to one
+/// of MediaPipe's brow-contour points (a sanity gate: a brow's tail reaches about a
+/// centimetre past MediaPipe's contour).
+pub const BROW_GATE_CM: f32 = 1.5;
 
 /// A view's face fitted by the template map: pose and how well the lifted points agree.
 struct ViewFit {
@@ -825,6 +852,7 @@ pub fn detect_landmarks_with(
     let found_closeup = faces.iter().flatten().count();
     let views_tried = options.directions * options.rolls.max(1) + cams.len();
     let mut lifted = Vec::new();
+    let mut ibug_lifted: Vec<Vec<Option<Lift>>> = Vec::new();
     for (k, (cam, face)) in cams.iter().zip(&faces).enumerate() {
         let Some(face) = face else { continue };
         let lifts = surface.lift(cam, &face.points);
@@ -833,7 +861,13 @@ pub fn detect_landmarks_with(
         }
         // A close-up whose face disagrees with the search pose (a wrong detection) is dropped.
         match fit_pose(&template_pairs(&lifts)) {
-            Some(fit) if fit.residual <= 0.6 => lifted.push(lifts),
+            Some(fit) if fit.residual <= 0.6 => {
+                // Brows are hair: only a textured render shows them.
+                if let Some(points) = face.ibug68.as_ref().filter(|p| p.len() == 68 && surface.textured()) {
+                    ibug_lifted.push(surface.lift(cam, points));
+                }
+                lifted.push(lifts)
+            }
             _ => {}
         }
     }
@@ -878,7 +912,7 @@ pub fn detect_landmarks_with(
             Some((m.vertex, snap(p + pose.rotate(offset) * pose.scale as f32)))
         })
         .collect();
-    let landmarks68: Vec<Option<Vec3>> = map
+    let mut landmarks68: Vec<Option<Vec3>> = map
         .landmarks68
         .iter()
         .map(|e| {
@@ -887,6 +921,20 @@ pub fn detect_landmarks_with(
             Some(snap(p + pose.rotate(Vec3::from(e.offset)) * pose.scale as f32))
         })
         .collect();
+    // The brows: dlib's iBUG points, medoid of the close-ups' lifts near MediaPipe's brows.
+    let contour: Vec<Vec3> = MEDIAPIPE_BROWS.iter().flat_map(|&(_, u, l)| [mediapipe[u], mediapipe[l]]).flatten().collect();
+    let brow_gate = BROW_GATE_CM * pose.scale as f32;
+    for &(k, _, _) in &MEDIAPIPE_BROWS {
+        let pts: Vec<Vec3> = ibug_lifted
+            .iter()
+            .filter_map(|v| v[k])
+            .filter(|l| l.reliable && contour.iter().any(|q| q.distance(l.point) <= brow_gate))
+            .map(|l| l.point)
+            .collect();
+        if let (Some(p), Some(slot)) = (medoid(&pts), landmarks68.get_mut(k)) {
+            *slot = Some(snap(p));
+        }
+    }
     lap(&mut timings.lift_and_fit);
     let forward = pose.rotate(TEMPLATE_FORWARD).normalize();
     Ok(Some(Detected {

@@ -52,6 +52,18 @@ impl FaceCore {
         let vertices = (0..face_end as u32).filter(|&v| p[v as usize].distance(center) <= radius).collect();
         FaceCore { vertices, center, radius }
     }
+
+    /// The core's RMS radius (about its centroid) in a shape of the template's topology.
+    pub fn rms_size(&self, shape: impl Fn(usize) -> Vec3) -> f64 {
+        rms_radius(&self.vertices.iter().map(|&v| shape(v as usize)).collect::<Vec<_>>()).1
+    }
+}
+
+/// The centroid of `points` and their RMS distance to it.
+pub(crate) fn rms_radius(points: &[Vec3]) -> (DVec3, f64) {
+    let n = points.len().max(1) as f64;
+    let m = points.iter().map(|p| p.as_dvec3()).sum::<DVec3>() / n;
+    (m, (points.iter().map(|p| (p.as_dvec3() - m).length_squared()).sum::<f64>() / n).sqrt())
 }
 
 /// One scored pose of the template on the scan (template cm → scan frame).
@@ -185,6 +197,7 @@ fn unit_penalty_mm(prior_cm: f64, scale: f64) -> f64 {
 pub(crate) fn auto_init(
     template: &Template,
     region: &Region,
+    core: &FaceCore,
     basis: &Basis,
     frame: &ScanFrame,
     prior: AxisPrior,
@@ -196,7 +209,6 @@ pub(crate) fn auto_init(
     let started = std::time::Instant::now();
     let neutral = &template.neutral.positions[..region.count];
     let tbvh = Bvh::new(neutral, &region.triangles);
-    let core = FaceCore::new(template, region);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut used: Vec<u32> = frame.scan.triangles.iter().flatten().copied().collect();
     used.sort_unstable();
@@ -209,12 +221,8 @@ pub(crate) fn auto_init(
     let fine_s: Vec<Vec3> = used.iter().take(1500).map(|&i| frame.positions[i as usize]).collect();
 
     // Size ratio: the scan's RMS radius against the face core's.
-    let rms = |pts: &[Vec3]| -> (DVec3, f64) {
-        let m = pts.iter().map(|p| p.as_dvec3()).sum::<DVec3>() / pts.len() as f64;
-        (m, (pts.iter().map(|p| (p.as_dvec3() - m).length_squared()).sum::<f64>() / pts.len() as f64).sqrt())
-    };
-    let (tm, tr) = rms(&core_points);
-    let (sm, sr) = rms(&fine_s);
+    let (tm, tr) = rms_radius(&core_points);
+    let (sm, sr) = rms_radius(&fine_s);
     let s0 = sr / tr;
 
     let profile_on = std::env::var_os("FACERIG_REGISTER_PROFILE").is_some();

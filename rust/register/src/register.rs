@@ -103,6 +103,9 @@ pub struct DetectionReport {
     pub pose_difference_deg: Option<f64>,
     pub scale_ratio: Option<f64>,
     pub seconds: f64,
+    /// Where the brow landmarks came from: dlib's iBUG shape predictor (fitted) or
+    /// MediaPipe's contours (reported only); empty when nothing was detected.
+    pub brows: String,
     /// The detected iBUG 68 landmarks in the scan's own coordinates (null where not
     /// found: the jaw line always).
     pub landmarks: Vec<Option<[f32; 3]>>,
@@ -350,6 +353,8 @@ pub fn register(
     // Landmarks as (template vertex, scan-frame point) pairs: the user's, or below the
     // detector's correspondences.
     let mut lm_scan: Vec<(u32, Vec3)> = lm_raw.iter().flatten().map(|&(i, p)| (lm_vertices[i], from_raw.apply(p))).collect();
+    // Detected brow landmarks held at full weight through the non-rigid stage.
+    let mut brow_scan: Vec<(u32, Vec3)> = Vec::new();
     let user_landmarks = lm_scan.len() >= landmarks::MIN_GIVEN;
     let neutral = &template.neutral.positions;
     let template_normals = region.normals(neutral);
@@ -365,6 +370,9 @@ pub fn register(
 
     // 2. Initialization: template cm → scan frame, at a continuous scale.
     let t1 = Instant::now();
+    // The face core: what the pose search scores, the scale is measured on and the
+    // quality gate judges.
+    let core = FaceCore::new(template, &region);
     let (mut sim, init) = if user_landmarks {
         let x: Vec<DVec3> = lm_scan.iter().map(|&(v, _)| neutral[v as usize].as_dvec3()).collect();
         let y: Vec<DVec3> = lm_scan.iter().map(|&(_, p)| p.as_dvec3()).collect();
@@ -389,7 +397,7 @@ pub fn register(
     } else {
         let prior = AxisPrior { up: options.up.is_some(), front: options.front.is_some() };
         let seed_pose = detected.as_ref().map(|d| d.template_to_input);
-        auto_init(template, &region, &basis, &frame, prior, prior_cm, seed_pose, options.seed, progress)?
+        auto_init(template, &region, &core, &basis, &frame, prior, prior_cm, seed_pose, options.seed, progress)?
     };
     // The detected points guide the fit where they agree with the pose found.
     if let Some(d) = &detected {
@@ -399,17 +407,24 @@ pub fn register(
         detection.scale_ratio = Some(ratio);
         let to_raw = frame.from_raw.inverse();
         let mut detected68: Vec<Option<Vec3>> = d.landmarks68.clone();
-        for (v, p) in brow_pairs(&lm_vertices, &d.mediapipe) {
-            if let Some(i) = lm_vertices.iter().position(|&x| x == v) {
+        let dlib_brows = detected68[17..27].iter().any(Option::is_some);
+        if !dlib_brows {
+            for (i, p) in mediapipe_brows(&d.mediapipe) {
                 detected68[i] = Some(p);
             }
         }
+        detection.brows = if dlib_brows { "dlib (iBUG 300-W shape predictor)" } else { "MediaPipe contours (reported, not fitted)" }.into();
         detection.landmarks = detected68.iter().map(|p| p.map(|p| to_raw.apply(p).to_array())).collect();
         if angle < 15.0 && (ratio.ln()).abs() < 0.1 {
-            // The brow points (below) are reported, not fitted: fitted, they moved james's
-            // brow error 6.63 → 6.12 mm (the detector's own brows are 5.5 mm from the
-            // annotation), 0.06 mm of the mean.
             lm_scan = d.correspondences.clone();
+            // dlib's brows (the iBUG convention) are fitted, and held through every
+            // non-rigid level: the template's brow vertices sit on the brow ridge, the
+            // iBUG points on the eyebrow's upper edge. MediaPipe's contours are only
+            // reported: fitted, they moved james's brow error 6.63 → 6.12 mm.
+            if dlib_brows {
+                brow_scan = (17..27).filter_map(|i| detected68[i].map(|p| (lm_vertices[i], p))).collect();
+                lm_scan.extend(brow_scan.iter().copied());
+            }
             detection.status = "used".into();
         } else {
             detection.status = format!("not used: the detected face is {angle:.0}° and {ratio:.2}× off the pose the geometry found");
@@ -479,14 +494,7 @@ pub fn register(
     // where it is one (the subject then keeps their own size), else the scan's units are
     // arbitrary. The frame is put in true centimetres for the stages after this, whose
     // thresholds are in cm.
-    let core = FaceCore::new(template, &region);
-    let fitted_size = {
-        let rms = |pts: &dyn Fn(usize) -> Vec3| -> f64 {
-            let m = core.vertices.iter().map(|&v| pts(v as usize).as_dvec3()).sum::<DVec3>() / core.vertices.len() as f64;
-            (core.vertices.iter().map(|&v| (pts(v as usize).as_dvec3() - m).length_squared()).sum::<f64>() / core.vertices.len() as f64).sqrt()
-        };
-        rms(&|v| sim.apply(identity_full[v])) / rms(&|v| neutral[v])
-    };
+    let fitted_size = core.rms_size(|v| sim.apply(identity_full[v])) / core.rms_size(|v| neutral[v]);
     let mut scale = resolve_scale(options, prior_cm, fitted_size);
     let f = scale.cm_per_unit / prior_cm;
     let scaled = |s: &Similarity| Similarity { scale: s.scale * f, rotation: s.rotation, translation: s.translation * f };
@@ -496,6 +504,7 @@ pub fn register(
         frame.from_raw = scaled(&frame.from_raw);
         sim = scaled(&sim);
         lm_scan.iter_mut().for_each(|(_, p)| *p *= f as f32);
+        brow_scan.iter_mut().for_each(|(_, p)| *p *= f as f32);
     }
     scale.size_vs_template = if scale.unit.is_some() || options.scale.is_some() { fitted_size * f } else { 1.0 };
     let init_sim = scaled(&init_sim);
@@ -508,6 +517,7 @@ pub fn register(
     // 4. Non-rigid ICP on the region: displacements d from the identity fit.
     let t3 = Instant::now();
     let lm_pairs: Vec<(usize, Vec3)> = lm_scan.iter().map(|&(v, p)| (v as usize, p)).collect();
+    let brow_pairs: Vec<(usize, Vec3)> = brow_scan.iter().map(|&(v, p)| (v as usize, p)).collect();
     // Many detected pairs share the pull a few given landmarks have.
     let lm_share = (landmarks::COUNT as f64 / lm_pairs.len().max(1) as f64).min(1.0);
     let mut y: Vec<Vec3> = y0[..n].to_vec();
@@ -521,7 +531,7 @@ pub fn register(
             // Landmarks fade with the stiffness: they guide the coarse levels, the surface
             // decides the fine ones (jaw-line landmarks are not precise on real scans).
             let beta = if lm_pairs.is_empty() { 0.0 } else { 2.0 * alpha / options.stiffness[0] * lm_share };
-            y = nicp_step(&region, &y0[..n], &m, &lm_pairs, alpha, beta)?;
+            y = nicp_step(&region, &y0[..n], &m, &lm_pairs, alpha, beta, &brow_pairs, BROW_WEIGHT)?;
             progress.advance(1);
         }
     }
@@ -629,31 +639,15 @@ impl Registration {
     }
 }
 
-/// The detected brows, for the report: MediaPipe's eyebrow contours (the canonical face
-/// mesh's FACEMESH_*_EYEBROW chains,
-/// outer to inner on the subject's right, inner to outer on the left, as iBUG orders
-/// 17–21 and 22–26): each iBUG brow landmark is the mean of the upper and lower chain
-/// points at its place, the brow's middle line (on james: detector 5.5 mm from the
-/// annotation, the registration 6.1 mm; the upper chain alone 4.9 / 6.3 mm).
-const MEDIAPIPE_BROWS: [(usize, usize, usize); 10] = [
-    (17, 70, 46),
-    (18, 63, 53),
-    (19, 105, 52),
-    (20, 66, 65),
-    (21, 107, 55),
-    (22, 336, 285),
-    (23, 296, 295),
-    (24, 334, 282),
-    (25, 293, 283),
-    (26, 300, 276),
-];
-
-fn brow_pairs(lm_vertices: &[u32], mediapipe: &[Option<Vec3>]) -> Vec<(u32, Vec3)> {
-    MEDIAPIPE_BROWS
+/// MediaPipe's brows where dlib gave none: each iBUG brow landmark the mean of the upper
+/// and lower contour points at its place, the brow's middle line (on james: 5.5 mm from
+/// the annotation; the upper chain alone 4.9 mm).
+fn mediapipe_brows(mediapipe: &[Option<Vec3>]) -> Vec<(usize, Vec3)> {
+    crate::detect::MEDIAPIPE_BROWS
         .iter()
         .filter_map(|&(ibug, upper, lower)| {
             let (u, l) = (mediapipe.get(upper).copied().flatten()?, mediapipe.get(lower).copied().flatten()?);
-            Some((lm_vertices[ibug], (u + l) * 0.5))
+            Some((ibug, (u + l) * 0.5))
         })
         .collect()
 }
@@ -679,6 +673,7 @@ fn run_detector(frame: &ScanFrame, options: &Options) -> (Option<crate::detect::
                 pose_difference_deg: None,
                 scale_ratio: None,
                 seconds,
+                brows: String::new(),
                 landmarks: Vec::new(),
             };
             (Some(d), report)
@@ -1020,7 +1015,25 @@ fn solve_identity(template: &Template, basis: &Basis, current: &[Vec3], matches:
 
 /// One non-rigid step: displacements `d` from `y0` minimizing
 /// `Σ w |y0 + d − q|² + α Σ_edges |d_i − d_j|² + β Σ_landmarks |y0 + d − L|² + ε|d|²`.
-fn nicp_step(region: &Region, y0: &[Vec3], m: &[Option<Match>], landmarks: &[(usize, Vec3)], alpha: f64, beta: f64) -> Result<Vec<Vec3>, RegisterError> {
+/// The weight of a held landmark (the detected brows) in every non-rigid step: twice a
+/// matched vertex's (the first level's landmark weight, kept). Not in the detail step.
+/// (As a constraint, 1e3 in the non-rigid and detail steps, the registered brows reached
+/// the detected ones on james but dragged the eyes: james 2.67 mm mean, eyes 1.64 → 2.10;
+/// demoFace 2.83 → 3.10, its inner eye corners 3.1 → 3.6 mm.)
+const BROW_WEIGHT: f64 = 2.0;
+
+/// `held`: landmarks at the constant weight `held_weight` (not faded with the stiffness).
+#[allow(clippy::too_many_arguments)]
+fn nicp_step(
+    region: &Region,
+    y0: &[Vec3],
+    m: &[Option<Match>],
+    landmarks: &[(usize, Vec3)],
+    alpha: f64,
+    beta: f64,
+    held: &[(usize, Vec3)],
+    held_weight: f64,
+) -> Result<Vec<Vec3>, RegisterError> {
     let n = region.count;
     // ε keeps vertices of a patch with no match at all (a large hole) determined.
     let eps = 1e-6;
@@ -1035,11 +1048,11 @@ fn nicp_step(region: &Region, y0: &[Vec3], m: &[Option<Match>], landmarks: &[(us
             }
         }
     }
-    for &(v, p) in landmarks {
-        diag[v] += beta;
+    for (&(v, p), w) in landmarks.iter().map(|l| (l, beta)).chain(held.iter().map(|l| (l, held_weight))) {
+        diag[v] += w;
         let r = (p - y0[v]).as_dvec3();
         for a in 0..3 {
-            rhs[a * n + v] += beta * r[a];
+            rhs[a * n + v] += w * r[a];
         }
     }
     let mut trip = Vec::with_capacity(n + region.adj.len() / 2);

@@ -105,6 +105,26 @@ fn james_landmarks_match_the_annotation() {
     assert!((-det.view_dir).angle_between(Vec3::Z).to_degrees() < 25.0, "view {:?}", det.view_dir);
 }
 
+/// The brows (iBUG 17–26) from dlib's iBUG shape predictor: all ten found, set-matched per
+/// brow against the annotation (the annotator's order within a brow is a convention), in
+/// mm (measured 2.56 mm; MediaPipe's contours, the brows before, 5.5 mm).
+const BROW_MEAN_TOLERANCE_MM: f64 = 3.5;
+
+#[test]
+fn james_brows_follow_the_ibug_convention() {
+    let Some(d) = detector() else { return };
+    let (det, truth) = detect_james(&d, Mat3::IDENTITY);
+    let brows: Vec<Vec3> = (17..27).map(|k| det.landmarks68[k].unwrap_or_else(|| panic!("brow landmark {k} not detected (dlib missing from .venv-landmarks?)"))).collect();
+    let mut predicted = vec![Vec3::splat(f32::NAN); 68];
+    predicted[17..27].copy_from_slice(&brows);
+    let reference: Vec<(usize, Vec3)> = (17..27).map(|k| (k, truth[k] * 10.0)).collect();
+    let predicted: Vec<Vec3> = predicted.iter().map(|&p| p * 10.0).collect();
+    let groups = landmarks::set_matched_errors(&predicted, &reference);
+    assert_eq!(groups.len(), 1);
+    eprintln!("james brows: {:.2} mm", groups[0].mean);
+    assert!(groups[0].mean <= BROW_MEAN_TOLERANCE_MM, "james's detected brows are {:.2} mm from the annotation", groups[0].mean);
+}
+
 #[test]
 fn rotated_james_gives_the_same_landmarks() {
     let Some(d) = detector() else { return };
