@@ -71,6 +71,10 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // Ctrl-C / kill: remove the temporary output folders before dying of the signal.
+    if let Err(e) = facerig_core::fsutil::install_signal_cleanup() {
+        eprintln!("warning: no cleanup on signals: {e}");
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Template(c) => commands::template::run(c, &cli.template),

@@ -68,10 +68,6 @@ fn registry() -> MutexGuard<'static, Vec<PathBuf>> {
     REG.get_or_init(|| Mutex::new(Vec::new())).lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn register(path: &Path) {
-    registry().push(path.to_owned());
-}
-
 fn unregister_in(reg: &mut Vec<PathBuf>, path: &Path) {
     if let Some(i) = reg.iter().rposition(|p| p == path) {
         reg.swap_remove(i);

@@ -13,6 +13,7 @@ pub mod progress;
 pub mod rig;
 pub mod template;
 pub mod triangle;
+pub mod weights;
 
 pub use mesh::{Mesh, MeshError};
 pub use progress::{Progress, Silent};

@@ -139,8 +139,11 @@ fn parse_with(bytes: &[u8], path: &Path, min_given: usize) -> Result<Vec<Landmar
                 let mut p = [0.0f32; 3];
                 for (k, c) in a.iter().enumerate() {
                     let x = c.as_f64().ok_or_else(|| err(format!("landmark {i}: coordinate {k} is not a number")))?;
-                    if !x.is_finite() {
+                    if !x.is_finite() || !(x as f32).is_finite() {
                         return Err(err(format!("landmark {i}: coordinate {k} is not finite")));
+                    }
+                    if x.abs() > f64::from(facerig_core::mesh::COORDINATE_LIMIT) {
+                        return Err(err(format!("landmark {i}: coordinate {k} ({x:e}) is outside ±{:e}", facerig_core::mesh::COORDINATE_LIMIT)));
                     }
                     p[k] = x as f32;
                 }

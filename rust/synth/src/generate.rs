@@ -178,12 +178,8 @@ pub fn generate(template: &Template, options: &SynthOptions, out: &Path, progres
     if out.exists() && !options.force {
         return Err(SynthError::Invalid { path: out.to_owned(), message: "already exists (pass --force to replace it)".into() });
     }
-    let parent = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
-        _ => std::path::PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&parent).map_err(|e| SynthError::io(&parent, e))?;
-    let tmp = tempfile::Builder::new().prefix(".synth-partial-").tempdir_in(&parent).map_err(|e| SynthError::io(&parent, e))?;
+    // Built beside `out` and swapped in whole (facerig_core::fsutil::OutputDir).
+    let tmp = facerig_core::fsutil::OutputDir::create(out, "synth").map_err(|e| SynthError::io(out, e))?;
 
     let pop = Population::new(template);
     let meta = dataset_meta(template, options);
@@ -204,13 +200,6 @@ pub fn generate(template: &Template, options: &SynthOptions, out: &Path, progres
     let json = tmp.path().join("dataset.json");
     std::fs::write(&json, serde_json::to_string_pretty(&meta).expect("serializable")).map_err(|e| SynthError::io(&json, e))?;
 
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| SynthError::io(out, e))?;
-    }
-    let kept = tmp.keep();
-    std::fs::rename(&kept, out).map_err(|e| {
-        let _ = std::fs::remove_dir_all(&kept);
-        SynthError::io(out, e)
-    })?;
+    tmp.commit().map_err(|e| SynthError::io(out, e))?;
     Ok(meta)
 }

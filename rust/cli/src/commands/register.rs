@@ -10,7 +10,7 @@ use facerig_core::Template;
 use facerig_register::albedo::{residual_heatmap, transfer_albedo};
 use facerig_register::rigid::SimilarityJson;
 use facerig_register::{landmarks, register, Axis, Options, Registration, Scan, Units};
-use facerig_textures::io::{read_texture, write_png, PngCompression, PngOptions};
+use facerig_textures::io::{write_png, PngCompression, PngOptions};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -156,7 +156,7 @@ pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
     let out = prepare_out(&a.out, a.force)?;
     // Inputs are all read and checked before the (long) registration starts.
     let albedo = match &a.albedo {
-        Some(p) => Some(std::sync::Arc::new(read_texture(p)?)),
+        Some(p) => Some(std::sync::Arc::new(facerig_textures::io::read_albedo(p)?)),
         None => None,
     };
     if a.options.texture_size < 16 || a.options.texture_size > 8192 {
@@ -239,12 +239,10 @@ fn landmark_check(template: &Template, reg: &Registration, reference: &[landmark
     }))
 }
 
-/// A temporary sibling of the output folder, moved into place only when everything is
-/// written: a failure leaves no partial output.
-struct Out {
-    dest: PathBuf,
-    tmp: tempfile::TempDir,
-}
+/// The output folder, built beside `--out` and swapped in whole when everything is
+/// written (`facerig_core::fsutil::OutputDir`): a failure or a kill leaves no partial
+/// output, and an earlier output stays in place until the new one replaces it.
+struct Out(facerig_core::fsutil::OutputDir);
 
 fn prepare_out(dest: &Path, force: bool) -> Result<Out> {
     if dest.exists() {
@@ -256,29 +254,17 @@ fn prepare_out(dest: &Path, force: bool) -> Result<Out> {
             bail!("{}: --out exists and is neither empty nor an earlier output; pass --force to replace it", dest.display());
         }
     }
-    let parent = match dest.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&parent).with_context(|| format!("{}: cannot create {}", dest.display(), parent.display()))?;
-    let tmp = tempfile::Builder::new().prefix(".facerig-register-").tempdir_in(&parent).with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
-    Ok(Out { dest: dest.to_owned(), tmp })
+    let out = facerig_core::fsutil::OutputDir::create(dest, "register").with_context(|| format!("{}: cannot prepare the output folder", dest.display()))?;
+    Ok(Out(out))
 }
 
 impl Out {
     fn path(&self) -> &Path {
-        self.tmp.path()
+        self.0.path()
     }
 
     fn commit(self) -> Result<PathBuf> {
-        let tmp = self.tmp.keep();
-        if self.dest.exists() {
-            std::fs::remove_dir_all(&self.dest).with_context(|| format!("{}: cannot replace it", self.dest.display()))?;
-        }
-        if let Err(e) = std::fs::rename(&tmp, &self.dest) {
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Err(e).with_context(|| format!("{}: cannot move the output into place", self.dest.display()));
-        }
-        Ok(self.dest)
+        let dest = self.0.dest().to_owned();
+        self.0.commit().with_context(|| format!("{}: cannot move the output into place", dest.display()))
     }
 }

@@ -5,8 +5,9 @@
 
 use super::generate::{build_subject, SubjectArgs};
 use super::TemplateArgs;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Subcommand;
+use facerig_core::weights::OutOfRange;
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -16,48 +17,38 @@ pub enum RigCommand {
         #[command(flatten)]
         subject: SubjectArgs,
         /// JSON: a list of weight vectors, each a list of one weight per blendshape
-        /// (project order) or an object {shape name: weight}.
+        /// (project order) or an object {shape name: weight}, by the template's names or
+        /// Apple ARKit's (`browInnerUp` sets both `browInnerUp_L` and `_R`; docs/arkit.md).
         #[arg(long, value_name = "W.json")]
         weights: PathBuf,
         /// Output JSON: {"blendshapes": [...], "meshes": [{"name", "path", "points": [per weight vector: [[x, y, z], ...]]}]}.
         #[arg(long, value_name = "POINTS.json")]
         out: PathBuf,
+        /// Clamp weights outside [-2, 2] to it instead of refusing them.
+        #[arg(long)]
+        clamp_weights: bool,
     },
 }
 
 pub fn run(cmd: RigCommand, t: &TemplateArgs) -> Result<()> {
     match cmd {
-        RigCommand::Evaluate { subject, weights, out } => {
-            let text = std::fs::read_to_string(&weights).with_context(|| format!("{}: cannot read", weights.display()))?;
-            let doc: serde_json::Value =
-                serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", weights.display()))?;
+        RigCommand::Evaluate { subject, weights, out, clamp_weights } => {
+            let bytes = std::fs::read(&weights).with_context(|| format!("{}: cannot read", weights.display()))?;
             let template = t.load()?;
+            // Names and values checked before the rig is built (seconds of work).
+            let names: Vec<String> = template.blendshape_names().iter().map(|n| n.to_string()).collect();
+            let policy = if clamp_weights { OutOfRange::Clamp } else { OutOfRange::Refuse };
+            let parse = |names: &[String]| {
+                facerig_core::weights::parse_vectors(&bytes, &weights, names, policy, &|n, p| facerig_core::arkit::weights_by_name(n, p))
+                    .map_err(anyhow::Error::msg)
+            };
+            let mut vectors = parse(&names)?;
             let subject = build_subject(&template, &subject)?;
             let rig = &subject.rig;
-            let names = &rig.blendshape_names;
-            let Some(list) = doc.as_array() else { bail!("{}: expected a list of weight vectors", weights.display()) };
-            let mut vectors = Vec::new();
-            for (k, item) in list.iter().enumerate() {
-                let place = || format!("{}: weight vector {k}", weights.display());
-                let w: Vec<f32> = match item {
-                    serde_json::Value::Array(a) => {
-                        if a.len() != names.len() {
-                            bail!("{}: {} weights, the rig has {} blendshapes", place(), a.len(), names.len());
-                        }
-                        a.iter().map(|v| v.as_f64().map(|x| x as f32)).collect::<Option<_>>().with_context(|| format!("{}: not a number", place()))?
-                    }
-                    serde_json::Value::Object(o) => {
-                        let mut w = vec![0.0; names.len()];
-                        for (name, v) in o {
-                            let i = names.iter().position(|n| n == name).with_context(|| format!("{}: no blendshape {name}", place()))?;
-                            w[i] = v.as_f64().with_context(|| format!("{}: {name} is not a number", place()))? as f32;
-                        }
-                        w
-                    }
-                    _ => bail!("{}: expected a list or an object", place()),
-                };
-                vectors.push(w);
+            if rig.blendshape_names != names {
+                vectors = parse(&rig.blendshape_names)?;
             }
+            let names = &rig.blendshape_names;
             let evaluated: Vec<_> = vectors.iter().map(|w| rig.evaluate(w)).collect();
             let meshes: Vec<_> = rig
                 .meshes

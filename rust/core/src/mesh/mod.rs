@@ -13,6 +13,11 @@ pub use error::{Location, MeshError};
 use glam::{Vec2, Vec3};
 use std::path::Path;
 
+/// The largest coordinate (absolute value) a mesh file may hold: a face is ~0.25 m, so
+/// even in micrometres it stays under 10^6; anything beyond is damage (or a stray point
+/// no unit explains), refused at the reader before any work.
+pub const COORDINATE_LIMIT: f32 = 1.0e6;
+
 /// Faces of a mesh: face `f` has corners `offsets[f]..offsets[f + 1]`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Polygons {

@@ -15,11 +15,17 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
     p.mesh.faces.vertices.reserve(bytes.len() / 40);
     for (n, raw) in bytes.split(|&b| b == b'\n').enumerate() {
         p.line = n + 1;
+        if raw.contains(&0) {
+            return Err(p.error("binary data (a NUL byte): not an OBJ text file"));
+        }
         let line = match raw.iter().position(|&b| b == b'#') {
             Some(i) => &raw[..i],
             None => raw,
         };
         p.statement(line)?;
+    }
+    if p.mesh.positions.is_empty() {
+        return Err(MeshError::malformed(path, Location::File, "no vertices (no 'v' line): not an OBJ mesh"));
     }
     Ok(p.mesh)
 }
@@ -82,7 +88,13 @@ impl Parser<'_> {
                 self.mesh.groups.push(FaceRun { name: if name.is_empty() { "default".into() } else { name }, first_face });
             }
             b"mtllib" => self.mesh.material_library = Some(self.rest_name(line, keyword)?),
-            _ => {} // s, o, l, p, curves, vendor extensions: nothing to keep
+            // s, o, l, p, curves, vendor extensions: nothing to keep. A keyword is a word
+            // (letters, digits, '_'): anything else is not OBJ text.
+            k if k.iter().all(|b| b.is_ascii_alphanumeric() || *b == b'_') => {}
+            k => {
+                let shown: String = String::from_utf8_lossy(&k[..k.len().min(16)]).chars().map(|c| if c.is_control() { '?' } else { c }).collect();
+                return Err(self.error(format!("'{shown}' is not an OBJ statement: not an OBJ text file")));
+            }
         }
         Ok(())
     }
@@ -113,6 +125,13 @@ impl Parser<'_> {
                 .ok_or_else(|| self.error(format!("bad number '{}' in {what}", String::from_utf8_lossy(tok))))?;
             if !value.is_finite() {
                 return Err(self.error(format!("non-finite value '{}' in {what}", String::from_utf8_lossy(tok))));
+            }
+            if value.abs() > super::COORDINATE_LIMIT {
+                return Err(self.error(format!(
+                    "value '{}' in {what} outside ±{:e}: not a mesh in any unit",
+                    String::from_utf8_lossy(tok),
+                    super::COORDINATE_LIMIT
+                )));
             }
             *slot = value;
         }

@@ -355,6 +355,13 @@ fn read_vertices(el: &Element, values: &mut dyn Values, path: &Path, mesh: &mut 
         if !pos.is_finite() {
             return Err(MeshError::malformed(path, at, format!("vertex {i} has a non-finite coordinate {pos}")));
         }
+        if pos.abs().max_element() > super::COORDINATE_LIMIT {
+            return Err(MeshError::malformed(
+                path,
+                at,
+                format!("vertex {i} has a coordinate outside ±{:e} ({pos}): not a mesh in any unit", super::COORDINATE_LIMIT),
+            ));
+        }
         mesh.positions.push(pos);
         if let Some([a, b, c]) = normal {
             mesh.normals.push(Vec3::new(record[a] as f32, record[b] as f32, record[c] as f32));

@@ -139,24 +139,38 @@ impl Template {
             _ => cache::cache_dir(options.cache_dir.as_deref()).map(|d| cache::cache_file(&d, &digest)),
         };
         let cached = match (&cache_file, options.cache) {
-            // A damaged cache is not the user's problem: fall back to the source.
-            (Some(path), CachePolicy::Use) => cache::read(path, &digest).ok().flatten(),
+            // A damaged cache is not the user's problem: say which file, and rebuild it
+            // from the source.
+            (Some(path), CachePolicy::Use) => match cache::read(path, &digest) {
+                Ok(raw) => raw,
+                Err(e) => {
+                    eprintln!("warning: {e}; rebuilding it from {}", source.path.display());
+                    None
+                }
+            },
             _ => None,
         };
-        let (raw, origin) = match cached {
-            Some(raw) => (raw, LoadOrigin::Cache),
-            None => {
-                let raw = read::read_source(&source, progress)?;
-                if let Some(path) = &cache_file {
-                    // The cache is an optimisation: failing to write it only costs speed.
-                    if let Err(e) = cache::write(path, &raw, &digest) {
-                        eprintln!("warning: template cache not written: {e}");
-                    }
+        let from_source = |progress: &dyn Progress| -> Result<RawTemplate, TemplateError> {
+            let raw = read::read_source(&source, progress)?;
+            if let Some(path) = &cache_file {
+                // The cache is an optimisation: failing to write it only costs speed.
+                if let Err(e) = cache::write(path, &raw, &digest) {
+                    eprintln!("warning: template cache not written: {e}");
                 }
-                (raw, LoadOrigin::Source)
             }
+            Ok(raw)
         };
-        Template::from_raw(raw, source, digest, origin, cache_file)
+        if let Some(raw) = cached {
+            let path = cache_file.clone().expect("read from a cache file");
+            match Template::from_raw(raw, source.clone(), digest.clone(), LoadOrigin::Cache, cache_file.clone()) {
+                Ok(t) => return Ok(t),
+                // Its digest matched but its contents do not make a template: the cache's
+                // fault (written by a faulty build), not the source's.
+                Err(e) => eprintln!("warning: {}: broken template cache: {e}; rebuilding it from {}", path.display(), source.path.display()),
+            }
+        }
+        let raw = from_source(progress)?;
+        Template::from_raw(raw, source, digest, LoadOrigin::Source, cache_file)
     }
 
     fn from_raw(
@@ -235,5 +249,92 @@ impl Template {
     /// A short identifier for files and USD metadata.
     pub fn id(&self) -> String {
         format!("ict-facekit-facexmodel@{}", &self.digest[..12])
+    }
+}
+
+/// Entry points for the fuzzer (rust/fuzz): the cache and archive readers on bytes.
+#[doc(hidden)]
+pub mod fuzzing {
+    use super::{cache, source, RawTemplate, TemplateError, VertexIndices};
+    use crate::mesh::{obj, FaceRun, Mesh, Polygons};
+    use glam::{Vec2, Vec3};
+    use std::path::Path;
+
+    const DIGEST: &str = "fuzz-source-digest";
+
+    fn tiny() -> RawTemplate {
+        let neutral = Mesh {
+            positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::ONE],
+            uvs: vec![Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE],
+            normals: Vec::new(),
+            faces: Polygons { offsets: vec![0, 3, 6], vertices: vec![0, 1, 2, 1, 3, 2], uvs: vec![0, 1, 2, 1, 3, 2], normals: Vec::new() },
+            material_library: Some("m.mtl".into()),
+            materials: vec![FaceRun { name: "skin".into(), first_face: 0 }],
+            groups: vec![FaceRun { name: "face".into(), first_face: 0 }],
+        };
+        RawTemplate {
+            neutral,
+            expression_names: vec!["jawOpen".into(), "eyeBlink_L".into()],
+            expression_deltas: (0..8).map(|i| Vec3::splat(i as f32 * 0.1)).collect(),
+            identity_count: 1,
+            identity_deltas: vec![Vec3::X; 4],
+            vertex_indices: VertexIndices { expressions: vec!["jawOpen".into()], idx_to_landmark_verts: vec![0, 1], ..Default::default() },
+        }
+    }
+
+    /// A valid cache file of a 4-vertex template.
+    pub fn cache_seed() -> Vec<u8> {
+        cache::serialize(Path::new("seed.safetensors"), &tiny(), DIGEST).expect("serializable")
+    }
+
+    /// The cache reader on `bytes`: `Ok(true)` when it would be used.
+    pub fn read_cache(bytes: &[u8]) -> Result<bool, TemplateError> {
+        Ok(cache::parse(bytes, Path::new("fuzz.safetensors"), DIGEST)?.is_some())
+    }
+
+    /// A tar holding what the archive holds, in miniature: two OBJs and vertex_indices.json.
+    pub fn archive_seed() -> Vec<u8> {
+        let mut b = tar::Builder::new(Vec::new());
+        let mut add = |name: &str, body: &[u8]| {
+            let mut h = tar::Header::new_gnu();
+            h.set_size(body.len() as u64);
+            h.set_mode(0o644);
+            h.set_cksum();
+            b.append_data(&mut h, format!("FaceXModel/{name}"), body).expect("in memory");
+        };
+        let obj = b"mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nusemtl skin\nf 1/1 2/2 3/3\n";
+        add(super::NEUTRAL_FILE, obj);
+        add("shapes/jawOpen.obj", b"v 0 -1 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n");
+        add("vertex_indices.json", serde_json::to_string(&tiny().vertex_indices).unwrap().as_bytes());
+        b.into_inner().expect("in memory")
+    }
+
+    /// The archive reader's tar walk on `bytes` (uncompressed tar), each `.obj` parsed
+    /// and `vertex_indices.json` decoded as a cold load does. Returns the files read.
+    pub fn read_archive(bytes: &[u8]) -> Result<usize, TemplateError> {
+        let mut n = 0;
+        let path = Path::new("fuzz.tar");
+        source::walk_tar(std::io::Cursor::new(bytes), path, |name, p, body| {
+            n += 1;
+            if name.ends_with(".obj") {
+                obj::parse(&body, &p)?;
+            } else if name == "vertex_indices.json" {
+                serde_json::from_slice::<VertexIndices>(&body)
+                    .map_err(|e| TemplateError::Invalid { path: p.clone(), message: e.to_string() })?;
+            }
+            Ok(())
+        })?;
+        Ok(n)
+    }
+
+    /// The xz layer too (`FaceXModel.tar.xz` as given).
+    pub fn read_archive_xz(bytes: &[u8]) -> Result<usize, TemplateError> {
+        let mut n = 0;
+        let xz = xz2::read::XzDecoder::new(std::io::Cursor::new(bytes));
+        source::walk_tar(xz, Path::new("fuzz.tar.xz"), |_, _, _| {
+            n += 1;
+            Ok(())
+        })?;
+        Ok(n)
     }
 }

@@ -163,25 +163,38 @@ impl Source {
                 }
             }
             SourceKind::Archive => {
-                let bad = |e: std::io::Error| TemplateError::Archive { path: self.path.clone(), message: e.to_string() };
                 let file = std::fs::File::open(&self.path).map_err(|e| TemplateError::io(&self.path, e))?;
                 let xz = xz2::read::XzDecoder::new(std::io::BufReader::with_capacity(1 << 20, file));
-                let mut archive = tar::Archive::new(xz);
-                for entry in archive.entries().map_err(bad)? {
-                    let mut entry = entry.map_err(bad)?;
-                    if !entry.header().entry_type().is_file() {
-                        continue;
-                    }
-                    let inner = entry.path().map_err(bad)?.into_owned();
-                    let Some(name) = inner.file_name().map(|n| n.to_string_lossy().into_owned()) else { continue };
-                    let mut bytes = Vec::with_capacity(entry.size() as usize);
-                    entry.read_to_end(&mut bytes).map_err(bad)?;
-                    visit(name, self.path.join(inner), bytes)?;
-                }
+                walk_tar(xz, &self.path, visit)?;
             }
         }
         Ok(())
     }
+}
+
+/// Calls `visit(file_name, display_path, bytes)` for every regular file of a tar stream
+/// (`path` names the archive in errors and display paths).
+pub(crate) fn walk_tar(
+    reader: impl Read,
+    path: &Path,
+    mut visit: impl FnMut(String, PathBuf, Vec<u8>) -> Result<(), TemplateError>,
+) -> Result<(), TemplateError> {
+    let bad = |e: std::io::Error| TemplateError::Archive { path: path.to_owned(), message: e.to_string() };
+    let mut archive = tar::Archive::new(reader);
+    for entry in archive.entries().map_err(bad)? {
+        let mut entry = entry.map_err(bad)?;
+        if !entry.header().entry_type().is_file() {
+            continue;
+        }
+        let inner = entry.path().map_err(bad)?.into_owned();
+        let Some(name) = inner.file_name().map(|n| n.to_string_lossy().into_owned()) else { continue };
+        // The header's size is a claim: reserve at most 64 MiB up front (the largest
+        // published file is 7 MB); a longer entry just grows.
+        let mut bytes = Vec::with_capacity(entry.size().min(1 << 26) as usize);
+        entry.read_to_end(&mut bytes).map_err(bad)?;
+        visit(name, path.join(inner), bytes)?;
+    }
+    Ok(())
 }
 
 pub fn hex(bytes: &[u8]) -> String {

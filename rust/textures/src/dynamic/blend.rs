@@ -139,6 +139,20 @@ impl Blender {
         Blender { width, height, maps, shapes }
     }
 
+    /// [`Blender::blend`] on weights as a user gave them: one per shape, each finite and
+    /// within ±`facerig_core::weights::WEIGHT_LIMIT` (else refused naming the shape, or
+    /// clamped under `OutOfRange::Clamp`), so 1e30 never becomes ±inf texels. `what`
+    /// names the weights' source in errors.
+    pub fn blend_checked(&self, weights: &[f32], policy: facerig_core::weights::OutOfRange, what: &str) -> Result<Vec<Texture>, String> {
+        if weights.len() != self.shapes.len() {
+            return Err(format!("{what}: {} weights, the rig's textures have {} blendshapes", weights.len(), self.shapes.len()));
+        }
+        let names: Vec<String> = self.shapes.iter().map(|s| s.name.clone()).collect();
+        let mut w = weights.to_vec();
+        facerig_core::weights::check_weights(&mut w, &names, policy, what)?;
+        Ok(self.blend(&w))
+    }
+
     /// The blended maps for one weight per shape (in `shapes` order).
     pub fn blend(&self, weights: &[f32]) -> Vec<Texture> {
         assert_eq!(weights.len(), self.shapes.len(), "one weight per blendshape");

@@ -106,6 +106,24 @@ pub fn write_exr(path: &Path, texture: &Texture, options: ExrOptions) -> std::re
 /// in errors.
 pub fn decode_exr(bytes: &[u8], path: &Path) -> std::result::Result<Texture, TextureError> {
     let err = |message: String| TextureError::Decode { path: path.to_owned(), message };
+    // The header's layer size is a claim: check it against the file's size before the
+    // decoder allocates for it (a damaged header once asked for 9.6 GB). ZIP/PIZ pack a
+    // flat image at most ~1000:1; 2^28 samples (1 GiB as f32) is the absolute cap.
+    let meta = ::exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)
+        .map_err(|e| err(format!("not a readable EXR: {e}")))?;
+    for h in meta.headers.iter() {
+        let samples = (h.layer_size.0 as u128) * (h.layer_size.1 as u128) * (h.channels.list.len().max(1) as u128);
+        let bound = (bytes.len() as u128 * 2048 + (1 << 22)).min(1 << 28);
+        if samples > bound {
+            return Err(err(format!(
+                "the header claims {}×{} texels × {} channels ({samples} samples), more than a {}-byte file can hold",
+                h.layer_size.0,
+                h.layer_size.1,
+                h.channels.list.len(),
+                bytes.len()
+            )));
+        }
+    }
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -144,6 +162,13 @@ pub fn decode_exr(bytes: &[u8], path: &Path) -> std::result::Result<Texture, Tex
             return Err(err(format!("channel {} has {} samples for {width}×{height}", channels[ch].name, samples.len())));
         }
         for (i, v) in samples.values_as_f32().enumerate() {
+            if !v.is_finite() {
+                // Never a texel: a NaN would turn black (or poison a blend) silently.
+                return Err(TextureError::Invalid {
+                    path: path.to_owned(),
+                    message: format!("texel ({}, {}) of channel {} is {v}: every texel must be finite", i % width.max(1), i / width.max(1), channels[ch].name),
+                });
+            }
             data[i * order.len() + k] = v;
         }
     }

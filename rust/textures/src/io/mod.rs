@@ -135,6 +135,37 @@ pub fn read_texture(path: &Path) -> Result<Texture, TextureError> {
     }
 }
 
+/// Reads a scan's colour texture (`register --albedo`, `generate --albedo`'s library
+/// check): a `.png` or `.exr` of at least 1×1 texels with 3 or 4 channels (RGB/RGBA),
+/// every texel finite. A grayscale (1- or 2-channel) image is refused here, before any
+/// work, not after the registration.
+pub fn read_albedo(path: &Path) -> Result<Texture, TextureError> {
+    let t = read_texture(path)?;
+    check_albedo_texture(&t, path)?;
+    Ok(t)
+}
+
+/// The checks of [`read_albedo`] on a decoded texture.
+pub fn check_albedo_texture(t: &Texture, path: &Path) -> Result<(), TextureError> {
+    if t.width == 0 || t.height == 0 {
+        return Err(TextureError::Invalid { path: path.to_owned(), message: "an empty image (0 texels)".into() });
+    }
+    if t.channels < 3 {
+        return Err(TextureError::Unsupported {
+            path: path.to_owned(),
+            message: format!("a grayscale image ({} channel{}): an albedo must be RGB or RGBA", t.channels, if t.channels == 1 { "" } else { "s" }),
+        });
+    }
+    if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+        let texel = i / t.channels;
+        return Err(TextureError::Invalid {
+            path: path.to_owned(),
+            message: format!("texel ({}, {}) channel {} is {}: every texel must be finite", texel % t.width, texel / t.width, i % t.channels, t.data[i]),
+        });
+    }
+    Ok(())
+}
+
 /// Decodes a texture file completely and checks that every value is finite and, when
 /// `range` is given, inside it. What `dataset check` runs on every texture.
 pub fn check_texture_file(path: &Path, range: Option<(f32, f32)>) -> Result<FileSummary, TextureError> {
@@ -160,21 +191,8 @@ fn extension(path: &Path) -> Option<String> {
     path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase())
 }
 
-/// Writes `bytes` to `path` through a temporary sibling and a rename.
+/// Writes `bytes` to `path` through a temporary sibling and a rename (the project's one
+/// routine: `facerig_core::fsutil::write_atomically`, the umask's mode).
 pub(crate) fn write_file_atomically(path: &Path, bytes: &[u8]) -> Result<(), TextureError> {
-    use std::io::Write;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new().prefix(".facerig-tex-").suffix(".tmp").tempfile_in(dir).map_err(|e| TextureError::io(path, e))?;
-    tmp.write_all(bytes).map_err(|e| TextureError::io(path, e))?;
-    // tempfile creates 0600 files; a texture is as readable as any other output.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644)).map_err(|e| TextureError::io(path, e))?;
-    }
-    tmp.persist(path).map_err(|e| TextureError::io(path, e.error))?;
-    Ok(())
+    facerig_core::fsutil::write_atomically(path, |w| w.write_all(bytes)).map_err(|e| TextureError::io(path, e))
 }
