@@ -11,8 +11,8 @@ Two ways to call it:
 
   python detect_landmarks.py                 (no arguments: the server mode the Rust side uses)
       prints {"ready": true, "mediapipe": VERSION, "face_oval": [...]} on one line, then for
-      every line of stdin holding a JSON list of image paths one line {"results": [...]};
-      exits at the end of stdin.
+      every line of stdin holding a JSON list of image paths (or {"paths": [...], "ibug68":
+      true} to run dlib too) one line {"results": [...]}; exits at the end of stdin.
 
 Each result is null (no face) or {"score": S, "points": [[x_px, y_px], ... 478], "ibug68":
 [[x_px, y_px], ... 68] or null}: S is the face detector's confidence (0 when the mesh found a
@@ -21,7 +21,7 @@ irises, in pixels (x right, y down, the image's top-left corner at 0, 0; a pixel
 +0.5). "ibug68": dlib's 68-point shape predictor (`shape_predictor_68_face_landmarks.dat`
 from the face-recognition-models package, trained on iBUG 300-W: the iBUG annotation
 convention itself) on the face dlib's HOG detector finds, null where it finds none or dlib
-is not installed. Images are any format OpenCV reads (the Rust side writes binary PPM).
+is not installed or not asked for (the command-line mode asks). Images are any format OpenCV reads (the Rust side writes binary PPM).
 """
 
 import json
@@ -68,7 +68,7 @@ class Detector:
         # dlib's part coordinates are integer pixel indices: + 0.5 is the pixel's centre.
         return [[p.x + 0.5, p.y + 0.5] for p in shape.parts()]
 
-    def detect(self, path):
+    def detect(self, path, ibug68):
         bgr = cv2.imread(path, cv2.IMREAD_COLOR)
         if bgr is None:
             raise RuntimeError(f"{path}: not an image OpenCV can read")
@@ -81,10 +81,13 @@ class Detector:
         points = [[round(p.x * w, 3), round(p.y * h, 3)] for p in lm]
         detections = self.faces.process(rgb).detections or []
         score = max((d.score[0] for d in detections), default=0.0)
-        return {"score": round(float(score), 4), "points": points, "ibug68": self.ibug68(rgb)}
+        return {"score": round(float(score), 4), "points": points, "ibug68": self.ibug68(rgb) if ibug68 else None}
 
-    def run(self, paths):
-        return [self.detect(p) for p in paths]
+    def run(self, request):
+        """`request`: a list of paths (MediaPipe only) or {"paths": [...], "ibug68": true}."""
+        if isinstance(request, dict):
+            return [self.detect(p, request.get("ibug68", False)) for p in request["paths"]]
+        return [self.detect(p, False) for p in request]
 
 
 def main(argv):
@@ -95,7 +98,7 @@ def main(argv):
         if len(argv) == 1 and argv[0].endswith(".json"):
             with open(argv[0]) as f:
                 paths = json.load(f)
-        print(json.dumps({**header, "results": detector.run(paths)}))
+        print(json.dumps({**header, "results": detector.run({"paths": paths, "ibug68": True})}))
         return 0
     print(json.dumps({"ready": True, **header}), flush=True)
     for line in sys.stdin:

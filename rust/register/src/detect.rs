@@ -206,8 +206,14 @@ impl Session {
         }
     }
 
-    /// Detects on every image (RGB, `size × size`, row 0 at the top).
+    /// Detects on every image (RGB, `size × size`, row 0 at the top): MediaPipe only.
     pub fn detect(&mut self, images: &[Image]) -> Result<Vec<Option<Face2d>>, RegisterError> {
+        self.detect_with(images, false)
+    }
+
+    /// [`Session::detect`], with dlib's iBUG points too when `ibug68` (the close-ups only:
+    /// on the search round's 128 views it would triple the detection time).
+    pub fn detect_with(&mut self, images: &[Image], ibug68: bool) -> Result<Vec<Option<Face2d>>, RegisterError> {
         let mut paths = Vec::with_capacity(images.len());
         for img in images {
             let p = self.dir.0.join(format!("view{:04}.ppm", self.images));
@@ -215,7 +221,7 @@ impl Session {
             img.write_ppm(&p).map_err(|e| failed(format!("{}: {e}", p.display())))?;
             paths.push(p.to_string_lossy().into_owned());
         }
-        let request = serde_json::to_string(&paths).expect("paths serialize");
+        let request = if ibug68 { serde_json::json!({ "paths": paths, "ibug68": true }) } else { serde_json::json!(paths) }.to_string();
         let sent = self.stdin.as_mut().map(|s| writeln!(s, "{request}").and_then(|_| s.flush()));
         if !matches!(sent, Some(Ok(()))) {
             return Err(self.died("cannot write to the detector"));
@@ -847,7 +853,7 @@ pub fn detect_landmarks_with(
     let cams = closeup_cameras(&search_fit.pose, map, &options.closeups, options.closeup_size, depth);
     let images: Vec<Image> = cams.iter().map(|c| surface.render(c)).collect();
     lap(&mut timings.closeup_render);
-    let faces = session.detect(&images)?;
+    let faces = session.detect_with(&images, surface.textured())?;
     lap(&mut timings.closeup_detect);
     let found_closeup = faces.iter().flatten().count();
     let views_tried = options.directions * options.rolls.max(1) + cams.len();
@@ -862,8 +868,8 @@ pub fn detect_landmarks_with(
         // A close-up whose face disagrees with the search pose (a wrong detection) is dropped.
         match fit_pose(&template_pairs(&lifts)) {
             Some(fit) if fit.residual <= 0.6 => {
-                // Brows are hair: only a textured render shows them.
-                if let Some(points) = face.ibug68.as_ref().filter(|p| p.len() == 68 && surface.textured()) {
+                // Brows are hair: only a textured render shows them (dlib ran only then).
+                if let Some(points) = face.ibug68.as_ref().filter(|p| p.len() == 68) {
                     ibug_lifted.push(surface.lift(cam, points));
                 }
                 lifted.push(lifts)
