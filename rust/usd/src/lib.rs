@@ -198,13 +198,15 @@ pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteEr
 /// [`write_rig`] with options.
 pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteOptions) -> Result<(), WriteError> {
     let format = Format::from_path(path)?;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    write_rig_textures(rig, dir)?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("rig.usdc");
     let write_err = |message: String| WriteError::Write { path: path.to_owned(), message };
+    // The stage first (a rig that cannot be written writes nothing), then the generated
+    // textures it references (a usdz packs them), then the layer.
+    let stage = build_stage_with(rig, info, name, options)?;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    write_rig_textures(rig, dir)?;
     match format {
         Format::Usda | Format::Usdc => {
-            let stage = build_stage_with(rig, info, name, options)?;
             let target = path.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?;
             stage.root_layer().export(target).map_err(|e| write_err(e.to_string()))?;
         }
@@ -218,7 +220,6 @@ pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteO
                 .map_err(|e| write_err(e.to_string()))?
                 .into_temp_path();
             let tmp_str = tmp.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?.to_owned();
-            let stage = build_stage_with(rig, info, name, options)?;
             stage.root_layer().export(&tmp_str).map_err(|e| write_err(e.to_string()))?;
             let layer_name = Path::new(name).with_extension("usdc");
             let layer_name = layer_name.to_str().unwrap_or("rig.usdc");
