@@ -15,7 +15,9 @@ fn fixture() -> Mesh {
         })
         .collect();
     let mut positions = positions;
-    positions[3] = Vec3::new(-0.0, f32::MIN_POSITIVE, 3.4e38);
+    // Extremes that must survive: -0, the smallest normal, the largest coordinate
+    // accepted (mesh::COORDINATE_LIMIT; beyond it a reader refuses the file).
+    positions[3] = Vec3::new(-0.0, f32::MIN_POSITIVE, facerig_core::mesh::COORDINATE_LIMIT);
     let uvs: Vec<Vec2> = (0..14).map(|i| Vec2::new(i as f32 / 13.0, 1.0 - i as f32 / 7.0)).collect();
     let normals = vec![Vec3::X, Vec3::Y, Vec3::new(0.6, 0.0, -0.8)];
     let faces_v: Vec<Vec<u32>> = vec![vec![0, 1, 2], vec![2, 1, 3, 4], vec![4, 5, 6, 7, 8], vec![8, 9, 10, 11, 0, 1, 2]];
@@ -190,4 +192,16 @@ fn writing_to_a_missing_directory_fails_cleanly() {
     let err = write_mesh(&fixture(), &path).unwrap_err().to_string();
     assert!(err.contains("m.obj") && err.contains("cannot write"), "{err}");
     assert!(!path.exists());
+}
+
+#[test]
+fn coordinates_beyond_the_limit_are_refused_by_both_readers() {
+    let mut m = fixture();
+    m.positions[3].z = 3.4e38;
+    let e = obj::parse(&obj_text(&m), Path::new("big.obj")).unwrap_err().to_string();
+    assert!(e.starts_with("big.obj: line 6: value '") && e.contains("outside ±1e6"), "{e}");
+    let mut buf = Vec::new();
+    ply::write(&m, &mut buf, PlyOptions { encoding: Encoding::BinaryLittleEndian, faces: true }).unwrap();
+    let e = ply::parse(&buf, Path::new("big.ply")).unwrap_err().to_string();
+    assert!(e.contains("vertex 3 has a coordinate outside ±1e6"), "{e}");
 }
