@@ -204,13 +204,13 @@ fn damaged_and_unsupported_files_are_errors_naming_the_file() {
     assert!(write_png(&dir.path().join("five.png"), &Texture::filled(2, 2, 5, 0.0), PngOptions::SRGB8).is_err());
     assert!(!dir.path().join("five.png").exists(), "a failed write leaves nothing");
 
-    // check_texture_file: finiteness and range.
+    // Finiteness: the EXR reader itself refuses a NaN texel, naming it.
     let mut bad = pattern(8, 8, 1, 1.0, 0.0);
     bad.data[5] = f32::NAN;
     let p = dir.path().join("nan.exr");
     write_exr(&p, &bad, ExrOptions::FLOAT).unwrap();
     let e = check_texture_file(&p, None).unwrap_err().to_string();
-    assert!(e.contains("nan.exr") && e.contains("1 non-finite"), "{e}");
+    assert!(e.contains("nan.exr") && e.contains("texel (5, 0) of channel Y is NaN"), "{e}");
     let p = dir.path().join("ok.exr");
     write_exr(&p, &pattern(8, 8, 1, 1.0, 0.0), ExrOptions::FLOAT).unwrap();
     assert!(check_texture_file(&p, Some((0.0, 1.0))).is_ok());
