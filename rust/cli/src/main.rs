@@ -45,6 +45,9 @@ enum Command {
     Register(commands::register::RegisterArgs),
     /// Generate a face rig (USD) from a neutral scan, or from a sampled identity.
     Generate(commands::generate::GenerateArgs),
+    /// Generate many rigs from a manifest (JSON Lines), one folder each, with a summary;
+    /// --shard K/N for render-farm tasks, --merge to join their summaries (docs/batch.md).
+    Batch(commands::batch::BatchArgs),
     /// Fit a rig to a subject's own expression scans (example-based facial rigging).
     Fit(commands::fit::FitArgs),
     /// Dynamic textures: bake compress/stretch sets, blend a rig's maps, measure them.
@@ -85,6 +88,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::eval::run(a, &cli.template),
         Command::Register(a) => commands::register::run(a, &cli.template),
         Command::Generate(a) => commands::generate::run(a, &cli.template),
+        Command::Batch(a) => commands::batch::run(a, &cli.template),
         Command::Fit(a) => commands::fit::run(a, &cli.template),
         Command::Rig(c) => commands::rig::run(c, &cli.template),
         Command::Textures(c) => commands::textures::run(c, &cli.template),

@@ -18,6 +18,16 @@ enum State {
     Log { what: String, total: u64, done: u64, next_percent: u64, started: Instant },
 }
 
+impl Bar {
+    /// A line of log above the bar (or on stderr when there is none).
+    pub fn println(&self, line: &str) {
+        match self.state.lock().unwrap().as_ref() {
+            Some(State::Terminal(b)) => b.println(line),
+            _ => eprintln!("{line}"),
+        }
+    }
+}
+
 impl Progress for Bar {
     fn start(&self, what: &str, total: u64) {
         let state = if std::io::stderr().is_terminal() {

@@ -336,3 +336,45 @@ impl TextureNetworks {
         }
     }
 }
+
+/// The networks' maps for one expression at `out_r` texels per side:
+/// `T_N + up(G(e) − G(0))` for specular and displacement (the neutral's own detail kept,
+/// the networks' change added) and `A_N + up(A(e) − A_N)` for albedo.
+pub struct Generated {
+    pub albedo: Vec<f32>,
+    pub specular: Vec<f32>,
+    pub displacement: Vec<f32>,
+}
+
+/// Up-scales a `[C, R, R]` change to `d` (the shipped up-scaler for 2×, Lanczos-3 otherwise).
+pub fn upscale(nets: &TextureNetworks, chw: &[f32], c: usize, r: usize, d: usize) -> Result<Vec<f32>, NetsError> {
+    if d == r {
+        return Ok(chw.to_vec());
+    }
+    if d == 2 * r && nets.use_super_res {
+        return Ok(nets.upscale2(chw, c, r)?);
+    }
+    Ok(crate::resample::lanczos_resize(chw, c, r, d))
+}
+
+/// One expression from the networks: network maps at their resolution, changes up-scaled
+/// and added to the full-resolution neutral maps (`neutral_hi`: albedo, specular,
+/// displacement at `d`).
+pub fn generate_maps(
+    nets: &TextureNetworks,
+    albedo_lo: &[f32],
+    geometry: &[f32],
+    offset: &[f32],
+    base: &TextureMaps,
+    neutral_hi: [&[f32]; 3],
+    d: usize,
+) -> Result<Generated, NetsError> {
+    let r = nets.resolution();
+    let p = nets.predict(albedo_lo, geometry, offset, r)?;
+    let diff = |a: &[f32], b: &[f32]| -> Vec<f32> { a.iter().zip(b).map(|(x, y)| x - y).collect() };
+    let add = |n: &[f32], c: Vec<f32>, lo: f32, hi: f32| -> Vec<f32> { n.iter().zip(c).map(|(x, y)| (x + y).clamp(lo, hi)).collect() };
+    let albedo = add(neutral_hi[0], upscale(nets, &diff(&p.albedo, albedo_lo), 3, r, d)?, 0.0, 1.0);
+    let specular = add(neutral_hi[1], upscale(nets, &diff(&p.specular, &base.specular), 1, r, d)?, 0.0, 1.0);
+    let displacement = add(neutral_hi[2], upscale(nets, &diff(&p.displacement, &base.displacement), 1, r, d)?, -10.0, 10.0);
+    Ok(Generated { albedo, specular, displacement })
+}

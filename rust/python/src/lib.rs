@@ -1,19 +1,18 @@
 //! `facerig._facerig`: the native module of the `facerig` Python package.
 //!
-//! Everything here is a thin layer over the crates the CLI uses. `generate` runs the
-//! CLI's own `build_subject` and `write_output` (the `facerig_cli` library target), so a
-//! rig made from Python is the CLI's rig byte for byte, whatever those functions do next
-//! (assembly, registration, dynamic textures). Long calls release the GIL; arrays cross
+//! Everything here is a thin layer over the crates the CLI uses. `generate` builds a
+//! `GenerateSpec` and runs the pipeline (`rust/pipeline`) the CLI's `generate` and
+//! `batch` run, so a rig made from Python is the CLI's rig byte for byte, whatever the
+//! pipeline does next (assembly, registration, dynamic textures, texture networks). Long calls release the GIL; arrays cross
 //! the boundary without copies where the memory layouts allow it.
 
-use anyhow::Context;
-use clap::{Args, FromArgMatches, ValueEnum};
-use facerig_cli::commands::generate::{self as gen, Method, Output, SubjectArgs};
+use facerig_pipeline::spec::{DEFAULT_SEED, DEFAULT_SIGMA};
+use facerig_pipeline::{GenerateSpec, Method};
 use facerig_core::mesh::{Mesh as CoreMesh, MeshError, Polygons};
 use facerig_core::progress::Silent;
 use facerig_core::rig::Rig as CoreRig;
 use facerig_core::template::{CachePolicy, LoadOptions, Template as CoreTemplate};
-use facerig_usd_writer::{textures, Format, LayerInfo, WriteError};
+use facerig_usd_writer::{Format, LayerInfo, WriteError};
 use glam::Vec3;
 use numpy::ndarray::{Array2, Array3};
 use numpy::{IntoPyArray, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
@@ -25,7 +24,6 @@ use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
 
 // ---------------------------------------------------------------- errors
 
@@ -134,7 +132,7 @@ fn read_only<'py, T>(a: Bound<'py, T>) -> PyResult<Bound<'py, T>> {
 }
 
 fn digest_points(points: &[Vec3]) -> String {
-    gen::hex(&Sha256::digest(bytemuck::cast_slice::<Vec3, u8>(points)))
+    facerig_pipeline::hex(&Sha256::digest(bytemuck::cast_slice::<Vec3, u8>(points)))
 }
 
 // ---------------------------------------------------------------- template
@@ -387,34 +385,6 @@ fn read_mesh(py: Python<'_>, path: PathBuf) -> Result<Mesh> {
 
 // ---------------------------------------------------------------- generate
 
-/// The layer `inputs` `write_output` writes: the subject's inputs, the albedo tiles'
-/// SHA-256 and the digest of them all (tests/test_python_api.py checks this against the
-/// CLI's bytes, so a change there shows).
-fn layer_inputs(subject_inputs: &BTreeMap<String, String>, albedo: &gen::Albedo) -> anyhow::Result<BTreeMap<String, String>> {
-    let mut inputs = subject_inputs.clone();
-    for (tile, c) in ["1001", "1002"].iter().zip(albedo) {
-        if let Some((path, _)) = c {
-            let sha = gen::hex(&Sha256::digest(std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?));
-            inputs.insert(format!("albedo{tile}Sha256"), sha);
-        }
-    }
-    let digest = gen::inputs_digest(&inputs);
-    inputs.insert("digest".into(), digest);
-    Ok(inputs)
-}
-
-/// The CLI's SubjectArgs for these arguments, through clap, so every option the CLI
-/// adds later gets the CLI's default here too.
-fn subject_args(argv: &[String]) -> anyhow::Result<SubjectArgs> {
-    let cmd = SubjectArgs::augment_args(clap::Command::new("generate").no_binary_name(true));
-    let matches = cmd.try_get_matches_from(argv).map_err(|e| anyhow::anyhow!("{}", e.render().to_string().trim()))?;
-    Ok(SubjectArgs::from_arg_matches(&matches)?)
-}
-
-fn method_names() -> String {
-    Method::value_variants().iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")
-}
-
 /// What the neutral argument of `generate` is.
 enum Neutral {
     /// A scan file, read as `--scan` reads it.
@@ -425,22 +395,33 @@ enum Neutral {
     Points(CoreMesh),
 }
 
-/// `facerig-usd generate` from Python: the rig of a neutral.
+/// The spec of `generate`'s options: the keyword arguments as a JSON object read into a
+/// `GenerateSpec`, as a batch manifest line is, so the values and their errors are the
+/// manifest's and the CLI's.
+fn spec_of(options: serde_json::Map<String, serde_json::Value>) -> Result<GenerateSpec> {
+    serde_json::from_value(serde_json::Value::Object(options)).map_err(|e| input_error(e.to_string()))
+}
+
+/// `facerig-usd generate` from Python: the rig of a neutral (the pipeline the CLI runs).
 ///
-/// neutral: a scan path (OBJ/PLY in ICT-FaceKit topology), a Mesh, or (N, 3) float32
-///   points; None rigs a sampled identity (`seed`, default 7; `sigma`, default 1), as the
-///   CLI without --scan. An edited Mesh or an array is rigged as the PLY `neutral.ply`
-///   that `Mesh.write` makes of it (docs/python-api.md).
+/// neutral: a scan path (OBJ/PLY: in ICT-FaceKit topology, or a raw scan, registered
+///   first), a Mesh, or (N, 3) float32 points; None rigs a sampled identity (`seed`,
+///   default 7; `sigma`, default 1), as the CLI without --scan. An edited Mesh or an array
+///   is rigged as the PLY `neutral.ply` that `Mesh.write` makes of it (docs/python-api.md).
 /// template: a loaded Template (default: the default template, loaded once).
-/// albedo, blendshapes, iris, models, format, force, dynamic_textures: the CLI's options
-///   (blendshapes: one of BLENDSHAPE_METHODS; default learned-compact).
+/// albedo, blendshapes, iris, models, format, force, dynamic_textures, texture_networks,
+///   texture_res, landmarks, register, units, scale, up, front, detect_landmarks,
+///   accept_implausible: the CLI's options (blendshapes: one of BLENDSHAPE_METHODS;
+///   default learned-compact; up/front as "+y", "-z", …).
 /// out: write the CLI's output folder there (rig.<format>, textures/, report.json,
 ///   skin.mtlx); without it nothing is written (Rig.write_usd writes the layer).
 ///
 /// Returns a Rig. Raises InputError / FileError with the CLI's messages.
 #[pyfunction]
 #[pyo3(signature = (neutral=None, *, template=None, albedo=None, blendshapes="learned-compact", out=None, format="usdc",
-                    force=false, iris="brown", models=None, seed=None, sigma=None, dynamic_textures=None))]
+                    force=false, iris="brown", models=None, seed=None, sigma=None, dynamic_textures=None,
+                    texture_networks=false, texture_res=None, landmarks=None, register="auto", units=None, scale=None,
+                    up=None, front=None, detect_landmarks="auto", accept_implausible=false))]
 #[allow(clippy::too_many_arguments)]
 fn generate(
     py: Python<'_>,
@@ -456,25 +437,54 @@ fn generate(
     seed: Option<u64>,
     sigma: Option<f32>,
     dynamic_textures: Option<PathBuf>,
+    texture_networks: bool,
+    texture_res: Option<usize>,
+    landmarks: Option<PathBuf>,
+    register: &str,
+    units: Option<&str>,
+    scale: Option<f64>,
+    up: Option<&str>,
+    front: Option<&str>,
+    detect_landmarks: &str,
+    accept_implausible: bool,
 ) -> Result<Rig> {
-    let started = Instant::now();
-    if Method::from_str(blendshapes, false).is_err() {
-        return Err(input_error(format!("unknown blendshapes method '{blendshapes}' (one of: {})", method_names())));
+    use serde_json::json;
+    let mut options = serde_json::Map::new();
+    options.insert("blendshapes".into(), json!(blendshapes));
+    options.insert("iris".into(), json!(iris));
+    options.insert("format".into(), json!(format));
+    options.insert("register".into(), json!(register));
+    options.insert("detect_landmarks".into(), json!(detect_landmarks));
+    options.insert("texture_networks".into(), json!(texture_networks));
+    options.insert("accept_implausible".into(), json!(accept_implausible));
+    let optional: [(&str, serde_json::Value); 9] = [
+        ("albedo", json!(albedo)),
+        ("models", json!(models)),
+        ("dynamic_textures", json!(dynamic_textures)),
+        ("texture_res", json!(texture_res)),
+        ("landmarks", json!(landmarks)),
+        ("units", json!(units)),
+        ("scale", json!(scale)),
+        ("up", json!(up)),
+        ("front", json!(front)),
+    ];
+    for (k, v) in optional {
+        if !v.is_null() {
+            options.insert(k.into(), v);
+        }
     }
-    if facerig_assembly::Iris::parse(iris).is_none() {
-        let all: Vec<&str> = facerig_assembly::Iris::ALL.iter().map(|i| i.name()).collect();
-        return Err(input_error(format!("unknown iris colour '{iris}' (one of: {})", all.join(", "))));
-    }
-    let format: Format = format.parse().map_err(input_error)?;
-    if dynamic_textures.is_some() && out.is_none() {
-        return Err(input_error("dynamic_textures needs out= (the influence maps are written there)"));
+    let mut spec = spec_of(options)?;
+    for (what, given) in [("dynamic_textures", spec.dynamic_textures.is_some()), ("texture_networks", spec.texture_networks)] {
+        if given && out.is_none() {
+            return Err(input_error(format!("{what} needs out= (the dynamic texture maps are written there)")));
+        }
     }
     let template = match template {
         Some(t) => t.inner.clone(),
         None => default_template(py)?,
     };
     let what = match neutral {
-        None => Neutral::Sample { seed: seed.unwrap_or(7), sigma: sigma.unwrap_or(1.0) },
+        None => Neutral::Sample { seed: seed.unwrap_or(DEFAULT_SEED), sigma: sigma.unwrap_or(DEFAULT_SIGMA) },
         Some(_) if seed.is_some() || sigma.is_some() => {
             return Err(input_error("seed and sigma sample an identity: pass them without a neutral"));
         }
@@ -517,44 +527,20 @@ fn generate(
         // so its layer inputs (file name, SHA-256) say exactly what the CLI would say of
         // that file.
         let scratch = tempfile::Builder::new().prefix(".facerig-neutral-").tempdir()?;
-        let mut argv: Vec<String> = vec!["--blendshapes".into(), blendshapes.into(), "--iris".into(), iris.into()];
-        if let Some(m) = &models {
-            argv.extend(["--models".into(), m.display().to_string()]);
-        }
-        let scratch_scan = scratch.path().join("neutral.ply");
-        match &what {
-            Neutral::Scan(p) => argv.extend(["--scan".into(), p.display().to_string()]),
-            Neutral::Sample { seed, sigma } => argv.extend(["--seed".into(), seed.to_string(), "--sigma".into(), sigma.to_string()]),
+        match what {
+            Neutral::Scan(p) => spec.scan = Some(p),
+            // The CLI's default subject leaves seed and sigma unset; the same values given
+            // are the same rig (the layer records the values, not whether they were given).
+            Neutral::Sample { seed, sigma } => (spec.seed, spec.sigma) = (Some(seed), Some(sigma)),
             Neutral::Points(mesh) => {
-                facerig_core::mesh::write_mesh(mesh, &scratch_scan)?;
-                argv.extend(["--scan".into(), scratch_scan.display().to_string()]);
+                let path = scratch.path().join("neutral.ply");
+                facerig_core::mesh::write_mesh(&mesh, &path)?;
+                spec.scan = Some(path);
             }
         }
-        let args = subject_args(&argv)?;
-        // The CLI's order: cheap checks first, nothing loaded or written before they pass.
-        let mut albedo_c = textures::check_albedo(albedo.as_deref())?;
-        let dynamic = match &dynamic_textures {
-            Some(dir) => Some(facerig_cli::commands::generate_dynamic::open_set(dir, &mut albedo_c)?),
-            None => None,
-        };
-        let output = match &out {
-            Some(dir) => Some(Output::prepare(dir, force)?),
-            None => None,
-        };
-        let mut subject = gen::build_subject(&template, &args)?;
-        if let (Some(set), Some(o)) = (&dynamic, &output) {
-            facerig_cli::commands::generate_dynamic::add_to_rig(&template, set, &mut subject, o.path())?;
-        }
-        let inputs = layer_inputs(&subject.inputs, &albedo_c)?;
-        let assembly = subject.assembly.clone();
-        match output {
-            Some(o) => {
-                let rig = subject.rig.clone();
-                let path = gen::write_output(subject, &albedo_c, o, format, started)?;
-                Ok((rig, inputs, assembly, Some(path)))
-            }
-            None => Ok((subject.rig, inputs, assembly, None)),
-        }
+        let destination = out.as_deref().map(|dir| facerig_pipeline::Destination { force, ..facerig_pipeline::Destination::new(dir) });
+        let generated = facerig_pipeline::prepare(&spec, destination)?.run(&template, &Silent)?;
+        Ok((generated.rig, generated.inputs, generated.assembly, generated.written.map(|w| w.rig)))
     });
     let (rig, inputs, assembly, path) = result.map_err(|e| {
         // Errors about the scratch file speak of the array it holds.
@@ -571,6 +557,43 @@ fn generate(
         }
     })?;
     Ok(Rig::new(rig, inputs, assembly, path, vertex_count))
+}
+
+// ---------------------------------------------------------------- batch
+
+/// `facerig.batch`'s native half: the manifest's checked entries, as
+/// `[(line, id, spec_json)]` (errors name the line, as the CLI's).
+#[pyfunction]
+fn _batch_read_manifest(py: Python<'_>, manifest: PathBuf) -> Result<Vec<(usize, String, String)>> {
+    let m = py.detach(|| facerig_pipeline::batch::read_manifest(&manifest)).or_py()?;
+    m.entries.into_iter().map(|e| Ok((e.line, e.id, serde_json::to_string(&e.spec).or_py()?))).collect()
+}
+
+/// Runs one manifest entry into `out/<id>/` over the default template (loaded once per
+/// process: a Dask worker loads it for its first subject); returns the summary row as
+/// JSON. Never raises for the subject's own failure (that is the row's `error`).
+#[pyfunction]
+fn _batch_run_entry(py: Python<'_>, line: usize, id: String, spec_json: String, out: PathBuf) -> Result<String> {
+    let spec: GenerateSpec = serde_json::from_str(&spec_json).map_err(|e| input_error(format!("line {line}: {e}")))?;
+    let template = default_template(py)?;
+    let entry = facerig_pipeline::batch::Entry { line, id, spec };
+    let row = py.detach(|| facerig_pipeline::batch::run_entry(&template, &entry, &out, &Default::default()));
+    serde_json::to_string(&row).or_py()
+}
+
+/// Writes `out/summary.json` and `summary.csv` (or a shard's summary) from rows as JSON,
+/// the same writer as the CLI's.
+#[pyfunction]
+#[pyo3(signature = (out, manifest, rows, runner, wall_seconds, jobs=None))]
+fn _batch_write_summary(py: Python<'_>, out: PathBuf, manifest: PathBuf, rows: Vec<String>, runner: &str, wall_seconds: f64, jobs: Option<usize>) -> Result<String> {
+    let rows: Vec<facerig_pipeline::batch::Row> = rows.iter().map(|r| serde_json::from_str(r)).collect::<std::result::Result<_, _>>().or_py()?;
+    py.detach(|| -> anyhow::Result<String> {
+        let m = facerig_pipeline::batch::read_manifest(&manifest)?;
+        let summary = facerig_pipeline::batch::Summary::new(&m, None, jobs, runner, rows, wall_seconds);
+        facerig_pipeline::batch::write_summary(&out, &summary)?;
+        Ok(serde_json::to_string(&summary)?)
+    })
+    .or_py()
 }
 
 // ---------------------------------------------------------------- rig
@@ -747,7 +770,7 @@ impl Rig {
             }
         }
         by_ext.or_py()?;
-        let info = LayerInfo { generator: gen::GENERATOR.into(), version: gen::VERSION.into(), inputs: self.inputs.clone() };
+        let info = LayerInfo { generator: facerig_pipeline::GENERATOR.into(), version: facerig_pipeline::VERSION.into(), inputs: self.inputs.clone() };
         let rig = self.rig.clone();
         py.detach(|| facerig_usd_writer::write_rig(&rig, &info, &path)).or_py()?;
         Ok(path)
@@ -811,7 +834,10 @@ fn _facerig(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(generate, m)?)?;
     m.add_function(wrap_pyfunction!(eval_table, m)?)?;
-    m.add("__version__", gen::VERSION)?;
-    m.add("BLENDSHAPE_METHODS", PyList::new(m.py(), Method::value_variants().iter().map(|v| v.name()))?)?;
+    m.add_function(wrap_pyfunction!(_batch_read_manifest, m)?)?;
+    m.add_function(wrap_pyfunction!(_batch_run_entry, m)?)?;
+    m.add_function(wrap_pyfunction!(_batch_write_summary, m)?)?;
+    m.add("__version__", facerig_pipeline::VERSION)?;
+    m.add("BLENDSHAPE_METHODS", PyList::new(m.py(), Method::names())?)?;
     Ok(())
 }

@@ -1,7 +1,10 @@
 //! `facerig-usd fit`: a rig from a subject's own expression scans, by example-based
 //! facial rigging (Li, Weise & Pauly 2010), written by the same USD writer as `generate`.
 
-use super::generate::{finish_subject, read_neutral, write_output, Output};
+use facerig_pipeline::output::{write_output, Output};
+use facerig_pipeline::register::read_neutral;
+use facerig_pipeline::spec::{RegisterMode, RegistrationOptions};
+use facerig_pipeline::subject::finish_subject;
 use super::TemplateArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -118,7 +121,8 @@ pub fn run(a: FitArgs, t: &TemplateArgs) -> Result<()> {
     let files = scan_files(&a.scans)?;
     let out = Output::prepare(&a.out, a.force)?;
     let template = t.load()?;
-    let (neutral, mut inputs, subject_json) = read_neutral(&template, &a.neutral)?;
+    let n = read_neutral(&template, &a.neutral, RegisterMode::Auto, None, &RegistrationOptions::default(), &crate::progress::Bar::default())?;
+    let (neutral, mut inputs, subject_json) = (n.positions, n.inputs, n.report);
     let weights = initial_weights(&template, &files, a.labels.as_deref())?;
     let mut scans = Vec::with_capacity(files.len());
     for f in &files {
@@ -146,8 +150,8 @@ pub fn run(a: FitArgs, t: &TemplateArgs) -> Result<()> {
         },
     });
     let timings = BTreeMap::from([("ebfr_s", fit_s)]);
-    let subject = finish_subject(&template, &neutral, &shapes, "ebfr", &a.neutral.display().to_string(), inputs, json, timings)?;
-    let path = write_output(subject, &albedo, out, a.format, started)?;
+    let mut subject = finish_subject(&template, &neutral, &shapes, "ebfr", &a.neutral.display().to_string(), inputs, json, timings)?;
+    let path = write_output(&mut subject, &albedo, out, a.format, started, &[])?.rig;
     eprintln!(
         "EBFR: {} scans, error {:.3} → {:.3} mm",
         scans.len(),

@@ -1,9 +1,8 @@
+pub mod batch;
 pub mod dataset;
 pub mod eval;
 pub mod fit;
 pub mod generate;
-pub mod generate_dynamic;
-pub mod generate_texture_nets;
 pub mod mesh;
 pub mod register;
 pub mod rig;

@@ -5,11 +5,12 @@
 use super::TemplateArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use facerig_core::mesh::{read_mesh, write_mesh};
+use facerig_core::mesh::write_mesh;
 use facerig_core::Template;
 use facerig_register::albedo::{residual_heatmap, transfer_albedo};
-use facerig_register::rigid::SimilarityJson;
-use facerig_register::{landmarks, register, Axis, Options, Registration, Scan, Units};
+use facerig_pipeline::register::{read_scan, register_scan, Registered};
+use facerig_pipeline::spec::{parse_axis, parse_units, RegistrationOptions};
+use facerig_register::{landmarks, Axis, Registration, Units};
 use facerig_textures::io::{write_png, PngCompression, PngOptions};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -36,15 +37,18 @@ pub struct RegisterArgs {
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     #[command(flatten)]
-    pub options: RegisterOptions,
+    pub options: RegistrationArgs,
+    /// Side of the transferred albedo tiles.
+    #[arg(long, default_value_t = 1024)]
+    pub texture_size: usize,
     /// Replace a non-empty --out.
     #[arg(long)]
     pub force: bool,
 }
 
-/// Registration settings shared with `generate --register auto`.
+/// Registration settings shared with `generate` on a raw scan.
 #[derive(Args, Clone, Debug, Default)]
-pub struct RegisterOptions {
+pub struct RegistrationArgs {
     /// Scan units (mm, cm, m, in) [default: found from the fit's scale, the standard units
     /// as a prior; arbitrary units are found too].
     #[arg(long, value_parser = parse_units)]
@@ -64,32 +68,32 @@ pub struct RegisterOptions {
     /// is there, `off` registers from geometry only.
     #[arg(long, value_enum, default_value_t = DetectMode::Auto)]
     pub detect_landmarks: DetectMode,
-    /// Write an implausible registration anyway (flagged in report.json) instead of
-    /// refusing it with its reasons.
+    /// Write (or rig) an implausible registration anyway (flagged in report.json) instead
+    /// of refusing it with its reasons.
     #[arg(long)]
     pub accept_implausible: bool,
-    /// Side of the transferred albedo tiles.
-    #[arg(long, default_value_t = 1024)]
-    pub texture_size: usize,
 }
 
-fn parse_units(s: &str) -> Result<Units, String> {
-    Units::parse(s).ok_or_else(|| format!("unknown units {s:?}: mm, cm, m or in"))
+impl RegistrationArgs {
+    pub fn options(&self) -> RegistrationOptions {
+        RegistrationOptions {
+            units: self.units,
+            scale: self.scale,
+            up: self.up,
+            front: self.front,
+            detect_landmarks: self.detect_landmarks.into(),
+            accept_implausible: self.accept_implausible,
+        }
+    }
 }
 
 fn parse_scale(s: &str) -> Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number (centimetres per scan unit)"))?;
-    if !(v.is_finite() && (1e-4..=1e4).contains(&v)) {
-        return Err(format!("{s}: expected centimetres per scan unit between 1e-4 and 1e4"));
-    }
+    facerig_pipeline::spec::check_scale(v).map_err(|e| e.to_string())?;
     Ok(v)
 }
 
-fn parse_axis(s: &str) -> Result<Axis, String> {
-    Axis::parse(s).ok_or_else(|| format!("unknown axis {s:?}: +x, -x, +y, -y, +z or -z"))
-}
-
-/// `register --detect-landmarks`.
+/// `--detect-landmarks`.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum DetectMode {
     #[default]
@@ -97,58 +101,13 @@ pub enum DetectMode {
     Off,
 }
 
-/// `generate --register`: what to do with a scan that is not in the template's topology.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum RegisterMode {
-    #[default]
-    Auto,
-    Off,
-}
-
-/// A registration with what the report says of it.
-pub struct Registered {
-    pub registration: Registration,
-    pub report: serde_json::Value,
-}
-
-/// Reads and registers a scan (and its landmarks); no files are written.
-pub fn register_scan(template: &Template, scan_path: &Path, landmarks_path: Option<&Path>, albedo: Option<std::sync::Arc<facerig_textures::Texture>>, options: &RegisterOptions) -> Result<Registered> {
-    let started = Instant::now();
-    let mesh = read_mesh(scan_path)?;
-    let scan = Scan::from_mesh(&mesh, scan_path)?;
-    let lms = landmarks_path.map(landmarks::read).transpose()?;
-    let detector = match (options.detect_landmarks, landmarks_path) {
-        (DetectMode::Auto, None) => facerig_register::detect::Detector::find(),
-        _ => None,
-    };
-    if options.detect_landmarks == DetectMode::Auto && landmarks_path.is_none() && detector.is_none() {
-        eprintln!("note: {}", facerig_register::detect::MISSING_DETECTOR);
+impl From<DetectMode> for facerig_pipeline::spec::DetectMode {
+    fn from(d: DetectMode) -> Self {
+        match d {
+            DetectMode::Auto => facerig_pipeline::spec::DetectMode::Auto,
+            DetectMode::Off => facerig_pipeline::spec::DetectMode::Off,
+        }
     }
-    let opts = Options { units: options.units, scale: options.scale, up: options.up, front: options.front, detector, albedo, ..Options::default() };
-    let bar = crate::progress::Bar::default();
-    let triangles = scan.triangles.len();
-    let reg = register(template, scan, lms.as_deref().zip(landmarks_path), &opts, &bar)?;
-    let report = serde_json::json!({
-        "scan": { "file": scan_path, "vertices": mesh.positions.len(), "triangles": triangles, "degenerateTrianglesDropped": reg.degenerate_triangles },
-        "landmarks": landmarks_path.map(|p| serde_json::json!({ "file": p, "used": reg.landmarks_used })),
-        "scale": reg.scale,
-        "orientation": { "upAxis": reg.up_axis, "frontAxis": reg.front_axis, "upGiven": reg.up_given, "frontGiven": reg.front_given },
-        "quality": reg.quality,
-        "detection": reg.detection,
-        "acceptedImplausible": !reg.quality.plausible,
-        "outputFromScan": SimilarityJson::from(&reg.output_from_scan),
-        "initialization": reg.init,
-        "stages": reg.stages,
-        "identityCoefficients": reg.coefficients,
-        "registerSeconds": started.elapsed().as_secs_f64(),
-    });
-    if !reg.quality.plausible && !options.accept_implausible {
-        return Err(reg.quality.refusal(scan_path).into());
-    }
-    if !reg.quality.plausible {
-        eprintln!("warning: {}: implausible registration written anyway (--accept-implausible): {}", scan_path.display(), reg.quality.reasons.join("; "));
-    }
-    Ok(Registered { registration: reg, report })
 }
 
 pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
@@ -159,12 +118,14 @@ pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
         Some(p) => Some(std::sync::Arc::new(facerig_textures::io::read_albedo(p)?)),
         None => None,
     };
-    if a.options.texture_size < 16 || a.options.texture_size > 8192 {
-        bail!("--texture-size {}: expected 16 to 8192", a.options.texture_size);
+    if a.texture_size < 16 || a.texture_size > 8192 {
+        bail!("--texture-size {}: expected 16 to 8192", a.texture_size);
     }
     let reference = a.check_landmarks.as_deref().map(landmarks::read_reference).transpose()?;
     let template = t.load()?;
-    let Registered { registration: reg, mut report } = register_scan(&template, &a.scan, a.landmarks.as_deref(), albedo.clone(), &a.options)?;
+    let (mesh, _) = read_scan(&a.scan)?;
+    let bar = crate::progress::Bar::default();
+    let Registered { registration: reg, mut report } = register_scan(&template, &mesh, &a.scan, a.landmarks.as_deref(), albedo.clone(), &a.options.options(), &bar)?;
     if let (Some(reference), Some(path)) = (&reference, &a.check_landmarks) {
         report["landmarkCheck"] = landmark_check(&template, &reg, reference, path)?;
     }
@@ -175,7 +136,7 @@ pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
     let mut files = vec!["neutral.obj".to_owned()];
     if let (Some(tex), Some(path)) = (&albedo, &a.albedo) {
         let bar = crate::progress::Bar::default();
-        let (tiles, albedo_report) = transfer_albedo(&template, &reg, tex, a.options.texture_size, &bar)
+        let (tiles, albedo_report) = transfer_albedo(&template, &reg, tex, a.texture_size, &bar)
             .with_context(|| format!("{}: albedo transfer", path.display()))?;
         for tile in &tiles {
             write_png(&dir.join(format!("albedo.{}.png", tile.udim)), &tile.albedo, PngOptions::SRGB8)?;

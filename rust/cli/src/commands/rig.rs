@@ -3,7 +3,8 @@
 //! on it (points + Σ w offsets, per mesh, before skinning); tests compare the result
 //! with what UsdSkel computes from the written file.
 
-use super::generate::{build_subject, SubjectArgs};
+use super::generate::SubjectArgs;
+use facerig_pipeline::subject::build_subject;
 use super::TemplateArgs;
 use anyhow::{Context, Result};
 use clap::Subcommand;
@@ -43,7 +44,7 @@ pub fn run(cmd: RigCommand, t: &TemplateArgs) -> Result<()> {
                     .map_err(anyhow::Error::msg)
             };
             let mut vectors = parse(&names)?;
-            let subject = build_subject(&template, &subject)?;
+            let subject = build_subject(&template, &subject.spec(), &crate::progress::Bar::default())?;
             let rig = &subject.rig;
             if rig.blendshape_names != names {
                 vectors = parse(&rig.blendshape_names)?;

@@ -9,11 +9,12 @@ use facerig_core::rig::SkinMap;
 use facerig_core::Template;
 use facerig_fit::eval::{rigid_align, EvalSetup};
 use facerig_nets::pack::Tensors;
-use facerig_nets::resample::{box_downsample, lanczos_resize};
-use facerig_nets::texture::{TextureNetworks, TextureSpace};
-use facerig_textures::dynamic::set::{read_map, TILE};
+use facerig_nets::resample::box_downsample;
+use facerig_nets::texture::{generate_maps, TextureNetworks, TextureSpace};
+use facerig_textures::dynamic::set::read_map;
 use facerig_textures::io::Texture;
 use glam::Vec3;
+use super::textures_eval::{expression_masks, map_path};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -73,34 +74,10 @@ pub fn run(cmd: TextureNetsCommand, t: &TemplateArgs) -> Result<()> {
     }
 }
 
-/// A texture as channel-first values.
-pub fn to_chw(t: &Texture) -> Vec<f32> {
-    let n = t.width * t.height;
-    let mut out = vec![0.0f32; n * t.channels];
-    for i in 0..n {
-        for c in 0..t.channels {
-            out[c * n + i] = t.data[i * t.channels + c];
-        }
-    }
-    out
-}
-
-/// Channel-first values as a texture.
-pub fn from_chw(chw: &[f32], channels: usize, r: usize) -> Texture {
-    let n = r * r;
-    let mut data = vec![0.0f32; n * channels];
-    for i in 0..n {
-        for c in 0..channels {
-            data[i * channels + c] = chw[c * n + i];
-        }
-    }
-    Texture::from_data(r, r, channels, data)
-}
-
 /// A map file at `r` texels per side, channel-first (box-filtered down from the file's).
 fn read_chw(path: &std::path::Path, kind: SkinMap, src: usize, r: usize) -> Result<Vec<f32>> {
     let t = read_map(path, kind, src)?;
-    Ok(box_downsample(&to_chw(&t), kind.channels(), src, src / r))
+    Ok(box_downsample(&Texture::to_chw(&t), kind.channels(), src, src / r))
 }
 
 /// The expression scans of a subject, rigidly aligned to its neutral (what training and
@@ -111,9 +88,6 @@ fn aligned_scan(ds: &Dataset, s: &SubjectMeta, name: &str, neutral: &[Vec3], set
     Ok(rigid.apply_all(&scan))
 }
 
-pub(super) fn map_path(ds: &Dataset, s: &SubjectMeta, key: TextureKey, kind: SkinMap) -> Result<PathBuf> {
-    Ok(ds.texture_path(s, key, kind.name(), TILE)?)
-}
 
 struct SubjectPack {
     split: u8,
@@ -211,48 +185,6 @@ fn data(a: DataArgs, t: &TemplateArgs) -> Result<()> {
     Ok(())
 }
 
-/// The networks' maps for one expression at `out_r` texels per side:
-/// `T_N + up(G(e) − G(0))` for specular and displacement (the neutral's own detail kept,
-/// the networks' change added) and `A_N + up(A(e) − A_N)` for albedo.
-pub struct Generated {
-    pub albedo: Vec<f32>,
-    pub specular: Vec<f32>,
-    pub displacement: Vec<f32>,
-}
-
-/// Up-scales a `[C, R, R]` change to `d` (the shipped up-scaler for 2×, Lanczos-3 otherwise).
-pub fn upscale(nets: &TextureNetworks, chw: &[f32], c: usize, r: usize, d: usize) -> Result<Vec<f32>> {
-    if d == r {
-        return Ok(chw.to_vec());
-    }
-    if d == 2 * r && nets.use_super_res {
-        return Ok(nets.upscale2(chw, c, r)?);
-    }
-    Ok(lanczos_resize(chw, c, r, d))
-}
-
-/// One expression from the networks: network maps at their resolution, changes up-scaled
-/// and added to the full-resolution neutral maps (`neutral_hi`: albedo, specular,
-/// displacement at `d`).
-pub fn generate_maps(
-    nets: &TextureNetworks,
-    albedo_lo: &[f32],
-    geometry: &[f32],
-    offset: &[f32],
-    base: &facerig_nets::texture::TextureMaps,
-    neutral_hi: [&[f32]; 3],
-    d: usize,
-) -> Result<Generated> {
-    let r = nets.resolution();
-    let p = nets.predict(albedo_lo, geometry, offset, r)?;
-    let diff = |a: &[f32], b: &[f32]| -> Vec<f32> { a.iter().zip(b).map(|(x, y)| x - y).collect() };
-    let add = |n: &[f32], c: Vec<f32>, lo: f32, hi: f32| -> Vec<f32> { n.iter().zip(c).map(|(x, y)| (x + y).clamp(lo, hi)).collect() };
-    let albedo = add(neutral_hi[0], upscale(nets, &diff(&p.albedo, albedo_lo), 3, r, d)?, 0.0, 1.0);
-    let specular = add(neutral_hi[1], upscale(nets, &diff(&p.specular, &base.specular), 1, r, d)?, 0.0, 1.0);
-    let displacement = add(neutral_hi[2], upscale(nets, &diff(&p.displacement, &base.displacement), 1, r, d)?, -10.0, 10.0);
-    Ok(Generated { albedo, specular, displacement })
-}
-
 #[derive(Default, Clone, Copy)]
 struct Acc {
     se_static: f64,
@@ -298,20 +230,6 @@ fn ssim_map(a: &[f32], b: &[f32], r: usize) -> Vec<f32> {
     out
 }
 
-/// The evaluation's regions of one expression (face, compressed, stretched), from the
-/// relative edge-length change of its true noiseless geometry.
-pub(super) fn expression_masks(
-    region: &facerig_textures::dynamic::FaceRegion,
-    raster: &facerig_textures::dynamic::Rasterizer,
-    covered: &[bool],
-    truth_lengths: &[f32],
-    geometry_true: &[Vec3],
-    threshold: f32,
-) -> [Vec<bool>; 3] {
-    use facerig_textures::dynamic::{vertex_influence, Units};
-    let strain = raster.rasterize(&vertex_influence(truth_lengths, &region.rings.mean_lengths(geometry_true), Units::Relative));
-    super::textures_eval::region_masks(covered, &strain, threshold)
-}
 
 fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
     use facerig_textures::dynamic::FaceRegion;
@@ -343,7 +261,7 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
         let st = truth.subject(&s.id)?;
         let truth_subject = st.subject();
         let neutral = ds.neutral(s)?;
-        let nm = |k: SkinMap| -> Result<Vec<f32>> { Ok(to_chw(&read_map(&map_path(&ds, s, TextureKey::Neutral, k)?, k, src)?)) };
+        let nm = |k: SkinMap| -> Result<Vec<f32>> { Ok(Texture::to_chw(&read_map(&map_path(&ds, s, TextureKey::Neutral, k)?, k, src)?)) };
         let neutral_hi = [nm(SkinMap::Albedo)?, nm(SkinMap::Specular)?, nm(SkinMap::Displacement)?];
         let albedo_lo = box_downsample(&neutral_hi[0], 3, src, src / r);
         let geometry = space.neutral_image(&neutral);
@@ -365,8 +283,8 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
             net_calls += 1;
             let compressed = masks[1].iter().filter(|&&m| m).count();
             if a.out.is_some() && std::ptr::eq(s, &subjects[0]) && compressed > example.as_ref().map_or(0, |e: &Example| e.compressed) {
-                let truth_albedo = to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), SkinMap::Albedo)?, SkinMap::Albedo, src)?);
-                let truth_disp = to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), SkinMap::Displacement)?, SkinMap::Displacement, src)?);
+                let truth_albedo = Texture::to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), SkinMap::Albedo)?, SkinMap::Albedo, src)?);
+                let truth_disp = Texture::to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), SkinMap::Displacement)?, SkinMap::Displacement, src)?);
                 example = Some(Example {
                     name: format!("{}_{}", s.id, e.name),
                     compressed,
@@ -375,7 +293,7 @@ fn eval(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
                 });
             }
             for (kind, gen, stat) in [(SkinMap::Albedo, &g.albedo, &neutral_hi[0]), (SkinMap::Specular, &g.specular, &neutral_hi[1]), (SkinMap::Displacement, &g.displacement, &neutral_hi[2])] {
-                let truth_map = to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), kind)?, kind, src)?);
+                let truth_map = Texture::to_chw(&read_map(&map_path(&ds, s, TextureKey::Facs(&e.name), kind)?, kind, src)?);
                 let ch = kind.channels();
                 let ssim: Option<(Vec<Vec<f32>>, Vec<Vec<f32>>)> = (kind == SkinMap::Albedo).then(|| {
                     let per = |m: &[f32]| (0..ch).map(|c| ssim_map(&m[c * n..(c + 1) * n], &truth_map[c * n..(c + 1) * n], src)).collect::<Vec<_>>();

@@ -14,7 +14,8 @@
 //! maps, in the evaluation's own regions, is an upper bound on what the texture networks
 //! can gain there from their inputs, up to what the static lines reveal (reported apart).
 
-use super::texture_nets::{expression_masks, map_path, to_chw};
+use super::textures_eval::{expression_masks, map_path};
+use facerig_textures::io::Texture;
 use super::TemplateArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -104,11 +105,11 @@ pub fn run(a: BoundArgs, t: &TemplateArgs) -> Result<()> {
         let st = truth.subject(&s.id)?;
         let subject = st.subject();
         let (skin_true, _) = skin::subject_skin(&atlas, &skin_population, &pop, &names, &subject, &mut skin::texture_rng(seed, index));
-        let read = |key: TextureKey, kind: SkinMap| -> Result<Vec<f32>> { Ok(to_chw(&read_map(&map_path(&ds, s, key, kind)?, kind, src)?)) };
+        let read = |key: TextureKey, kind: SkinMap| -> Result<Vec<f32>> { Ok(Texture::to_chw(&read_map(&map_path(&ds, s, key, kind)?, kind, src)?)) };
         let neutral_files = [read(TextureKey::Neutral, SkinMap::Albedo)?, read(TextureKey::Neutral, SkinMap::Specular)?, read(TextureKey::Neutral, SkinMap::Displacement)?];
         // The rebuilt skin must be the database's: its neutral displacement equals the file
         // up to half-float rounding, or the bound would be about another subject.
-        let rebuilt = to_chw(&skin_true.neutral_maps()[0].displacement);
+        let rebuilt = Texture::to_chw(&skin_true.neutral_maps()[0].displacement);
         let err = rebuilt.iter().zip(&neutral_files[2]).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         worst_rebuild = worst_rebuild.max(err);
         if err > 0.01 {
@@ -223,5 +224,5 @@ pub fn run(a: BoundArgs, t: &TemplateArgs) -> Result<()> {
 }
 
 fn chw_maps(m: &skin::Maps) -> [Vec<f32>; 3] {
-    [to_chw(&m.albedo), to_chw(&m.specular), to_chw(&m.displacement)]
+    [Texture::to_chw(&m.albedo), Texture::to_chw(&m.specular), Texture::to_chw(&m.displacement)]
 }

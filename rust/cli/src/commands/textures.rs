@@ -3,10 +3,11 @@
 use super::TemplateArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use facerig_core::dataset::{Dataset, SubjectMeta, TextureKey};
+use super::textures_eval::subject_inputs;
+use facerig_core::dataset::Dataset;
 use facerig_core::rig::SkinMap;
-use facerig_textures::dynamic::set::{write_map, DynamicSet, MANIFEST, TILE};
-use facerig_textures::dynamic::{BakeOptions, ExpressionInput, Units};
+use facerig_textures::dynamic::set::{write_map, DynamicSet, MANIFEST};
+use facerig_textures::dynamic::{BakeOptions, Units};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -24,7 +25,7 @@ pub enum TexturesCommand {
     /// Measure dynamic against static textures on a synthetic database: for every
     /// subject of a split and FACS expression, maps blended from the true weights and
     /// the true blendshapes against the true expression maps (docs/dynamic-textures.md).
-    Eval(EvalArgs),
+    Eval(super::textures_eval::EvalArgs),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -97,42 +98,12 @@ pub struct BlendArgs {
     pub out: PathBuf,
 }
 
-#[derive(Args)]
-pub struct EvalArgs {
-    #[command(flatten)]
-    pub selection: super::textures_eval::EvalSelection,
-    /// Variants to compare, as UNITS:TEMPERATURE[:FLOOR] (e.g. relative:0.02,
-    /// centimetres:1); default: the bake defaults.
-    #[arg(long, value_delimiter = ',')]
-    pub variants: Vec<String>,
-    /// Write eval.json and eval.md here (else the table goes to stdout).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
-
 pub fn run(cmd: TexturesCommand, t: &TemplateArgs) -> Result<()> {
     match cmd {
         TexturesCommand::Bake(a) => bake(a, t),
         TexturesCommand::Blend(a) => blend(a),
         TexturesCommand::Eval(a) => super::textures_eval::run(a, t),
     }
-}
-
-/// A subject's neutral maps and FACS expressions (scans and maps) from a database.
-pub fn subject_inputs(ds: &Dataset, subject: &SubjectMeta) -> Result<(BTreeMap<SkinMap, PathBuf>, Vec<ExpressionInput>)> {
-    let meta = ds.textures().with_context(|| format!("{}: the database has no textures (synth --textures)", ds.display_root()))?;
-    if !meta.expression_tiles.contains(&TILE) {
-        bail!("{}: the database has no expression maps for tile {TILE}", ds.display_root());
-    }
-    let maps = |key: TextureKey| -> Result<BTreeMap<SkinMap, PathBuf>> {
-        SkinMap::ALL.iter().map(|&k| Ok((k, ds.texture_path(subject, key, k.name(), TILE)?))).collect()
-    };
-    let neutral_maps = maps(TextureKey::Neutral)?;
-    let mut expressions = Vec::new();
-    for e in ds.facs_expressions(subject) {
-        expressions.push(ExpressionInput { name: e.name.clone(), positions: ds.facs_scan(subject, &e.name)?, maps: maps(TextureKey::Facs(&e.name))? });
-    }
-    Ok((neutral_maps, expressions))
 }
 
 fn bake(a: BakeArgs, t: &TemplateArgs) -> Result<()> {

@@ -11,20 +11,50 @@
 //!
 //! PSNR peaks: 1 for albedo (linear) and specular, 1 mm for displacement.
 
-use super::textures::{subject_inputs, EvalArgs};
 use super::TemplateArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use facerig_core::dataset::{Dataset, Split, SubjectMeta};
+use facerig_core::dataset::{Dataset, Split, SubjectMeta, TextureKey};
 use facerig_core::rig::SkinMap;
 use facerig_core::Silent;
 use facerig_synth::truth::Truth;
-use facerig_textures::dynamic::set::read_map;
-use facerig_textures::dynamic::{bake_maps, blendshape_influence, vertex_influence, BakeOptions, BlendMap, Blender, FaceRegion, ShapeInfluence, Units};
+use facerig_textures::dynamic::set::{read_map, TILE};
+use facerig_textures::dynamic::{bake_maps, ExpressionInput, blendshape_influence, vertex_influence, BakeOptions, BlendMap, Blender, FaceRegion, ShapeInfluence, Units};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use glam::Vec3;
 use std::path::PathBuf;
 use std::time::Instant;
+
+#[derive(Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub selection: EvalSelection,
+    /// Variants to compare, as UNITS:TEMPERATURE[:FLOOR] (e.g. relative:0.02,
+    /// centimetres:1); default: the bake defaults.
+    #[arg(long, value_delimiter = ',')]
+    pub variants: Vec<String>,
+    /// Write eval.json and eval.md here (else the table goes to stdout).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// A subject's neutral maps and FACS expressions (scans and maps) from a database.
+pub fn subject_inputs(ds: &Dataset, subject: &SubjectMeta) -> Result<(BTreeMap<SkinMap, PathBuf>, Vec<ExpressionInput>)> {
+    let meta = ds.textures().with_context(|| format!("{}: the database has no textures (synth --textures)", ds.display_root()))?;
+    if !meta.expression_tiles.contains(&TILE) {
+        bail!("{}: the database has no expression maps for tile {TILE}", ds.display_root());
+    }
+    let maps = |key: TextureKey| -> Result<BTreeMap<SkinMap, PathBuf>> {
+        SkinMap::ALL.iter().map(|&k| Ok((k, ds.texture_path(subject, key, k.name(), TILE)?))).collect()
+    };
+    let neutral_maps = maps(TextureKey::Neutral)?;
+    let mut expressions = Vec::new();
+    for e in ds.facs_expressions(subject) {
+        expressions.push(ExpressionInput { name: e.name.clone(), positions: ds.facs_scan(subject, &e.name)?, maps: maps(TextureKey::Facs(&e.name))? });
+    }
+    Ok((neutral_maps, expressions))
+}
 
 const REGIONS: [&str; 3] = ["face", "compress", "stretch"];
 
@@ -314,4 +344,24 @@ pub fn run(a: EvalArgs, t: &TemplateArgs) -> Result<()> {
         None => print!("{md}"),
     }
     Ok(())
+}
+
+/// A database map file of a subject.
+pub fn map_path(ds: &Dataset, s: &SubjectMeta, key: TextureKey, kind: SkinMap) -> Result<PathBuf> {
+    Ok(ds.texture_path(s, key, kind.name(), TILE)?)
+}
+
+/// The evaluation's regions of one expression (face, compressed, stretched), from the
+/// relative edge-length change of its true noiseless geometry.
+pub fn expression_masks(
+    region: &facerig_textures::dynamic::FaceRegion,
+    raster: &facerig_textures::dynamic::Rasterizer,
+    covered: &[bool],
+    truth_lengths: &[f32],
+    geometry_true: &[Vec3],
+    threshold: f32,
+) -> [Vec<bool>; 3] {
+    use facerig_textures::dynamic::{vertex_influence, Units};
+    let strain = raster.rasterize(&vertex_influence(truth_lengths, &region.rings.mean_lengths(geometry_true), Units::Relative));
+    region_masks(covered, &strain, threshold)
 }

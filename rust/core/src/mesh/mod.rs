@@ -192,11 +192,17 @@ impl Format {
 
 /// Reads an OBJ or PLY file, chosen by extension.
 pub fn read_mesh(path: &Path) -> Result<Mesh, MeshError> {
-    let format = Format::from_path(path)?;
+    Format::from_path(path)?;
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, "read", e))?;
-    match format {
-        Format::Obj => obj::parse(&bytes, path),
-        Format::Ply => ply::parse(&bytes, path),
+    parse_mesh(&bytes, path)
+}
+
+/// Parses a file's bytes already read (OBJ or PLY by `path`'s extension; `path` names it
+/// in errors), for callers that also hash them, so a scan is read once.
+pub fn parse_mesh(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
+    match Format::from_path(path)? {
+        Format::Obj => obj::parse(bytes, path),
+        Format::Ply => ply::parse(bytes, path),
     }
 }
 

@@ -122,10 +122,29 @@ def generate(
     seed: Optional[int] = None,
     sigma: Optional[float] = None,
     dynamic_textures: Optional[PathLike] = None,
+    texture_networks: bool = False,
+    texture_res: Optional[int] = None,
+    landmarks: Optional[PathLike] = None,
+    register: Literal["auto", "off"] = "auto",
+    units: Optional[str] = None,
+    scale: Optional[float] = None,
+    up: Optional[str] = None,
+    front: Optional[str] = None,
+    detect_landmarks: Literal["auto", "off"] = "auto",
+    accept_implausible: bool = False,
 ) -> Rig:
     """``facerig-usd generate``: the rig of a neutral (a scan path, a Mesh, or (N, 3)
     float32 points; None: a sampled identity, ``seed`` 7 and ``sigma`` 1 by default).
-    With ``out``, writes the CLI's output folder (rig.<format>, textures/, report.json)."""
+    With ``out``, writes the CLI's output folder (rig.<format>, textures/, report.json).
+    ``dynamic_textures`` / ``texture_networks`` need ``out``; ``landmarks``, ``units``,
+    ``scale``, ``up``, ``front``, ``detect_landmarks``, ``accept_implausible``: a raw
+    scan's registration (as ``facerig-usd register``)."""
+
+def _batch_read_manifest(manifest: PathLike) -> List[tuple]: ...
+def _batch_run_entry(line: int, id: str, spec_json: str, out: PathLike) -> str: ...
+def _batch_write_summary(
+    out: PathLike, manifest: PathLike, rows: Sequence[str], runner: str, wall_seconds: float, jobs: Optional[int] = None
+) -> str: ...
 
 def eval(
     dataset: PathLike,

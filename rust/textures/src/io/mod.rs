@@ -62,6 +62,30 @@ pub struct Texture {
 }
 
 impl Texture {
+    /// The values channel-first (`[C, H, W]`), as the texture networks take them.
+    pub fn to_chw(&self) -> Vec<f32> {
+        let n = self.width * self.height;
+        let mut out = vec![0.0f32; n * self.channels];
+        for i in 0..n {
+            for c in 0..self.channels {
+                out[c * n + i] = self.data[i * self.channels + c];
+            }
+        }
+        out
+    }
+
+    /// A square `r × r` texture from channel-first values (the networks' output).
+    pub fn from_chw(chw: &[f32], channels: usize, r: usize) -> Texture {
+        let n = r * r;
+        let mut data = vec![0.0f32; n * channels];
+        for i in 0..n {
+            for c in 0..channels {
+                data[i * channels + c] = chw[c * n + i];
+            }
+        }
+        Texture::from_data(r, r, channels, data)
+    }
+
     /// A texture with every value `value`.
     pub fn filled(width: usize, height: usize, channels: usize, value: f32) -> Texture {
         Texture { width, height, channels, data: vec![value; width * height * channels] }

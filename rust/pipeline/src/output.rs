@@ -1,0 +1,228 @@
+//! Stage 7, the output: rig, textures and report written into a temporary sibling of the
+//! destination and swapped into place as one transaction, so a reader (or a batch
+//! re-run) sees either the earlier output or the whole new one, never part of one.
+//!
+//! The transaction ([`Output`]) is the pipeline's own small interface until the shared
+//! atomic-replace routine of issue #26 (`facerig_core::fsutil`) lands; then `prepare` and
+//! `commit` become calls to it.
+
+use crate::subject::Subject;
+use crate::util::{hex, GENERATOR, VERSION};
+use anyhow::{bail, Context, Result};
+use facerig_usd_writer::{textures, write_rig, Format, LayerInfo};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub const REPORT: &str = "report.json";
+/// Prefix of the temporary folders (the batch adds the subject id, see [`Output::prepare_tagged`]).
+const TMP_PREFIX: &str = ".facerig-generate-";
+
+/// The checked albedo tiles (1001, 1002), as `textures::check_albedo` returns them.
+pub type Albedo = [Option<(PathBuf, textures::PngSummary)>; 2];
+
+/// The layer `inputs`: the subject's inputs, the albedo tiles' SHA-256 and the digest of
+/// them all (what the rig file's `customLayerData.inputs` holds).
+pub fn layer_inputs(subject_inputs: &BTreeMap<String, String>, albedo: &Albedo) -> Result<(BTreeMap<String, String>, Vec<serde_json::Value>)> {
+    let mut inputs = subject_inputs.clone();
+    let mut albedo_json = Vec::new();
+    for (tile, c) in ["1001", "1002"].iter().zip(albedo) {
+        if let Some((path, _)) = c {
+            let sha = hex(&Sha256::digest(std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?));
+            inputs.insert(format!("albedo{tile}Sha256"), sha.clone());
+            albedo_json.push(serde_json::json!({ "tile": tile, "file": path, "sha256": sha }));
+        }
+    }
+    let digest = inputs_digest(&inputs);
+    inputs.insert("digest".into(), digest);
+    Ok((inputs, albedo_json))
+}
+
+/// What `write_output` wrote.
+pub struct Written {
+    /// The rig file.
+    pub rig: PathBuf,
+    /// report.json's bytes.
+    pub report: Vec<u8>,
+}
+
+/// Writes rig, textures, report (and `extra` files, e.g. the batch's record) into the
+/// prepared output and moves it into place.
+pub fn write_output(subject: &mut Subject, albedo: &Albedo, out: Output, format: Format, started: Instant, extra: &[(&str, Vec<u8>)]) -> Result<Written> {
+    let (inputs, albedo_json) = layer_inputs(&subject.inputs, albedo)?;
+    let digest = inputs["digest"].clone();
+
+    let t0 = Instant::now();
+    let tiles = textures::write_skin_albedo(albedo, out.path())?;
+    subject.timings.insert("textures_s", t0.elapsed().as_secs_f64());
+
+    let rig_name = format!("rig.{}", format.extension());
+    let t0 = Instant::now();
+    let info = LayerInfo { generator: GENERATOR.into(), version: VERSION.into(), inputs };
+    write_rig(&subject.rig, &info, &out.path().join(&rig_name))?;
+    // The dynamic skin's network as MaterialX too (skin.mtlx; nothing without a dynamic skin).
+    facerig_usd_writer::write_skin_mtlx(&subject.rig, out.path())?;
+    subject.timings.insert("usd_s", t0.elapsed().as_secs_f64());
+    subject.timings.insert("total_s", started.elapsed().as_secs_f64());
+
+    let mut files = BTreeMap::new();
+    list_files(out.path(), out.path(), &mut files);
+    let mut inputs_json = std::mem::take(&mut subject.inputs_json);
+    inputs_json["digest"] = digest.into();
+    inputs_json["albedo"] = albedo_json.into();
+    let report = serde_json::json!({
+        "generator": GENERATOR,
+        "version": VERSION,
+        "rig": rig_name,
+        "format": format.extension(),
+        "inputs": inputs_json,
+        "counts": subject.rig.counts(),
+        "textures": tiles,
+        "files_bytes": files,
+        "timings": subject.timings,
+        "assembly": subject.assembly,
+    });
+    let report_bytes = (serde_json::to_string_pretty(&report)? + "\n").into_bytes();
+    let report_path = out.path().join(REPORT);
+    std::fs::write(&report_path, &report_bytes).with_context(|| format!("{}: cannot write", report_path.display()))?;
+    for (name, bytes) in extra {
+        let p = out.path().join(name);
+        std::fs::write(&p, bytes).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
+
+    let dir = out.commit()?;
+    Ok(Written { rig: dir.join(&rig_name), report: report_bytes })
+}
+
+/// The output folder, built in a temporary sibling and renamed into place.
+pub struct Output {
+    dest: PathBuf,
+    tmp: tempfile::TempDir,
+}
+
+impl Output {
+    /// `--out DIR`: an existing DIR is replaced only if it is empty or an earlier output
+    /// (or `force`).
+    pub fn prepare(dest: &Path, force: bool) -> Result<Output> {
+        Self::prepare_with(dest, force, TMP_PREFIX.to_owned())
+    }
+
+    /// A batch subject's output: the temporary folder's name carries `tag` (the subject
+    /// id), and stale ones of the same tag — left by a process killed mid-write, e.g. a
+    /// Dask worker that died — are removed first. A subject is written by one task at a
+    /// time (a retry starts after its worker is gone), so the stale folders of its own
+    /// tag are never another live writer's.
+    pub fn prepare_tagged(dest: &Path, force: bool, tag: &str) -> Result<Output> {
+        // '+' is not an id character (batch::check_id): id "a" never matches id "a.b"'s folders.
+        let prefix = format!("{TMP_PREFIX}{tag}+");
+        if let Some(parent) = dest.parent() {
+            if let Ok(entries) = std::fs::read_dir(parent) {
+                for e in entries.flatten() {
+                    if e.file_name().to_string_lossy().starts_with(&prefix) && e.path().is_dir() {
+                        std::fs::remove_dir_all(e.path()).with_context(|| format!("{}: cannot remove a stale temporary folder", e.path().display()))?;
+                    }
+                }
+            }
+        }
+        Self::prepare_with(dest, force, prefix)
+    }
+
+    fn prepare_with(dest: &Path, force: bool, prefix: String) -> Result<Output> {
+        if dest.exists() {
+            if !dest.is_dir() {
+                bail!("{}: --out exists and is not a folder", dest.display());
+            }
+            if !force && !replaceable(dest) {
+                bail!(
+                    "{}: --out exists and is neither empty nor an earlier facerig-usd output; \
+                     choose another folder, remove it, or pass --force",
+                    dest.display()
+                );
+            }
+        }
+        let parent = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+            _ => PathBuf::from("."),
+        };
+        if parent.exists() && !parent.is_dir() {
+            bail!("{}: cannot create it: {} is not a folder", dest.display(), parent.display());
+        }
+        std::fs::create_dir_all(&parent)
+            .with_context(|| format!("{}: cannot create the output's parent folder {}", dest.display(), parent.display()))?;
+        let tmp = tempfile::Builder::new()
+            .prefix(&prefix)
+            .tempdir_in(&parent)
+            .with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
+        Ok(Output { dest: dest.to_owned(), tmp })
+    }
+
+    /// The temporary folder being filled.
+    pub fn path(&self) -> &Path {
+        self.tmp.path()
+    }
+
+    /// Moves the finished folder into place (replacing an earlier output).
+    fn commit(self) -> Result<PathBuf> {
+        let parent = self.tmp.path().parent().unwrap_or(Path::new(".")).to_owned();
+        let tmp = self.tmp.keep();
+        let result = (|| -> Result<()> {
+            if self.dest.exists() {
+                let old = tempfile::Builder::new().prefix(".facerig-old-").tempdir_in(&parent)?.keep();
+                std::fs::remove_dir(&old)?;
+                std::fs::rename(&self.dest, &old)?;
+                if let Err(e) = std::fs::rename(&tmp, &self.dest) {
+                    let _ = std::fs::rename(&old, &self.dest);
+                    return Err(e.into());
+                }
+                std::fs::remove_dir_all(&old)?;
+            } else {
+                std::fs::rename(&tmp, &self.dest)?;
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e.context(format!("{}: cannot move the finished rig into place", self.dest.display())));
+        }
+        Ok(self.dest)
+    }
+}
+
+/// An empty folder, or one holding an earlier facerig-usd report.
+fn replaceable(dir: &Path) -> bool {
+    let Ok(mut entries) = std::fs::read_dir(dir) else { return false };
+    if entries.next().is_none() {
+        return true;
+    }
+    std::fs::read(dir.join(REPORT))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|v| v["generator"] == GENERATOR)
+}
+
+/// Every file below `dir` (relative, `/`-separated) with its size.
+fn list_files(root: &Path, dir: &Path, files: &mut BTreeMap<String, u64>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            list_files(root, &p, files);
+        } else if let Ok(rel) = p.strip_prefix(root) {
+            let name = rel.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/");
+            files.insert(name, e.metadata().map(|m| m.len()).unwrap_or(0));
+        }
+    }
+}
+
+/// The layer's `inputs` digest: SHA-256 over every `key\0value\0` in key order.
+pub fn inputs_digest(inputs: &BTreeMap<String, String>) -> String {
+    let mut h = Sha256::new();
+    for (k, v) in inputs {
+        h.update(k.as_bytes());
+        h.update([0]);
+        h.update(v.as_bytes());
+        h.update([0]);
+    }
+    hex(&h.finalize())
+}
