@@ -256,6 +256,28 @@ def test_bad_options(template, tmp_path, albedo_png):
         rig.write_usd(tmp_path / "rig.fbx")
 
 
+def test_texture_networks_and_registration_options_are_the_clis(binary, template, tmp_path, albedo_png):
+    """The options Python gained with the pipeline: the same checks and messages as the
+    CLI's flags, before any work (the texture networks' rig itself is the CLI's code:
+    rust/cli/tests/texture_nets.rs runs it end to end)."""
+    with pytest.raises(facerig.InputError, match="texture_networks needs out="):
+        facerig.generate(None, template=template, albedo=albedo_png, texture_networks=True)
+    out = tmp_path / "o"
+    with pytest.raises(facerig.InputError) as e:
+        facerig.generate(None, template=template, texture_networks=True, out=out)
+    assert str(e.value) == cli_error(binary, "generate", "--texture-networks", "--out", out)
+    assert "needs the face tile's albedo" in str(e.value) and not out.exists()
+    with pytest.raises(facerig.InputError, match="--texture-res 32: must be 64–4096"):
+        facerig.generate(None, template=template, albedo=albedo_png, texture_networks=True, texture_res=32, out=out)
+    with pytest.raises(facerig.InputError, match="texture-res sets the --texture-networks maps' size"):
+        facerig.generate(None, template=template, texture_res=128, out=out)
+    with pytest.raises(facerig.InputError, match="--units is an option of a raw scan's registration: it needs --scan"):
+        facerig.generate(None, template=template, units="mm")
+    with pytest.raises(facerig.InputError, match="unknown axis \"sideways\""):
+        facerig.generate(None, template=template, up="sideways")
+    assert not out.exists()
+
+
 # ---------------------------------------------------------------- GIL
 
 

@@ -57,7 +57,9 @@ pub struct Manifest {
 pub fn read_manifest(path: &Path) -> Result<Manifest> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the manifest", path.display()))?;
     let text = std::str::from_utf8(&bytes).map_err(|e| anyhow::anyhow!("{}: not UTF-8 text: {e}", path.display()))?;
-    let base = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_owned();
+    // Paths relative to the manifest's folder ("" for a manifest in the working directory:
+    // its paths stay as written).
+    let base = path.parent().unwrap_or(Path::new("")).to_owned();
     let mut entries = Vec::new();
     let mut seen: HashMap<String, (usize, String)> = HashMap::new();
     for (k, raw) in text.lines().enumerate() {
