@@ -4,7 +4,7 @@ subject), measured side by side in one run, alternating the modes per repeat so 
 from other users of the machine falls on all of them alike. Prints a Markdown table
 (docs/batch.md). The target (issue 28): batch within 1.2× of the sequential wall time.
 
-    python3 scripts/bench_batch.py [--subjects 4] [--repeats 1] [--jobs 1,2] [--blendshapes learned-compact]
+    python3 scripts/bench_batch.py [--subjects 4] [--repeats 1] [--jobs 1,2] [--blendshapes learned-compact] [--bin PATH]
 
 Subjects are sampled identities (seeds 1..N): no scan files needed, the real default
 pipeline (network, assembly, USD).
@@ -34,12 +34,15 @@ def timed(cmd, check=True):
 
 
 def main():
+    global BIN
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--subjects", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--jobs", default="1,2", help="batch --jobs values to measure (comma-separated)")
     ap.add_argument("--blendshapes", default="learned-compact")
+    ap.add_argument("--bin", default=BIN, help="the facerig-usd binary [default: target/release/facerig-usd]")
     a = ap.parse_args()
+    BIN = a.bin
     if not os.path.exists(BIN):
         sys.exit(f"error: {BIN} missing: cargo build --release --ignore-rust-version --workspace")
     jobs = [int(j) for j in a.jobs.split(",")]
