@@ -151,8 +151,9 @@ def test_rerun_skips_finished_subjects_and_regenerates_a_changed_one(binary, cas
 
 def test_dask_with_a_worker_killed_mid_subject(cast, cli_batch, tmp_path):
     """Dask, 2 worker processes: one is killed (SIGKILL) while it writes a subject; the
-    scheduler reschedules the task, the retry removes the dead worker's temporary
-    folder, and the batch ends with the same rigs and summary as the CLI's."""
+    scheduler reschedules the task, the next output transaction in the folder removes
+    the dead worker's temporary (fsutil.clean_stale), and the batch ends with the same
+    rigs and summary as the CLI's, nothing partial or temporary left."""
     from distributed import Client, LocalCluster
 
     out = tmp_path / "dask"
@@ -163,15 +164,17 @@ def test_dask_with_a_worker_killed_mid_subject(cast, cli_batch, tmp_path):
         t.start()
         deadline = time.monotonic() + 120
         while not killed and time.monotonic() < deadline and t.is_alive():
-            # A subject being written: its temporary folder is there; kill its worker.
-            prefix = ".facerig-generate-"
-            busy = [p.name[len(prefix):].split("+", 1)[0] for p in out.glob(prefix + "*")] if out.exists() else []
-            for addr, keys in client.processing().items():
-                running = [k for k in keys if any(str(k).startswith(f"facerig-{i}-") for i in busy if i in GOOD)]
-                if running:
-                    pid = client.run(os.getpid, workers=[addr])[addr]
+            # A subject being written: its temporary folder (.facerig-batch-<pid>-…, fsutil)
+            # is there, named by the worker process that writes it; kill that process.
+            for tmp in out.glob(".facerig-batch-*") if out.exists() else []:
+                pid = int(tmp.name.split("-")[2])
+                try:
+                    workers = {a: p for a, p in client.run(os.getpid).items() if p == pid}
+                except Exception:  # a worker between death and restart
+                    workers = {}
+                if workers:
                     os.kill(pid, signal.SIGKILL)
-                    killed.update(addr=addr, keys=running)
+                    killed.update(pid=pid, temp=tmp.name, worker=next(iter(workers)))
                     break
             time.sleep(0.2)
         t.join(timeout=300)

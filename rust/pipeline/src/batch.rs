@@ -339,7 +339,7 @@ fn run_entry_inner(template: &Template, entry: &Entry, out: &Path, cache: &Diges
     } else {
         let record = serde_json::to_vec_pretty(&Record { id: entry.id.clone(), input_digest: digest.clone(), rig: rig_name.clone() })?;
         // `force`: DIR/<id>/ is the batch's own folder, whatever an earlier run left there.
-        let dest = crate::Destination { dir: &dir, force: true, tag: Some(&entry.id), extra: vec![(RECORD, record)] };
+        let dest = crate::Destination { dir: &dir, force: true, cmd: "batch", extra: vec![(RECORD, record)] };
         let mut prepared = crate::prepare(&entry.spec, Some(dest))?;
         prepared.template_s = Some(0.0);
         prepared.run(template, &Silent)?;

@@ -45,15 +45,15 @@ pub struct Destination<'a> {
     pub dir: &'a Path,
     /// Replace a folder that is not an earlier output.
     pub force: bool,
-    /// A batch subject's id: names its temporary folder, whose stale copies are cleaned.
-    pub tag: Option<&'a str>,
+    /// Names the temporary folder (`.facerig-<cmd>-<pid>-…`): the command writing it.
+    pub cmd: &'a str,
     /// More files written inside the transaction (the batch's record).
     pub extra: Vec<(&'a str, Vec<u8>)>,
 }
 
 impl<'a> Destination<'a> {
     pub fn new(dir: &'a Path) -> Destination<'a> {
-        Destination { dir, force: false, tag: None, extra: Vec::new() }
+        Destination { dir, force: false, cmd: "generate", extra: Vec::new() }
     }
 }
 
@@ -98,11 +98,7 @@ pub fn prepare<'a>(spec: &GenerateSpec, out: Option<Destination<'a>>) -> Result<
     };
     let out = match out {
         Some(d) => {
-            let o = match d.tag {
-                Some(tag) => Output::prepare_tagged(d.dir, d.force, tag)?,
-                None => Output::prepare(d.dir, d.force)?,
-            };
-            Some((o, d.extra))
+            Some((Output::prepare(d.dir, d.force, d.cmd)?, d.extra))
         }
         None => None,
     };
@@ -129,7 +125,7 @@ impl Prepared<'_> {
             }
             if let Some(models) = &self.texture_models {
                 let t0 = Instant::now();
-                let work = tempfile::Builder::new().prefix(".facerig-texture-nets-").tempdir().context("cannot make a temporary folder")?;
+                let work = facerig_core::fsutil::Scratch::new("texture-nets").context("cannot make a temporary folder")?;
                 let (set, report) = textures::network_set(template, &subject, &mut self.albedo, models, self.spec.texture_res, work.path())?;
                 textures::add_to_rig(template, &set, &mut subject, out.path())?;
                 subject.inputs_json["texture_networks"] = report;

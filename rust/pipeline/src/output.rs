@@ -2,13 +2,13 @@
 //! destination and swapped into place as one transaction, so a reader (or a batch
 //! re-run) sees either the earlier output or the whole new one, never part of one.
 //!
-//! The transaction ([`Output`]) is the pipeline's own small interface until the shared
-//! atomic-replace routine of issue #26 (`facerig_core::fsutil`) lands; then `prepare` and
-//! `commit` become calls to it.
+//! The transaction is the project's one routine, `facerig_core::fsutil::OutputDir`;
+//! [`Output`] adds `generate`'s policy of what may be replaced.
 
 use crate::subject::Subject;
 use crate::util::{hex, GENERATOR, VERSION};
 use anyhow::{bail, Context, Result};
+use facerig_core::fsutil::OutputDir;
 use facerig_usd_writer::{textures, write_rig, Format, LayerInfo};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -16,8 +16,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 pub const REPORT: &str = "report.json";
-/// Prefix of the temporary folders (the batch adds the subject id, see [`Output::prepare_tagged`]).
-const TMP_PREFIX: &str = ".facerig-generate-";
 
 /// The checked albedo tiles (1001, 1002), as `textures::check_albedo` returns them.
 pub type Albedo = [Option<(PathBuf, textures::PngSummary)>; 2];
@@ -95,40 +93,18 @@ pub fn write_output(subject: &mut Subject, albedo: &Albedo, out: Output, format:
     Ok(Written { rig: dir.join(&rig_name), report: report_bytes })
 }
 
-/// The output folder, built in a temporary sibling and renamed into place.
+/// The output folder: the policy (what may be replaced) here, the transaction itself is
+/// `facerig_core::fsutil::OutputDir` (built beside the destination, swapped in whole,
+/// removed on an error or a signal; stale temporaries of dead processes cleaned when the
+/// next one starts in that folder).
 pub struct Output {
-    dest: PathBuf,
-    tmp: tempfile::TempDir,
+    dir: OutputDir,
 }
 
 impl Output {
     /// `--out DIR`: an existing DIR is replaced only if it is empty or an earlier output
-    /// (or `force`).
-    pub fn prepare(dest: &Path, force: bool) -> Result<Output> {
-        Self::prepare_with(dest, force, TMP_PREFIX.to_owned())
-    }
-
-    /// A batch subject's output: the temporary folder's name carries `tag` (the subject
-    /// id), and stale ones of the same tag — left by a process killed mid-write, e.g. a
-    /// Dask worker that died — are removed first. A subject is written by one task at a
-    /// time (a retry starts after its worker is gone), so the stale folders of its own
-    /// tag are never another live writer's.
-    pub fn prepare_tagged(dest: &Path, force: bool, tag: &str) -> Result<Output> {
-        // '+' is not an id character (batch::check_id): id "a" never matches id "a.b"'s folders.
-        let prefix = format!("{TMP_PREFIX}{tag}+");
-        if let Some(parent) = dest.parent() {
-            if let Ok(entries) = std::fs::read_dir(parent) {
-                for e in entries.flatten() {
-                    if e.file_name().to_string_lossy().starts_with(&prefix) && e.path().is_dir() {
-                        std::fs::remove_dir_all(e.path()).with_context(|| format!("{}: cannot remove a stale temporary folder", e.path().display()))?;
-                    }
-                }
-            }
-        }
-        Self::prepare_with(dest, force, prefix)
-    }
-
-    fn prepare_with(dest: &Path, force: bool, prefix: String) -> Result<Output> {
+    /// (or `force`). `cmd` names the temporary folder (`.facerig-<cmd>-<pid>-…`).
+    pub fn prepare(dest: &Path, force: bool, cmd: &str) -> Result<Output> {
         if dest.exists() {
             if !dest.is_dir() {
                 bail!("{}: --out exists and is not a folder", dest.display());
@@ -148,44 +124,19 @@ impl Output {
         if parent.exists() && !parent.is_dir() {
             bail!("{}: cannot create it: {} is not a folder", dest.display(), parent.display());
         }
-        std::fs::create_dir_all(&parent)
-            .with_context(|| format!("{}: cannot create the output's parent folder {}", dest.display(), parent.display()))?;
-        let tmp = tempfile::Builder::new()
-            .prefix(&prefix)
-            .tempdir_in(&parent)
-            .with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
-        Ok(Output { dest: dest.to_owned(), tmp })
+        let dir = OutputDir::create(dest, cmd).with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
+        Ok(Output { dir })
     }
 
     /// The temporary folder being filled.
     pub fn path(&self) -> &Path {
-        self.tmp.path()
+        self.dir.path()
     }
 
     /// Moves the finished folder into place (replacing an earlier output).
     fn commit(self) -> Result<PathBuf> {
-        let parent = self.tmp.path().parent().unwrap_or(Path::new(".")).to_owned();
-        let tmp = self.tmp.keep();
-        let result = (|| -> Result<()> {
-            if self.dest.exists() {
-                let old = tempfile::Builder::new().prefix(".facerig-old-").tempdir_in(&parent)?.keep();
-                std::fs::remove_dir(&old)?;
-                std::fs::rename(&self.dest, &old)?;
-                if let Err(e) = std::fs::rename(&tmp, &self.dest) {
-                    let _ = std::fs::rename(&old, &self.dest);
-                    return Err(e.into());
-                }
-                std::fs::remove_dir_all(&old)?;
-            } else {
-                std::fs::rename(&tmp, &self.dest)?;
-            }
-            Ok(())
-        })();
-        if let Err(e) = result {
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Err(e.context(format!("{}: cannot move the finished rig into place", self.dest.display())));
-        }
-        Ok(self.dest)
+        let dest = self.dir.dest().to_owned();
+        self.dir.commit().with_context(|| format!("{}: cannot move the finished rig into place", dest.display()))
     }
 }
 

@@ -119,7 +119,7 @@ pub fn run(a: FitArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
     let albedo = textures::check_albedo(a.albedo.as_deref())?;
     let files = scan_files(&a.scans)?;
-    let out = Output::prepare(&a.out, a.force)?;
+    let out = Output::prepare(&a.out, a.force, "fit")?;
     let template = t.load()?;
     let n = read_neutral(&template, &a.neutral, RegisterMode::Auto, None, &RegistrationOptions::default(), &crate::progress::Bar::default())?;
     let (neutral, mut inputs, subject_json) = (n.positions, n.inputs, n.report);
