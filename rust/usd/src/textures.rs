@@ -65,6 +65,12 @@ pub fn summarize_png(path: &Path) -> Result<PngSummary, WriteError> {
     if frame.width == 0 || frame.height == 0 {
         return Err(err("empty image".into()));
     }
+    // The same rule as `facerig_textures::io::read_albedo` (register's reader), so
+    // `generate --albedo` refuses a grayscale image before any work, as `register` does.
+    if channels < 3 {
+        let plural = if channels == 1 { "" } else { "s" };
+        return Err(err(format!("a grayscale image ({channels} channel{plural}): an albedo must be RGB or RGBA")));
+    }
     let mut sum = [0u64; 3];
     let mut n = 0u64;
     for row in data.chunks_exact(frame.line_size) {
@@ -192,6 +198,22 @@ mod tests {
         assert!(check_albedo(Some(&p)).unwrap_err().to_string().contains("bad.png"));
         let missing = dir.path().join("missing.png");
         assert!(check_albedo(Some(&missing)).unwrap_err().to_string().contains("not found"));
+    }
+
+    #[test]
+    fn grayscale_albedo_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("grey.png");
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, 2, 2);
+            enc.set_color(png::ColorType::Grayscale);
+            enc.set_depth(png::BitDepth::Eight);
+            enc.write_header().unwrap().write_image_data(&[1, 2, 3, 4]).unwrap();
+        }
+        std::fs::write(&p, bytes).unwrap();
+        let e = check_albedo(Some(&p)).unwrap_err().to_string();
+        assert!(e.contains("grey.png") && e.contains("grayscale"), "{e}");
     }
 
     #[test]
