@@ -96,6 +96,9 @@ pub struct BlendArgs {
     /// Output folder for the blended maps.
     #[arg(long)]
     pub out: PathBuf,
+    /// Clamp weights outside [-2, 2] to it instead of refusing them.
+    #[arg(long)]
+    pub clamp_weights: bool,
 }
 
 pub fn run(cmd: TexturesCommand, t: &TemplateArgs) -> Result<()> {
@@ -116,13 +119,13 @@ fn bake(a: BakeArgs, t: &TemplateArgs) -> Result<()> {
     let out = FolderOutput::prepare(&a.out)?;
     let template = t.load()?;
     let region = facerig_textures::dynamic::FaceRegion::new(&template, resolution);
-    let mut manifest = facerig_textures::dynamic::bake(&region, &neutral, &neutral_maps, &expressions, a.options.options(), out.tmp.path(), &crate::progress::Bar::default())?;
+    let mut manifest = facerig_textures::dynamic::bake(&region, &neutral, &neutral_maps, &expressions, a.options.options(), out.path(), &crate::progress::Bar::default())?;
     manifest.source = BTreeMap::from([
         ("dataset".to_owned(), ds.display_root()),
         ("subject".to_owned(), subject.id.clone()),
         ("template".to_owned(), template.digest.clone()),
     ]);
-    DynamicSet { dir: out.tmp.path().to_owned(), manifest: manifest.clone() }.write_manifest()?;
+    DynamicSet { dir: out.path().to_owned(), manifest: manifest.clone() }.write_manifest()?;
     let dir = out.commit()?;
     let s = manifest.softmax.as_ref();
     eprintln!(
@@ -179,11 +182,12 @@ fn blend(a: BlendArgs) -> Result<()> {
     let load_s = t0.elapsed().as_secs_f64();
     let w: Vec<f32> = blender.shapes.iter().map(|s| weights.get(&s.name).copied().unwrap_or(0.0)).collect();
     let t0 = Instant::now();
-    let maps = blender.blend(&w);
+    let policy = if a.clamp_weights { facerig_core::weights::OutOfRange::Clamp } else { facerig_core::weights::OutOfRange::Refuse };
+    let maps = blender.blend_checked(&w, policy, &a.weights.display().to_string()).map_err(anyhow::Error::msg)?;
     let blend_s = t0.elapsed().as_secs_f64();
     let out = FolderOutput::prepare(&a.out)?;
     for (kind, map) in SkinMap::ALL.iter().zip(&maps) {
-        write_map(&out.tmp.path().join(facerig_textures::dynamic::set::map_file(*kind, None)), *kind, map)?;
+        write_map(&out.path().join(facerig_textures::dynamic::set::map_file(*kind, None)), *kind, map)?;
     }
     let dir = out.commit()?;
     eprintln!("blended {} shapes at {r}×{r}: load {load_s:.2} s, blend {:.1} ms", blender.shapes.len(), blend_s * 1e3, r = set.manifest.resolution);
@@ -191,12 +195,11 @@ fn blend(a: BlendArgs) -> Result<()> {
     Ok(())
 }
 
-/// An output folder written as a temporary sibling and renamed into place; an existing
-/// folder is replaced only when empty or holding an earlier output (a `dynamic.json`,
-/// or only maps this command writes).
+/// An output folder: an existing one is replaced only when empty or holding an earlier
+/// output (a `dynamic.json`, or only maps this command writes); the writing itself is the
+/// one output transaction, `fsutil::OutputDir` (built beside, swapped in).
 pub struct FolderOutput {
-    dest: PathBuf,
-    pub tmp: tempfile::TempDir,
+    out: facerig_core::fsutil::OutputDir,
 }
 
 impl FolderOutput {
@@ -214,18 +217,17 @@ impl FolderOutput {
                 bail!("{}: --out holds files that are not an earlier output; choose another folder or remove it", dest.display());
             }
         }
-        let parent = dest.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_owned();
-        std::fs::create_dir_all(&parent).with_context(|| format!("{}: cannot create {}", dest.display(), parent.display()))?;
-        let tmp = tempfile::Builder::new().prefix(".facerig-textures-").tempdir_in(&parent).with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
-        Ok(FolderOutput { dest: dest.to_owned(), tmp })
+        let out = facerig_core::fsutil::OutputDir::create(dest, "textures").with_context(|| format!("{}: cannot prepare the output", dest.display()))?;
+        Ok(FolderOutput { out })
+    }
+
+    /// The folder to fill.
+    pub fn path(&self) -> &Path {
+        self.out.path()
     }
 
     pub fn commit(self) -> Result<PathBuf> {
-        if self.dest.exists() {
-            std::fs::remove_dir_all(&self.dest).with_context(|| format!("{}: cannot replace", self.dest.display()))?;
-        }
-        let tmp = self.tmp.keep();
-        std::fs::rename(&tmp, &self.dest).with_context(|| format!("{}: cannot move the output into place", self.dest.display()))?;
-        Ok(self.dest)
+        let dest = self.out.dest().to_owned();
+        self.out.commit().with_context(|| format!("{}: cannot move the output into place", dest.display()))
     }
 }
