@@ -137,7 +137,7 @@ impl Prepared<'_> {
         let assembly = subject.assembly.clone();
         match self.out {
             Some((out, extra)) => {
-                let written = output::write_output(&mut subject, &self.albedo, out, self.spec.format, self.started, &extra)?;
+                let written = output::write_output(&mut subject, &self.albedo, out, self.spec.format, self.spec.shape_names, self.started, &extra)?;
                 Ok(Generated { rig: subject.rig, inputs, assembly, written: Some(written) })
             }
             None => Ok(Generated { rig: subject.rig, inputs, assembly, written: None }),

@@ -9,7 +9,7 @@ use crate::subject::Subject;
 use crate::util::{hex, GENERATOR, VERSION};
 use anyhow::{bail, Context, Result};
 use facerig_core::fsutil::OutputDir;
-use facerig_usd_writer::{textures, write_rig, Format, LayerInfo};
+use facerig_usd_writer::{textures, write_rig_with, Format, LayerInfo, ShapeNames, WriteOptions};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -47,7 +47,15 @@ pub struct Written {
 
 /// Writes rig, textures, report (and `extra` files, e.g. the batch's record) into the
 /// prepared output and moves it into place.
-pub fn write_output(subject: &mut Subject, albedo: &Albedo, out: Output, format: Format, started: Instant, extra: &[(&str, Vec<u8>)]) -> Result<Written> {
+pub fn write_output(
+    subject: &mut Subject,
+    albedo: &Albedo,
+    out: Output,
+    format: Format,
+    shape_names: ShapeNames,
+    started: Instant,
+    extra: &[(&str, Vec<u8>)],
+) -> Result<Written> {
     let (inputs, albedo_json) = layer_inputs(&subject.inputs, albedo)?;
     let digest = inputs["digest"].clone();
 
@@ -58,9 +66,10 @@ pub fn write_output(subject: &mut Subject, albedo: &Albedo, out: Output, format:
     let rig_name = format!("rig.{}", format.extension());
     let t0 = Instant::now();
     let info = LayerInfo { generator: GENERATOR.into(), version: VERSION.into(), inputs };
-    write_rig(&subject.rig, &info, &out.path().join(&rig_name))?;
+    let options = WriteOptions { shape_names, ..WriteOptions::default() };
+    write_rig_with(&subject.rig, &info, &out.path().join(&rig_name), &options)?;
     // The dynamic skin's network as MaterialX too (skin.mtlx; nothing without a dynamic skin).
-    facerig_usd_writer::write_skin_mtlx(&subject.rig, out.path())?;
+    facerig_usd_writer::write_skin_mtlx_with(&subject.rig, out.path(), &options)?;
     subject.timings.insert("usd_s", t0.elapsed().as_secs_f64());
     subject.timings.insert("total_s", started.elapsed().as_secs_f64());
 
@@ -74,6 +83,7 @@ pub fn write_output(subject: &mut Subject, albedo: &Albedo, out: Output, format:
         "version": VERSION,
         "rig": rig_name,
         "format": format.extension(),
+        "shape_names": crate::spec::shape_names_label(shape_names),
         "inputs": inputs_json,
         "counts": subject.rig.counts(),
         "textures": tiles,

@@ -10,7 +10,7 @@
 use anyhow::{bail, Result};
 use facerig_assembly::Iris;
 use facerig_register::{Axis, Units};
-use facerig_usd_writer::Format;
+use facerig_usd_writer::{Format, ShapeNames};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -76,6 +76,15 @@ pub struct GenerateSpec {
     pub detect_landmarks: DetectMode,
     /// Registration: rig an implausible registration anyway (flagged in the report).
     pub accept_implausible: bool,
+    /// The blendshapes' names in the file: the template's (`ict`) or Apple ARKit's 52
+    /// (`arkit`, docs/arkit.md). Left out of the serialized spec at its default, so the
+    /// input digests of specs written before it existed do not change.
+    #[serde(with = "shape_names_name", skip_serializing_if = "is_ict")]
+    pub shape_names: ShapeNames,
+}
+
+fn is_ict(names: &ShapeNames) -> bool {
+    *names == ShapeNames::Ict
 }
 
 impl Default for GenerateSpec {
@@ -102,6 +111,7 @@ impl Default for GenerateSpec {
             front: None,
             detect_landmarks: DetectMode::Auto,
             accept_implausible: false,
+            shape_names: ShapeNames::Ict,
         }
     }
 }
@@ -119,7 +129,7 @@ pub enum Textures {
 
 impl GenerateSpec {
     /// Every key a spec (a manifest line, besides `id`) may have, in field order.
-    pub const KEYS: [&'static str; 19] = [
+    pub const KEYS: [&'static str; 20] = [
         "scan",
         "albedo",
         "landmarks",
@@ -139,6 +149,7 @@ impl GenerateSpec {
         "front",
         "detect_landmarks",
         "accept_implausible",
+        "shape_names",
     ];
 
     /// The spec's input paths (resolved against a manifest's folder by `batch`).
@@ -394,6 +405,20 @@ named!(iris_name, Iris, |v: Iris| v.name().to_owned(), parse_iris, plain);
 named!(format_name, Format, |v: Format| v.extension().to_owned(), parse_format, plain);
 named!(units_name, Units, |v: Units| v.name().to_owned(), parse_units, optional);
 named!(axis_name, Axis, |v: Axis| v.name(), parse_axis, optional);
+named!(shape_names_name, ShapeNames, |v: ShapeNames| shape_names_label(v).to_owned(), parse_shape_names, plain);
+
+/// `--shape-names`' spellings.
+pub fn parse_shape_names(s: &str) -> Result<ShapeNames, String> {
+    s.parse()
+}
+
+/// The spelling `parse_shape_names` reads back.
+pub fn shape_names_label(v: ShapeNames) -> &'static str {
+    match v {
+        ShapeNames::Ict => "ict",
+        ShapeNames::Arkit => "arkit",
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -417,6 +442,7 @@ mod tests {
             up: Axis::parse("+y"),
             front: Axis::parse("-z"),
             accept_implausible: true,
+            shape_names: ShapeNames::Arkit,
             ..GenerateSpec::default()
         };
         let v = serde_json::to_value(&full).unwrap();

@@ -411,7 +411,7 @@ fn spec_of(options: serde_json::Map<String, serde_json::Value>) -> Result<Genera
 /// template: a loaded Template (default: the default template, loaded once).
 /// albedo, blendshapes, iris, models, format, force, dynamic_textures, texture_networks,
 ///   texture_res, landmarks, register, units, scale, up, front, detect_landmarks,
-///   accept_implausible: the CLI's options (blendshapes: one of BLENDSHAPE_METHODS;
+///   accept_implausible, shape_names ("ict" or "arkit"): the CLI's options (blendshapes: one of BLENDSHAPE_METHODS;
 ///   default learned-compact; up/front as "+y", "-z", …).
 /// out: write the CLI's output folder there (rig.<format>, textures/, report.json,
 ///   skin.mtlx); without it nothing is written (Rig.write_usd writes the layer).
@@ -421,7 +421,7 @@ fn spec_of(options: serde_json::Map<String, serde_json::Value>) -> Result<Genera
 #[pyo3(signature = (neutral=None, *, template=None, albedo=None, blendshapes="learned-compact", out=None, format="usdc",
                     force=false, iris="brown", models=None, seed=None, sigma=None, dynamic_textures=None,
                     texture_networks=false, texture_res=None, landmarks=None, register="auto", units=None, scale=None,
-                    up=None, front=None, detect_landmarks="auto", accept_implausible=false))]
+                    up=None, front=None, detect_landmarks="auto", accept_implausible=false, shape_names="ict"))]
 #[allow(clippy::too_many_arguments)]
 fn generate(
     py: Python<'_>,
@@ -447,6 +447,7 @@ fn generate(
     front: Option<&str>,
     detect_landmarks: &str,
     accept_implausible: bool,
+    shape_names: &str,
 ) -> Result<Rig> {
     use serde_json::json;
     let mut options = serde_json::Map::new();
@@ -457,6 +458,7 @@ fn generate(
     options.insert("detect_landmarks".into(), json!(detect_landmarks));
     options.insert("texture_networks".into(), json!(texture_networks));
     options.insert("accept_implausible".into(), json!(accept_implausible));
+    options.insert("shape_names".into(), json!(shape_names));
     let optional: [(&str, serde_json::Value); 9] = [
         ("albedo", json!(albedo)),
         ("models", json!(models)),

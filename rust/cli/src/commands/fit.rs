@@ -151,7 +151,7 @@ pub fn run(a: FitArgs, t: &TemplateArgs) -> Result<()> {
     });
     let timings = BTreeMap::from([("ebfr_s", fit_s)]);
     let mut subject = finish_subject(&template, &neutral, &shapes, "ebfr", &a.neutral.display().to_string(), inputs, json, timings)?;
-    let path = write_output(&mut subject, &albedo, out, a.format, started, &[])?.rig;
+    let path = write_output(&mut subject, &albedo, out, a.format, Default::default(), started, &[])?.rig;
     eprintln!(
         "EBFR: {} scans, error {:.3} → {:.3} mm",
         scans.len(),

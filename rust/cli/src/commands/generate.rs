@@ -10,9 +10,9 @@ use super::TemplateArgs;
 use anyhow::Result;
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::Args;
-use facerig_pipeline::spec::{parse_format, parse_iris, RegisterMode};
+use facerig_pipeline::spec::{parse_format, parse_iris, parse_shape_names, RegisterMode};
 use facerig_pipeline::{prepare, Destination, GenerateSpec, Method, METHODS};
-use facerig_usd_writer::Format;
+use facerig_usd_writer::{Format, ShapeNames};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -120,6 +120,12 @@ pub struct GenerateArgs {
     /// Texels per side of the --texture-networks maps [default: the albedo's].
     #[arg(long, value_name = "N", requires = "texture_networks")]
     pub texture_res: Option<usize>,
+    /// Names of the blendshapes in the file: ict (the template's 55) or arkit (Apple
+    /// ARKit's 52, so iPhone / Live Link Face capture drives the rig directly: 49 one to
+    /// one, browInnerUp and cheekPuff merged from their halves, the two pupil shapes kept;
+    /// table in docs/arkit.md).
+    #[arg(long, default_value = "ict", value_parser = parse_shape_names)]
+    pub shape_names: ShapeNames,
 }
 
 impl GenerateArgs {
@@ -130,6 +136,7 @@ impl GenerateArgs {
             dynamic_textures: self.dynamic_textures.clone(),
             texture_networks: self.texture_networks,
             texture_res: self.texture_res,
+            shape_names: self.shape_names,
             ..self.subject.spec()
         }
     }
