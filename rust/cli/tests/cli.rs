@@ -239,6 +239,14 @@ fn dynamic_textures_bake_generate_blend_and_eval() {
     let o = run(&["textures", "blend", "--rig", &p("rig"), "--weights", &p("bad.json"), "--out", &p("blend2")]);
     assert!(!o.status.success() && stderr(&o).contains("bad.json") && stderr(&o).contains("noSuchShape"), "{}", stderr(&o));
     assert!(!dir.path().join("blend2").exists(), "no partial output");
+    // A weight far outside [-2, 2] is refused naming the shape (it made ±inf texels), or
+    // clamped with --clamp-weights.
+    std::fs::write(dir.path().join("huge.json"), r#"{"jawOpen": 1e30}"#).unwrap();
+    let o = run(&["textures", "blend", "--rig", &p("rig"), "--weights", &p("huge.json"), "--out", &p("blend3")]);
+    assert!(!o.status.success() && stderr(&o).contains("huge.json") && stderr(&o).contains("jawOpen"), "{}", stderr(&o));
+    assert!(!dir.path().join("blend3").exists(), "no partial output");
+    let o = run(&["textures", "blend", "--rig", &p("rig"), "--weights", &p("huge.json"), "--clamp-weights", "--out", &p("blend3")]);
+    assert!(o.status.success(), "{}", stderr(&o));
     let other = p("db/subjects/S0002/textures/neutral/albedo.1001.png");
     let o = run(&["generate", "--scan", &scan, "--blendshapes", "template", "--albedo", &other, "--dynamic-textures", &p("bake"), "--out", &p("rig2")]);
     assert!(!o.status.success() && stderr(&o).contains("--albedo"), "{}", stderr(&o));
@@ -399,4 +407,27 @@ fn real_scan_registers_and_absurd_ones_are_refused() {
     for d in ["rig-small", "rig-stray", "huge"] {
         assert!(!dir.path().join(d).exists(), "{d}: partial output");
     }
+}
+
+#[test]
+fn generate_names_the_shapes_as_arkit_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rig");
+    let o = run(&["generate", "--blendshapes", "template", "--format", "usda", "--shape-names", "arkit", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let usda = std::fs::read_to_string(out.join("rig.usda")).unwrap();
+    // ARKit's names in the file, the template's gone (docs/arkit.md: 49 renamed, the
+    // brow and cheek halves merged, the pupils kept under their own names).
+    for name in ["eyeBlinkLeft", "jawOpen", "browInnerUp", "cheekPuff", "mouthSmileRight"] {
+        assert!(usda.contains(&format!("\"{name}\"")), "{name} missing");
+    }
+    for name in ["eyeBlink_L", "browInnerUp_L", "cheekPuff_R"] {
+        assert!(!usda.contains(&format!("\"{name}\"")), "{name} still there");
+    }
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["shape_names"], "arkit");
+    let bad = run(&["generate", "--shape-names", "maya", "--out", dir.path().join("x").to_str().unwrap()]);
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("expected ict or arkit"), "{}", stderr(&bad));
+    assert!(!dir.path().join("x").exists());
 }
