@@ -1,11 +1,11 @@
 //! The FACS expression set: 26 expressions built from ICT-FaceKit's action-unit table
-//! (DATA.md), each a 0/1 labelling of the 55 blendshapes. Upper- and lower-face action
+//! (docs/design.md#facs-action-units), each a 0/1 labelling of the 55 blendshapes. Upper- and lower-face action
 //! units are paired so one scan's motions overlap little; non-AU shapes (`mouthClose`,
 //! `mouthLeft/Right`, the pupil dilations) and single-side expressions complete the
 //! coverage. The 20-expression subset drops the redundant single-side ones and the lone
 //! jaw opening, and still labels every blendshape.
 
-/// Action unit → template shapes (DATA.md).
+/// Action unit → template shapes (docs/design.md#facs-action-units).
 pub const ACTION_UNITS: &[(&str, &[&str])] = &[
     ("AU1", &["browInnerUp_L", "browInnerUp_R"]),
     ("AU2", &["browOuterUp_L", "browOuterUp_R"]),
