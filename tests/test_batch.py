@@ -164,10 +164,10 @@ def test_dask_with_a_worker_killed_mid_subject(cast, cli_batch, tmp_path):
         t.start()
         deadline = time.monotonic() + 120
         while not killed and time.monotonic() < deadline and t.is_alive():
-            # A subject being written: its temporary folder (.facerig-batch-<pid>-…, fsutil)
+            # A subject being written: its temporary folder (.facerig-batch-<host>-<pid>-…, fsutil)
             # is there, named by the worker process that writes it; kill that process.
             for tmp in out.glob(".facerig-batch-*") if out.exists() else []:
-                pid = int(tmp.name.split("-")[2])
+                pid = int(tmp.name.split("-")[3])  # .facerig-batch-<host>-<pid>-<start>-<n>
                 try:
                     workers = {a: p for a, p in client.run(os.getpid).items() if p == pid}
                 except Exception:  # a worker between death and restart

@@ -113,17 +113,44 @@ fn start_time(pid: u32) -> Option<u64> {
     rest.split_whitespace().nth(19)?.parse().ok()
 }
 
+/// This machine, as 16 hex digits (FNV-1a of its hostname and /etc/machine-id). Outputs
+/// may sit on a file system several machines share (a batch on a cluster, docs/batch.md):
+/// a pid means nothing on another machine, so a temporary is judged by its pid only on
+/// the machine that made it ([`clean_stale`]).
+fn own_host() -> &'static str {
+    static HOST: OnceLock<String> = OnceLock::new();
+    HOST.get_or_init(|| {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for source in ["/proc/sys/kernel/hostname", "/etc/hostname", "/etc/machine-id"] {
+            for b in fs::read(source).unwrap_or_default().iter().chain(b"\n") {
+                h = (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+        format!("{h:016x}")
+    })
+}
+
 fn temp_name(cmd: &str, suffix: &str) -> String {
     static SEQ: AtomicU64 = AtomicU64::new(0);
     let nanos = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
     let n = (SEQ.fetch_add(1, Ordering::Relaxed) << 32) | u64::from(nanos);
     let cmd: String = cmd.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
-    format!("{PREFIX}{cmd}-{}-{}-{n:x}{suffix}", std::process::id(), own_start_time())
+    format!("{PREFIX}{cmd}-{}-{}-{}-{n:x}{suffix}", own_host(), std::process::id(), own_start_time())
 }
 
-/// The owner recorded in a temporary's name: `Some((pid, start))`, or `None` for a legacy
-/// name (no pid) or a name that is not a facerig temporary at all.
-fn owner_of(name: &str) -> Option<(u32, u64)> {
+/// Who made a temporary, from its name.
+#[derive(Debug, PartialEq, Eq)]
+struct Owner {
+    /// The machine ([`own_host`]); None in names from before hosts were recorded.
+    host: Option<String>,
+    pid: u32,
+    /// The process's start time ([`start_time`]), so a reused pid is not the owner.
+    start: u64,
+}
+
+/// The owner recorded in a temporary's name, or `None` for a legacy name (no pid) or a
+/// name that is not a facerig temporary at all.
+fn owner_of(name: &str) -> Option<Owner> {
     let body = name.strip_prefix(PREFIX)?;
     let body = body.strip_suffix(DEST_NOTE).unwrap_or(body);
     let body = body.strip_suffix(".tmp").unwrap_or(body);
@@ -132,11 +159,20 @@ fn owner_of(name: &str) -> Option<(u32, u64)> {
     let n = parts.next()?;
     let start = parts.next()?.parse::<u64>().ok()?;
     let pid = parts.next()?.parse::<u32>().ok()?;
-    let cmd = parts.next()?;
+    let head = parts.next()?;
+    let (cmd, host) = match head.rsplit_once('-') {
+        Some((cmd, h)) if !cmd.is_empty() && h.len() == 16 && h.bytes().all(|b| b.is_ascii_hexdigit()) => (cmd, Some(h.to_owned())),
+        _ => (head, None),
+    };
     if cmd.is_empty() || n.is_empty() || !n.bytes().all(|b| b.is_ascii_hexdigit()) {
         return None;
     }
-    Some((pid, start))
+    Some(Owner { host, pid, start })
+}
+
+/// Whether a file or folder was last modified more than `age` ago.
+fn older_than(path: &Path, age: Duration) -> bool {
+    fs::symlink_metadata(path).and_then(|m| m.modified()).ok().and_then(|t| t.elapsed().ok()).is_some_and(|a| a > age)
 }
 
 /// Whether the process that made a temporary still runs.
@@ -167,7 +203,8 @@ fn owner_alive(pid: u32, start: u64) -> bool {
 }
 
 /// Removes the `.facerig-*` temporaries in `dir` whose owning process is gone (and legacy
-/// ones — no pid in the name — older than a day). An `-old` folder left by a fallback
+/// ones — no pid in the name — and other machines' ones older than a day: their pid
+/// cannot be checked from here). An `-old` folder left by a fallback
 /// replace that died between its two renames is put back as its destination when that
 /// is missing. Returns what it removed or restored; errors reading `dir` return nothing.
 pub fn clean_stale(dir: &Path) -> Vec<PathBuf> {
@@ -183,18 +220,14 @@ pub fn clean_stale(dir: &Path) -> Vec<PathBuf> {
     for name in names {
         let path = dir.join(&name);
         let stale = match owner_of(&name) {
-            Some((pid, start)) => !owner_alive(pid, start),
+            Some(Owner { host: Some(host), .. }) if host != own_host() => older_than(&path, LEGACY_STALE),
+            Some(Owner { pid, start, .. }) => !owner_alive(pid, start),
             None => {
                 let legacy = ["generate-", "register-", "old-", "textures-", "texture-nets-", "package-", "tex-", "neutral-"]
                     .iter()
                     .any(|p| name[PREFIX.len()..].starts_with(p))
                     || name.ends_with(".tmp");
-                legacy
-                    && fs::symlink_metadata(&path)
-                        .and_then(|m| m.modified())
-                        .ok()
-                        .and_then(|t| t.elapsed().ok())
-                        .is_some_and(|age| age > LEGACY_STALE)
+                legacy && older_than(&path, LEGACY_STALE)
             }
         };
         if !stale || !fs::symlink_metadata(&path).is_ok() {

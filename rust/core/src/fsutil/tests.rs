@@ -55,7 +55,7 @@ fn commit_to_a_new_destination() {
     assert_eq!(out.path().parent().unwrap(), dest.parent().unwrap());
     let name = out.path().file_name().unwrap().to_str().unwrap().to_owned();
     assert!(name.starts_with(".facerig-test-"), "{name}");
-    assert_eq!(owner_of(&name), Some((std::process::id(), own_start_time())));
+    assert_eq!(owner_of(&name), Some(Owner { host: Some(own_host().to_owned()), pid: std::process::id(), start: own_start_time() }));
     fill(out.path(), 1);
     assert_eq!(out.commit().unwrap(), dest);
     assert_eq!(generation(&dest), 1);
@@ -182,10 +182,14 @@ fn scratch_is_removed_on_drop() {
 #[test]
 fn names_parse_back_to_their_owner() {
     let name = temp_name("texture-nets", "");
-    assert_eq!(owner_of(&name), Some((std::process::id(), own_start_time())));
-    assert_eq!(owner_of(&format!("{name}-old")), Some((std::process::id(), own_start_time())));
-    assert_eq!(owner_of(&format!("{name}-old.dest")), Some((std::process::id(), own_start_time())));
-    assert_eq!(owner_of(&temp_name("write", ".tmp")), Some((std::process::id(), own_start_time())));
+    let me = Owner { host: Some(own_host().to_owned()), pid: std::process::id(), start: own_start_time() };
+    assert_eq!(owner_of(&name).as_ref(), Some(&me));
+    assert_eq!(owner_of(&format!("{name}-old")).as_ref(), Some(&me));
+    assert_eq!(owner_of(&format!("{name}-old.dest")).as_ref(), Some(&me));
+    assert_eq!(owner_of(&temp_name("write", ".tmp")).as_ref(), Some(&me));
+    // A name from before hosts were recorded: the owner without a host.
+    assert_eq!(owner_of(".facerig-texture-nets-12-34-ab"), Some(Owner { host: None, pid: 12, start: 34 }));
+    assert_eq!(own_host().len(), 16);
     for legacy in [".facerig-generate-AbC12x", ".facerig-old-Q1w2e3", ".facerig-x.tmp", ".facerig-", "facerig-a-1-2-3", ".facerig--1-2-3"] {
         assert_eq!(owner_of(legacy), None, "{legacy}");
     }
@@ -228,13 +232,24 @@ fn stale_temporaries_of_dead_processes_are_cleaned_and_live_ones_kept() {
     File::open(&old_legacy).unwrap().set_modified(two_days).unwrap();
     let unrelated = root.path().join(".facerigrc");
     fs::write(&unrelated, "keep").unwrap();
+    // Another machine's (a shared file system): its pid means nothing here, so a fresh one
+    // is kept even with a pid dead on this machine, and one two days old is removed.
+    let other_host = if own_host() == "0123456789abcdef" { "fedcba9876543210" } else { "0123456789abcdef" };
+    let foreign = root.path().join(format!(".facerig-generate-{other_host}-{dead}-12345-abc"));
+    fs::create_dir(&foreign).unwrap();
+    let old_foreign = root.path().join(format!(".facerig-batch-{other_host}-{dead}-12345-abd"));
+    fs::create_dir(&old_foreign).unwrap();
+    File::open(&old_foreign).unwrap().set_modified(two_days).unwrap();
+    // This machine's, with the host recorded: judged by the pid as before.
+    let dead_here = root.path().join(format!(".facerig-generate-{}-{dead}-12345-abe", own_host()));
+    fs::create_dir(&dead_here).unwrap();
 
     let mut removed = clean_stale(root.path());
     removed.sort();
-    let mut want = vec![dead_dir.clone(), dead_file.clone(), reused.clone(), old_legacy.clone()];
+    let mut want = vec![dead_dir.clone(), dead_file.clone(), reused.clone(), old_legacy.clone(), old_foreign.clone(), dead_here.clone()];
     want.sort();
     assert_eq!(removed, want);
-    assert!(ours.path().exists() && init.exists() && fresh_legacy.exists() && unrelated.exists());
+    assert!(ours.path().exists() && init.exists() && fresh_legacy.exists() && unrelated.exists() && foreign.exists());
 }
 
 #[test]
