@@ -73,11 +73,23 @@ fn generate_assembles_secondary_parts_from_the_skin_and_reports_the_checks() {
             assert!(c[k]["value_mm"].is_number() && c[k]["reference_mm"].is_number(), "{k}: {}", c[k]);
         }
     }
-    // The rig file carries the chosen iris colour (linear blue).
+    // The rig's iris is a texture of the chosen colour (blue: more blue than red over the
+    // iris, where a brown iris has more red), connected to the Iris material's diffuse.
     let usda = std::fs::read_to_string(a.join("rig.usda")).unwrap();
     let iris = &usda[usda.find("def Material \"Iris\"").expect("an Iris material")..];
-    let line = iris.lines().find(|l| l.contains("inputs:diffuseColor")).unwrap();
-    assert!(line.contains("(0.0684"), "{line}");
+    let iris = &iris[..iris.find("def Material \"LacrimalFluid\"").unwrap_or(iris.len())];
+    assert!(iris.contains("inputs:diffuseColor.connect") && iris.contains("@./textures/iris.png@"), "{iris}");
+    let blue_over_red = |rig: &std::path::Path| {
+        let tex = facerig_textures::io::read_texture(&rig.join("textures/iris.png")).unwrap();
+        let (mut red, mut blue) = (0.0f64, 0.0f64);
+        for px in tex.data.chunks_exact(tex.channels) {
+            red += f64::from(px[0]);
+            blue += f64::from(px[2]);
+        }
+        blue / red
+    };
+    let (blue, brown) = (blue_over_red(&a), blue_over_red(&b));
+    assert!(blue > 1.0 && brown < 1.0, "iris texture blue/red: --iris blue {blue:.2}, brown {brown:.2}");
 
     let o = run(&["generate", "--iris", "purple", "--out", t.join("c").to_str().unwrap()]);
     assert!(!o.status.success());
