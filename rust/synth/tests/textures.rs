@@ -271,7 +271,8 @@ fn check_reports_damaged_textures() {
     assert_eq!(report.problems.len(), 3, "{all}");
     assert!(all.contains("albedo.1002.png"), "{all}");
     assert!(all.contains(&format!("{first}/specular.1001.exr: missing")), "{all}");
-    assert!(all.contains("displacement.1001.exr") && all.contains("1 non-finite"), "{all}");
+    // The EXR reader refuses a non-finite texel itself, naming it (docs/reliability.md).
+    assert!(all.contains("displacement.1001.exr") && all.contains("texel (7, 0)") && all.contains("NaN"), "{all}");
 }
 
 /// The same seed gives the same bytes; textures leave the geometry's bytes untouched;
