@@ -83,7 +83,7 @@ pub fn write_output(
         "version": VERSION,
         "rig": rig_name,
         "format": format.extension(),
-        "shape_names": crate::spec::shape_names_label(shape_names),
+        "shape_names": shape_names.name(),
         "inputs": inputs_json,
         "counts": subject.rig.counts(),
         "textures": tiles,

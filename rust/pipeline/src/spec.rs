@@ -405,19 +405,11 @@ named!(iris_name, Iris, |v: Iris| v.name().to_owned(), parse_iris, plain);
 named!(format_name, Format, |v: Format| v.extension().to_owned(), parse_format, plain);
 named!(units_name, Units, |v: Units| v.name().to_owned(), parse_units, optional);
 named!(axis_name, Axis, |v: Axis| v.name(), parse_axis, optional);
-named!(shape_names_name, ShapeNames, |v: ShapeNames| shape_names_label(v).to_owned(), parse_shape_names, plain);
+named!(shape_names_name, ShapeNames, |v: ShapeNames| v.name().to_owned(), parse_shape_names, plain);
 
 /// `--shape-names`' spellings.
 pub fn parse_shape_names(s: &str) -> Result<ShapeNames, String> {
     s.parse()
-}
-
-/// The spelling `parse_shape_names` reads back.
-pub fn shape_names_label(v: ShapeNames) -> &'static str {
-    match v {
-        ShapeNames::Ict => "ict",
-        ShapeNames::Arkit => "arkit",
-    }
 }
 
 #[cfg(test)]

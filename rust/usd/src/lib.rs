@@ -109,14 +109,23 @@ pub enum ShapeNames {
     Arkit,
 }
 
+impl ShapeNames {
+    /// The spelling `--shape-names` and a spec's `shape_names` use (what `from_str` reads).
+    pub fn name(self) -> &'static str {
+        match self {
+            ShapeNames::Ict => "ict",
+            ShapeNames::Arkit => "arkit",
+        }
+    }
+}
+
 impl std::str::FromStr for ShapeNames {
     type Err = String;
     fn from_str(s: &str) -> Result<ShapeNames, String> {
-        match s {
-            "ict" => Ok(ShapeNames::Ict),
-            "arkit" => Ok(ShapeNames::Arkit),
-            _ => Err(format!("unknown shape names {s:?} (expected ict or arkit)")),
-        }
+        [ShapeNames::Ict, ShapeNames::Arkit]
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("unknown shape names {s:?} (expected ict or arkit)"))
     }
 }
 
