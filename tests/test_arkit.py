@@ -13,7 +13,9 @@ from pxr import Usd, UsdSkel
 
 from conftest import BLENDER_PYTHON, REPO, make_dynamic_rig, skel_deformed
 
-sys.path.insert(0, str(REPO / "rust" / "python" / "python"))
+# The installed package (scripts/python-api.sh), not the source tree: putting
+# rust/python/python on this process's sys.path would shadow the wheel, whose native
+# module the source tree lacks, for every test collected after this one.
 from facerig import arkit  # noqa: E402
 
 ARKIT_WEIGHTS = {"jawOpen": 0.6, "browInnerUp": 0.8, "cheekPuff": 0.5, "eyeBlinkLeft": 1.0, "mouthSmileRight": 0.7,
