@@ -94,13 +94,19 @@ def test_output_under_a_file(binary, tmp_path):
     assert blocker.read_text() == "not a folder"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_read_only_parent(binary, tmp_path):
+    launcher = binary
+    if os.geteuid() == 0:
+        # Root writes into a read-only folder through CAP_DAC_OVERRIDE: CI runs as root, so
+        # the binary runs without that capability (util-linux setpriv), as a user would.
+        launcher = tmp_path / "facerig-usd-without-dac-override"
+        launcher.write_text(f'#!/bin/sh\nexec setpriv --bounding-set=-dac_override -- "{binary}" "$@"\n')
+        launcher.chmod(0o755)
     parent = tmp_path / "ro"
     parent.mkdir()
     parent.chmod(0o555)
     try:
-        fails(binary, parent / "rig", expect=[str(parent / "rig")])
+        fails(launcher, parent / "rig", expect=[str(parent / "rig")])
     finally:
         parent.chmod(0o755)
 
