@@ -370,12 +370,14 @@ impl Assembler {
             });
             body_fits.push((b.name.to_string(), sim));
         }
-        // The lashes on the (corrected) lids, and the teeth behind the lips.
+        // The lashes on the (corrected) lids and off the pupils, and the teeth behind the lips.
         let mut eye_reports = Vec::new();
         for (k, (sim, mut r)) in eyes.into_iter().enumerate() {
             let centre = sim.apply(self.seating.eyes[k].surface.centre);
             let (parts, lashes) = self.seating.attach_parts(k, rest, &mut positions, centre, sim.scale, r.gate);
             (r.parts_moved_mm, r.lashes_moved_mm) = (10.0 * parts, 10.0 * lashes);
+            // On every rig: the lashes of a lid that rests low would hang over the pupil.
+            r.lash_lift = self.seating.lift_lashes(k, &mut positions);
             eye_reports.push(r);
         }
         let teeth = self.seating.seat_teeth(&mut positions, &fitted, start);

@@ -7,6 +7,7 @@ pub mod assemble;
 pub mod blink;
 pub mod checks;
 pub mod iris;
+pub mod lashes;
 pub mod lids;
 pub mod linalg;
 pub mod lips;
@@ -19,6 +20,7 @@ pub use assemble::{unassembled, Assembler, Assembly, DriveReport, NeutralFit, Ne
 pub use blink::BlinkClosure;
 pub use checks::{CheckReport, Checker, Measures};
 pub use iris::Iris;
+pub use lashes::LashLift;
 pub use lids::{LidClearances, LidCorrection};
 pub use lips::{LipClearance, ToothDepths};
 pub use report::{assemble_and_check, Assembled};

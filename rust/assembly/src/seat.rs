@@ -351,6 +351,9 @@ pub struct EyeSeatReport {
     pub lid_moved_mm: f32,
     pub parts_moved_mm: f32,
     pub lashes_moved_mm: f32,
+    /// The lashes turned out of the pupil's line of sight ([`crate::lashes`]; every
+    /// rig, not only real scans).
+    pub lash_lift: crate::lashes::LashLift,
 }
 
 /// What seating did to the teeth.
@@ -378,6 +381,8 @@ pub struct SeatReport {
 /// The template geometry of both eyes and of the mouth.
 pub(crate) struct Seating {
     pub(crate) eyes: [EyeSeat; 2],
+    /// Each eye's lash strands and pupil ([`crate::lashes`]).
+    lashes: [crate::lashes::EyeLashes; 2],
     checker: Checker,
     /// What moves back with the teeth: teeth, gums and tongue.
     jaw: Vec<Range<u32>>,
@@ -414,7 +419,8 @@ impl Seating {
             var += r * r;
         }
         let jaw = checker.jaw_parts.clone();
-        Ok(Seating { eyes: [e0, e1], checker, jaw, scale_sd: var.sqrt() })
+        let lashes = [crate::lashes::EyeLashes::new(template, &checker.eyes[0], 0)?, crate::lashes::EyeLashes::new(template, &checker.eyes[1], 1)?];
+        Ok(Seating { eyes: [e0, e1], lashes, checker, jaw, scale_sd: var.sqrt() })
     }
 
     /// The plausible eyeball scales (relative to the template's).
@@ -469,6 +475,11 @@ impl Seating {
         }
         let e = &self.eyes[k];
         (e.onto_eyeball(points, centre, scale, gate), e.attach_lashes(rest, points, gate))
+    }
+
+    /// Eye `k`'s lashes of `points` turned out of its pupil's line of sight.
+    pub(crate) fn lift_lashes(&self, k: usize, points: &mut [Vec3]) -> crate::lashes::LashLift {
+        self.lashes[k].lift(points)
     }
 
     /// Moves the teeth, gums and tongue of `points` back until no tooth vertex is inside

@@ -71,7 +71,13 @@ fn the_neutral_fit_reads_only_the_skin_and_recovers_a_sampled_identity() {
         assert_eq!(fit.positions[..skin], truth[..skin], "the skin is the scan's");
         assert!(fit.positions.iter().zip(&clean.positions).all(|(a, b)| a.distance(*b) < 1e-5), "secondary parts depend on the skin only");
         let eyeballs = 21451..24591;
-        let err: Vec<f32> = (skin..truth.len()).filter(|i| !eyeballs.contains(i)).map(|i| 10.0 * fit.positions[i].distance(truth[i])).collect();
+        // Lashes turned up off a pupil (lashes.rs; seed 11's right eye) differ from the
+        // identity's by the turn: lashes_turn_out_of_the_pupils_line_of_sight checks them.
+        let turned: Vec<std::ops::Range<u32>> = fit.report.seat.eyes.iter().zip(["EyelashesLeft", "EyelashesRight"]).filter(|(e, _)| e.lash_lift.strands_turned > 0).map(|(_, n)| t.part(n).unwrap().vertices.clone()).collect();
+        let err: Vec<f32> = (skin..truth.len())
+            .filter(|i| !eyeballs.contains(i) && !turned.iter().any(|r| r.contains(&(*i as u32))))
+            .map(|i| 10.0 * fit.positions[i].distance(truth[i]))
+            .collect();
         let mean = err.iter().sum::<f32>() / err.len() as f32;
         let max = err.iter().copied().fold(0.0, f32::max);
         // The PCA identity is recovered from the skin; the teeth differ from the
@@ -392,4 +398,46 @@ fn lips_two_shapes_sink_together_are_pushed_off_at_their_combination() {
         let (b, a) = (pose(&before, names[k]), pose(&after, names[k]));
         assert!(a.teeth_lips_points <= b.teeth_lips_points + 2 && a.teeth_lips_max_mm <= b.teeth_lips_max_mm + 0.05, "{}: {a:?} vs {b:?}", names[k]);
     }
+}
+
+/// The front-view centre of eye `k`'s pupil: the iris vertices of its pupil's rim (UV
+/// radius < 0.12 about the iris disc's centre, in front of the eyeball).
+fn pupil_centre(t: &Template, p: &[Vec3], k: usize) -> glam::Vec2 {
+    let part = t.part(["EyeballLeft", "EyeballRight"][k]).unwrap();
+    let sclera = facerig_assembly::parts::SCLERA[k].clone();
+    let z = sclera.clone().map(|i| p[i as usize].z).sum::<f32>() / sclera.len() as f32;
+    let mut rim = std::collections::BTreeSet::new();
+    for f in part.faces.start as usize..part.faces.end as usize {
+        for (&v, &u) in t.neutral.faces.face(f).iter().zip(t.neutral.faces.face_uvs(f)) {
+            if !sclera.contains(&v) && t.neutral.uvs[u as usize].distance(glam::Vec2::splat(0.5)) < 0.12 && p[v as usize].z > z {
+                rim.insert(v);
+            }
+        }
+    }
+    rim.iter().map(|&v| p[v as usize].truncate()).sum::<glam::Vec2>() / rim.len() as f32
+}
+
+#[test]
+fn lashes_turn_out_of_the_pupils_line_of_sight() {
+    let t = template();
+    // The default rig's identity (`generate --seed 7`): the PCA pitches its eyes down by
+    // 4.4° / 5.9° with the lids; set straight, the pupils come up under lids that rest
+    // 2.0 / 1.45 mm above their centres, and the template's drooping lashes hung across
+    // them (a lash vertex 0.59 / 0.76 mm from the pupil's centre, seen from the front).
+    let (_, mesh) = sample_identity(t, 7, 1.0);
+    let fit = assembler().fit_neutral(t, &mesh.positions).unwrap();
+    for (k, (eye, lashes)) in fit.report.seat.eyes.iter().zip(["EyelashesLeft", "EyelashesRight"]).enumerate() {
+        let l = &eye.lash_lift;
+        assert!(l.closest_before_mm < 0.8 && l.strands_turned > 0, "eye {k}: {l:?}");
+        assert!(l.largest_turn_deg < 30.0, "eye {k}: {l:?}");
+        // No lash vertex in front of the pupil's opening now (measured here, not taken
+        // from the report): 1.3 mm, the hole in the iris mesh.
+        let c = pupil_centre(t, &fit.positions, k);
+        let p = &fit.positions;
+        let near = t.part(lashes).unwrap().vertices.clone().map(|v| p[v as usize].truncate().distance(c)).fold(f32::INFINITY, f32::min);
+        assert!(10.0 * near > 1.3, "eye {k}: a lash vertex {:.2} mm from the pupil's centre", 10.0 * near);
+    }
+    // The template's lashes clear its pupils (2.8 mm): left as they are.
+    let a = assembler().fit_neutral(t, &t.neutral.positions).unwrap();
+    assert!(a.report.seat.eyes.iter().all(|e| e.lash_lift.strands_turned == 0));
 }
