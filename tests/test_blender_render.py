@@ -92,17 +92,11 @@ def template_render(binary, tmp_path_factory):
     return out, blender_render(Path(p.stdout.strip()), out, ["eyes"])
 
 
-# The default rig's right eye: this identity's upper lid rests at the height of the eye's
-# centre (its upper lash roots 0.1 mm below the eyeball's centre, the left eye's 0.6 mm
-# above, the template's 2.4 mm above), so the ray through the pupil's centre meets the
-# upper lashes 7 mm in front of the cornea (docs/blender.md, "Left").
-KNOWN = {("default", "EyeballRight"): "the upper lid at the eye centre's height: lashes over the pupil"}
-
-
 @pytest.mark.parametrize("which,eye", [(w, e) for w in ("template", "default", "real") for e in ("EyeballLeft", "EyeballRight")])
 def test_rays_through_the_iris_centres_hit_the_iris(which, eye, request):
-    if (which, eye) in KNOWN:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=KNOWN[(which, eye)]))
+    # The default rig's right lid rests 1.45 mm above its pupil's centre: the template's
+    # drooping lashes hung across the pupil until assembly turned them up off it
+    # (rust/assembly/src/lashes.rs).
     _, result = request.getfixturevalue({"template": "template_render", "default": "default_render", "real": "real_render"}[which])
     r = result["eyes"]["rays"][eye]
     first = r["first_opaque"]
