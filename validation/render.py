@@ -73,6 +73,10 @@ class TriMesh:
     source_point: np.ndarray  # (M,) index into the USD points
     tile: int
     uv_handedness: float  # +1: cross(n, dp/du) points along +v (USD); -1: along −v
+    # Parts outside the skin: each triangle's material path (usdrig.Part.face_material or
+    # its one material) and the Looks by path; None / {} on skin parts (per-tile maps).
+    tri_material: np.ndarray | None = None
+    looks: dict | None = None
 
 
 def triangulate(part):
@@ -88,6 +92,13 @@ def triangulate(part):
     if part.left_handed:
         tri = tri[:, [0, 2, 1]]
     return tri
+
+
+def triangle_faces(part):
+    """The polygon each of triangulate(part)'s triangles comes from (the same order)."""
+    counts = part.counts
+    return np.concatenate([np.flatnonzero(counts >= k) for k in range(3, int(counts.max()) + 1)]) \
+        if len(counts) else np.zeros(0, np.int64)
 
 
 def smooth_normals(points, tri_points):
@@ -134,8 +145,72 @@ def to_trimeshes(parts):
         tm = TriMesh(p.name, p.points[src].astype(np.float32), normals[inverse[offsets[i] + src]].astype(np.float32),
                      uv.astype(np.float32), faces, src, p.tile, 1.0)
         tm.uv_handedness = _uv_handedness(tm)
+        if p.looks:
+            tm.looks = p.looks
+            tm.tri_material = (p.face_material[triangle_faces(p)] if p.face_material is not None
+                               else np.full(len(faces), p.material, dtype=object))
         out.append(tm)
     return out
+
+
+def submesh(tm, keep, name=None):
+    """The triangles `keep` (a boolean per triangle) of a TriMesh, its vertices compacted."""
+    faces = tm.faces[keep]
+    used, inv = np.unique(faces.ravel(), return_inverse=True)
+    return TriMesh(name or tm.name, tm.positions[used], tm.normals[used], tm.uv[used],
+                   inv.reshape(-1, 3).astype(np.uint32), tm.source_point[used], tm.tile, tm.uv_handedness,
+                   None if tm.tri_material is None else tm.tri_material[keep], tm.looks)
+
+
+def _subdivision(n):
+    """Barycentric weights of the n² sub-triangles of a triangle: (n², 3 corners, 3 weights)."""
+    tris = []
+    for i in range(n):
+        for j in range(n - i):
+            tris.append([(i, j), (i + 1, j), (i, j + 1)])
+            if i + j < n - 1:
+                tris.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+    ij = np.array(tris, np.float64) / n
+    return np.stack([1.0 - ij[..., 0] - ij[..., 1], ij[..., 0], ij[..., 1]], -1)
+
+
+def alpha_tested(tm, opacity, threshold, n=24):
+    """The surface of a TriMesh where `opacity` (an (H, W) array, rows from v = 1 down, as
+    stored) is at least `threshold`, as geometry: each triangle is cut into n² sub-triangles
+    and those whose centre's texel is below the threshold dropped (triangles wholly above it
+    are kept as they are). What an alpha test shows — the lashes as strands, the sclera open
+    over the cornea — for an integrator that does not pass through masked surfaces (direct
+    lighting: a `mask` BSDF renders black behind it) and with shadows that follow the
+    strands. n = 24 gives sub-triangles under a texel of the 1024² lash mask."""
+    h, w = opacity.shape
+    sub = _subdivision(n)  # (S, 3, 3)
+    centre = sub.mean(1)  # (S, 3)
+    f = tm.faces.astype(np.int64)
+    uv = tm.uv.astype(np.float64)[f]  # (T, 3, 2); tm.uv is v-flipped: row = v·H
+    cuv = np.einsum("sk,tkc->tsc", centre, uv)
+    col = np.clip((cuv[..., 0] * w).astype(np.int64), 0, w - 1)
+    row = np.clip((cuv[..., 1] * h).astype(np.int64), 0, h - 1)
+    on = opacity[row, col] >= threshold  # (T, S)
+    whole = on.all(1)
+    keep = submesh(tm, whole)
+    mixed = np.flatnonzero(on.any(1) & ~whole)
+    t_idx, s_idx = np.nonzero(on[mixed])
+    t_idx = mixed[t_idx]
+    wts = sub[s_idx]  # (K, 3 corners, 3 weights)
+    def interp(a):
+        return np.einsum("kcw,kwd->kcd", wts, a.astype(np.float64)[f[t_idx]]).reshape(-1, a.shape[1])
+    nrm = interp(tm.normals)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-20)
+    # Each new vertex stands for the corner of its triangle it is nearest to.
+    src = tm.source_point[f[t_idx][np.arange(len(t_idx))[:, None], wts.argmax(2)]].ravel()
+    k = len(keep.positions)
+    faces = (k + np.arange(3 * len(t_idx))).reshape(-1, 3).astype(np.uint32)
+    mats = None if tm.tri_material is None else np.concatenate([keep.tri_material, tm.tri_material[t_idx]])
+    return TriMesh(tm.name, np.concatenate([keep.positions, interp(tm.positions).astype(np.float32)]),
+                   np.concatenate([keep.normals, nrm.astype(np.float32)]),
+                   np.concatenate([keep.uv, interp(tm.uv).astype(np.float32)]),
+                   np.concatenate([keep.faces, faces]), np.concatenate([keep.source_point, src]), tm.tile,
+                   tm.uv_handedness, mats, tm.looks)
 
 
 def _uv_handedness(tm):
@@ -236,6 +311,46 @@ def skin_bsdf(albedo, specular, normals, roughness):
     if normals is not None:
         inner = {"type": "normalmap", "normalmap": tex(normals, True), "bsdf": inner}
     return m.load_dict(inner)
+
+
+def read_png(path):
+    """A PNG as float32 in [0, 1], (H, W, C), as stored (no colour conversion)."""
+    from PIL import Image
+
+    a = np.asarray(Image.open(path), dtype=np.float32) / 255.0
+    return a[..., None] if a.ndim == 2 else a
+
+
+def srgb_to_linear(c):
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def look_bsdf(look):
+    """A usdrig.Look as a principled BSDF: the diffuse texture's RGB decoded from sRGB (its
+    alpha, where it has one, is the opacity and is applied as geometry: alpha_tested)."""
+    m = init()
+    if isinstance(look.diffuse, (str, Path)):
+        rgb = srgb_to_linear(read_png(look.diffuse)[..., :3])
+        base = {"type": "bitmap", "bitmap": m.Bitmap(np.ascontiguousarray(rgb)), "raw": True, "wrap_mode": "clamp"}
+    else:
+        base = {"type": "rgb", "value": [float(x) for x in look.diffuse]}
+    return m.load_dict({"type": "principled", "base_color": base, "roughness": float(look.roughness),
+                        "metallic": float(look.metallic), "clearcoat": float(look.clearcoat),
+                        "clearcoat_gloss": float(1.0 - look.clearcoat_roughness)})
+
+
+def looked_meshes(tm):
+    """A non-skin TriMesh split by material, each piece alpha-tested where its Look has an
+    opacity texture: [(TriMesh, Look)]."""
+    out = []
+    for mat in sorted(set(tm.tri_material)):
+        look = tm.looks[mat]
+        piece = submesh(tm, tm.tri_material == mat, f"{tm.name}_{Path(mat).name}")
+        if look.opacity is not None:
+            piece = alpha_tested(piece, read_png(look.opacity)[..., look.opacity_channel], look.opacity_threshold)
+        if len(piece.faces):
+            out.append((piece, look))
+    return out
 
 
 # ---------------------------------------------------------------- scene

@@ -50,13 +50,18 @@ def render_views(parts, maps_by_tile, camera, views, res, spp, seed):
             handed = next(t.uv_handedness for t in meshes if t.tile == tile)
             normals = R.normal_map(maps.displacement, R.cm_per_uv(meshes, tile), handed)
         bsdfs[tile] = R.skin_bsdf(maps.albedo, maps.specular, normals, maps.roughness)
-    missing = {t.tile for t in meshes} - set(bsdfs)
+    missing = {t.tile for t in meshes if not t.looks} - set(bsdfs)
     if missing:
         raise ValueError(f"no maps for tiles {sorted(missing)}")
+    # Skin parts take their tile's maps; the eyes, lashes and teeth their own materials.
+    scene_meshes = [(tm, bsdfs[tm.tile]) for tm in meshes if not tm.looks]
+    for tm in meshes:
+        if tm.looks:
+            scene_meshes += [(piece, R.look_bsdf(look)) for piece, look in R.looked_meshes(tm)]
     out = Renders(build_seconds=time.perf_counter() - t0)
     for view in views:
         t1 = time.perf_counter()
-        scene = R.build_scene([(tm, bsdfs[tm.tile]) for tm in meshes], camera[0], camera[1], view, res, spp, seed)
+        scene = R.build_scene(scene_meshes, camera[0], camera[1], view, res, spp, seed)
         out.images[view] = R.render(scene, spp, seed)
         out.seconds[view] = time.perf_counter() - t1
     return out

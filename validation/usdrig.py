@@ -21,9 +21,15 @@ os.environ["PXR_PLUGINPATH_NAME"] = os.pathsep.join(
 from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt  # noqa: E402
 
 # The skin parts (docs/usd.md): Face on tile 1001 with material Skin, the others on 1002 with
-# SkinHead. The eyes, teeth, lashes and mouth interior are not compared: the synthetic
-# database has no textures for them and their motion is not what the methods differ in.
+# SkinHead; they take the per-tile maps (the rig's, or the database's true ones).
 SKIN_PARTS = ("Face", "HeadNeck", "MouthSocket", "EyeSocketLeft", "EyeSocketRight")
+# The rest of the head a user sees: eyeballs (Sclera and Iris, by GeomSubset), lashes,
+# teeth, gums and tongue. The database has no maps for them, so rig and reference both
+# render them with the rig's own materials (its generated eye textures); only their
+# geometry differs. The films over the eye (LacrimalFluid, EyeBlend, EyeOcclusion: constant
+# or soft opacity) are left out: the direct integrator does not see through a partly
+# transparent surface (a `mask` BSDF renders black behind it).
+OTHER_PARTS = ("EyeballLeft", "EyeballRight", "EyelashesLeft", "EyelashesRight", "Teeth", "GumsTongue")
 
 
 @dataclass
@@ -38,12 +44,33 @@ class Part:
     uv: np.ndarray  # (K, 2) float32 primvars:st values
     uv_indices: np.ndarray  # one per face-vertex
     left_handed: bool
-    material: str  # material prim path
+    material: str  # material prim path ("" when bound per GeomSubset)
     tile: int = 0  # UDIM tile of its UVs (1001, 1002); every part lies in one tile
+    # Material per face where GeomSubsets bind them (the eyeballs: Sclera, Iris): a material
+    # path per face; None when the whole mesh has `material`.
+    face_material: np.ndarray | None = None
+    # The materials of a part outside SKIN_PARTS: material path → Look.
+    looks: dict = field(default_factory=dict)
 
     def with_points(self, points):
         return Part(self.name, np.asarray(points, np.float32), self.counts, self.indices, self.uv,
-                    self.uv_indices, self.left_handed, self.material, self.tile)
+                    self.uv_indices, self.left_handed, self.material, self.tile, self.face_material, self.looks)
+
+
+@dataclass
+class Look:
+    """A UsdPreviewSurface as the renderer takes it: diffuse colour (a texture path, sRGB, or
+    linear RGB), roughness, metallic, clearcoat; and the alpha test: where the opacity
+    texture's channel is below the threshold (opacityThreshold, else 0.5) nothing is there."""
+
+    diffuse: object
+    roughness: float = 0.5
+    metallic: float = 0.0
+    clearcoat: float = 0.0
+    clearcoat_roughness: float = 0.01
+    opacity: Path | None = None
+    opacity_channel: int = 0
+    opacity_threshold: float = 0.5
 
 
 @dataclass
@@ -116,7 +143,7 @@ def open_rig(path) -> Rig:
     rig = Rig(path=path, stage=stage, names=list(anim.GetBlendShapesAttr().Get()))
     m = stage.GetPrimAtPath("/FaceRig").GetAttribute("faceRig:blendshapeMethod")
     rig.method = m.Get() if m and m.Get() else ""
-    for name in SKIN_PARTS:
+    for name in SKIN_PARTS + OTHER_PARTS:
         prim = stage.GetPrimAtPath(f"/FaceRig/{name}")
         if not prim:
             raise ValueError(f"{path}: no /FaceRig/{name}")
@@ -138,9 +165,51 @@ def open_rig(path) -> Rig:
             material=str(mat.GetPath()) if mat else "",
         )
         part.tile = _tile_of(part.uv, prim.GetPath())
+        if name in OTHER_PARTS:
+            _read_looks(part, prim, path.parent)
         rig.parts[name] = part
     rig.textures = _static_textures(rig)
     return rig
+
+
+def _read_looks(part, prim, layer_dir):
+    """The part's materials (the mesh's, or per face from its GeomSubsets) as Looks."""
+    subsets = UsdGeom.Subset.GetAllGeomSubsets(UsdGeom.Imageable(prim))
+    bound = [(s, UsdShade.MaterialBindingAPI(s.GetPrim()).ComputeBoundMaterial()[0]) for s in subsets]
+    bound = [(s, m) for s, m in bound if m]
+    materials = []
+    if bound:
+        per_face = np.full(len(part.counts), "", dtype=object)
+        for s, m in bound:
+            per_face[np.array(s.GetIndicesAttr().Get(), np.int64)] = str(m.GetPath())
+            materials.append(m)
+        if (per_face == "").any():
+            raise ValueError(f"{prim.GetPath()}: {(per_face == '').sum()} faces in no material subset")
+        part.face_material = per_face
+    elif part.material:
+        materials.append(UsdShade.Material(prim.GetStage().GetPrimAtPath(part.material)))
+    else:
+        raise ValueError(f"{prim.GetPath()}: no material")
+    for m in materials:
+        part.looks[str(m.GetPath())] = _look(m, layer_dir)
+
+
+def _look(material, layer_dir):
+    tex, consts = _texture_inputs(material)
+    if "diffuseColor" in tex:
+        diffuse = _asset_path(tex["diffuseColor"].GetInput("file").Get(), layer_dir)
+    else:
+        diffuse = tuple(float(x) for x in consts.get("diffuseColor", (0.18, 0.18, 0.18)))
+    look = Look(diffuse, roughness=float(consts.get("roughness", 0.5)), metallic=float(consts.get("metallic", 0.0)),
+                clearcoat=float(consts.get("clearcoat", 0.0)),
+                clearcoat_roughness=float(consts.get("clearcoatRoughness", 0.01)))
+    if "opacity" in tex:
+        sh = tex["opacity"]
+        look.opacity = _asset_path(sh.GetInput("file").Get(), layer_dir)
+        src = material.ComputeSurfaceSource()[0].GetInput("opacity").GetConnectedSources()[0][0]
+        look.opacity_channel = {"r": 0, "g": 1, "b": 2, "a": 3}[str(src.sourceName)]
+        look.opacity_threshold = float(consts.get("opacityThreshold", 0.0)) or 0.5
+    return look
 
 
 def _static_textures(rig):
@@ -151,7 +220,7 @@ def _static_textures(rig):
     layer_dir = rig.path.parent
     out = {}
     for part in rig.parts.values():
-        if part.tile in out:
+        if part.tile in out or part.name not in SKIN_PARTS:
             continue
         mat = UsdShade.Material(rig.stage.GetPrimAtPath(part.material))
         tex, consts = _texture_inputs(mat)

@@ -226,3 +226,60 @@ def test_eval_checks(subject, binary, tmp_path):
     assert checks["facs_mm: truth < template"]["ok"]
     assert checks["template facs_mm ≤ 5.0"]["ok"]
     assert not checks["truth facs_mm ≤ 0.001"]["ok"]
+
+
+def test_eyes_lashes_and_teeth_are_in_the_scene(subject):
+    """The whole head: the eyeballs (Sclera and Iris by GeomSubset), lashes, teeth, gums and
+    tongue are read with their materials; the alpha tests become geometry — the sclera open
+    over the cornea, the lash cards cut to their strands (the kept share of each card's UV
+    area is the mask's share, measured independently at random points); and they change the
+    render where they are: a lighter eye region at the neutral (the white of the eye where the
+    openings were dark holes), the mouth at jawOpen."""
+    from validation.usdrig import OTHER_PARTS
+
+    ds, rig, _ = subject
+    assert set(OTHER_PARTS) <= set(rig.parts)
+    eye = rig.parts["EyeballLeft"]
+    assert sorted(Path(m).name for m in eye.looks) == ["Iris", "Sclera"]
+    lash_look = next(iter(rig.parts["EyelashesLeft"].looks.values()))
+    assert lash_look.opacity is not None and lash_look.opacity_threshold == pytest.approx(0.3)
+    meshes = {tm.name: tm for tm in R.to_trimeshes(list(rig.parts.values()))}
+    pieces = {p.name: (p, look) for p, look in R.looked_meshes(meshes["EyeballLeft"])}
+    sclera, _ = pieces["EyeballLeft_Sclera"]
+    rho = np.hypot(sclera.uv[:, 0] - 0.5, sclera.uv[:, 1] - 0.5)[sclera.faces].mean(1)
+    assert rho.min() > 0.08, rho.min()  # the cornea (alpha 0 inside ρ 0.09) is open
+    assert "EyeballLeft_Iris" in pieces
+
+    def uv_area(tm):
+        e1, e2 = tm.uv[tm.faces[:, 1]] - tm.uv[tm.faces[:, 0]], tm.uv[tm.faces[:, 2]] - tm.uv[tm.faces[:, 0]]
+        return 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+
+    lashes = meshes["EyelashesLeft"]
+    (strands, _), = R.looked_meshes(lashes)
+    kept = uv_area(strands) / uv_area(lashes)
+    mask = R.read_png(lash_look.opacity)[..., 0]
+    rng = np.random.default_rng(0)
+    f = lashes.faces[rng.integers(0, len(lashes.faces), 20000)]
+    b = rng.dirichlet([1, 1, 1], len(f))
+    uv = np.einsum("tk,tkc->tc", b, lashes.uv[f])
+    h, w = mask.shape
+    want = (mask[np.clip((uv[:, 1] * h).astype(int), 0, h - 1), np.clip((uv[:, 0] * w).astype(int), 0, w - 1)] >= 0.3).mean()
+    assert 0.01 < want < 0.5, want  # strands, not a band
+    assert kept == pytest.approx(want, rel=0.15), (kept, want)
+
+    def lum(parts, weights):
+        rgb, _ = R.to_srgb(render_front(posed_parts(rig, weights) if parts is None else parts, static_maps(rig), rig,
+                                        res=128, spp=4))
+        return rgb @ np.array([0.2126, 0.7152, 0.0722])
+
+    skin_only = {n: p for n, p in posed_parts(rig, {}).items() if n not in OTHER_PARTS}
+    whole, bare = lum(None, {}), lum(skin_only, {})
+    # The frame's rows: the eyes at ~25 % of its height, the mouth at ~50–60 %.
+    eyes = slice(0, int(0.4 * 128))
+    changed = np.abs(whole - bare)[eyes] > 0.05
+    assert changed.sum() > 20, changed.sum()
+    assert whole[eyes][changed].mean() > bare[eyes][changed].mean() + 0.1  # white eyes where dark holes were
+    jaw = {"jawOpen": 1.0}
+    skin_jaw = {n: p for n, p in posed_parts(rig, jaw).items() if n not in OTHER_PARTS}
+    mouth = (np.abs(lum(None, jaw) - lum(skin_jaw, jaw)) > 0.05)[int(0.42 * 128):]
+    assert mouth.sum() > 20, mouth.sum()  # teeth, gums and tongue in the open mouth
