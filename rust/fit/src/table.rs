@@ -90,6 +90,32 @@ pub struct MethodRow {
     pub performance_scans: usize,
     /// Mean seconds per subject to make the blendshapes.
     pub seconds_per_subject: f64,
+    /// Share of the template-to-bound gap this method closes, `(template − method) /
+    /// (template − bound)`, on the FACS scans and the performances: present when the
+    /// table has both the `template` and the `bound` row (see [`gap_closed`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gap_closed_facs: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gap_closed_performance: Option<f64>,
+}
+
+/// Method names of the two ends of the gap: the template's own shapes, and the ceiling
+/// of every method that sees only the neutral (the population's `E[B | neutral]`).
+pub const GAP_FROM: &str = "template";
+pub const GAP_TO: &str = "bound";
+
+/// Fills every row's share of the template-to-bound gap closed, per split, when both
+/// ends are in it (a gap of zero leaves it unset).
+pub fn gap_closed(rows: &mut BTreeMap<String, MethodRow>) {
+    let (Some(from), Some(to)) = (rows.get(GAP_FROM), rows.get(GAP_TO)) else {
+        return;
+    };
+    let share = |t: f64, b: f64, m: f64| (t - b != 0.0).then(|| (t - m) / (t - b));
+    let (tf, tp, bf, bp) = (from.facs_mm, from.performance_mm, to.facs_mm, to.performance_mm);
+    for r in rows.values_mut() {
+        r.gap_closed_facs = share(tf, bf, r.facs_mm);
+        r.gap_closed_performance = share(tp, bp, r.performance_mm);
+    }
 }
 
 /// Per-vertex errors of one scan, for a heatmap.
@@ -198,9 +224,11 @@ pub fn evaluate(
             facs_scans: a.facs.len(),
             performance_scans: a.perf.len(),
             seconds_per_subject: a.seconds / a.subjects.max(1) as f64,
+            ..Default::default()
         };
         table.splits.entry(split).or_default().insert(method, row);
     }
+    table.splits.values_mut().for_each(gap_closed);
     Ok(table)
 }
 
@@ -257,4 +285,33 @@ fn evaluate_subject(
         out.push((m.name().to_owned(), a));
     }
     Ok((out, heatmaps))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(facs: f64, perf: f64) -> MethodRow {
+        MethodRow { facs_mm: facs, performance_mm: perf, ..Default::default() }
+    }
+
+    #[test]
+    fn gap_closed_is_the_share_of_the_template_to_bound_distance() {
+        let mut rows = BTreeMap::from([
+            ("template".to_owned(), row(0.40, 0.30)),
+            ("bound".to_owned(), row(0.20, 0.20)),
+            ("learned-compact".to_owned(), row(0.30, 0.32)),
+        ]);
+        gap_closed(&mut rows);
+        let r = &rows["learned-compact"];
+        assert!((r.gap_closed_facs.unwrap() - 0.5).abs() < 1e-12);
+        // Worse than the template: a negative share.
+        assert!((r.gap_closed_performance.unwrap() + 0.2).abs() < 1e-12);
+        assert_eq!((rows["template"].gap_closed_facs, rows["bound"].gap_closed_facs), (Some(0.0), Some(1.0)));
+        // Without the bound row there is no gap to close.
+        let mut rows = BTreeMap::from([("template".to_owned(), row(0.4, 0.3)), ("learned".to_owned(), row(0.3, 0.3))]);
+        gap_closed(&mut rows);
+        assert!(rows.values().all(|r| r.gap_closed_facs.is_none() && r.gap_closed_performance.is_none()));
+        assert!(!serde_json::to_string(&rows["learned"]).unwrap().contains("gap_closed"));
+    }
 }

@@ -50,3 +50,40 @@ pub fn make_subject(pop: &Population, template: &Template, id: String, rng: &mut
     let blendshapes = personalized_blendshapes(pop, template, &parameters);
     Subject { id, identity, idiosyncratic, parameters, neutral, blendshapes }
 }
+
+/// Monte Carlo draws (antithetic pairs) of [`conditional_mean_blendshapes`] used by the
+/// `bound` evaluation method: two independent estimates with 64 pairs agree to within 5 %
+/// of the personalization's size (tests/synth.rs; docs/blendshape-nets.md, "The ceiling").
+pub const CONDITIONAL_MEAN_PAIRS: usize = 64;
+
+/// `E[B | c]`: the population's mean personalized blendshapes of a subject with identity
+/// `c`, over the idiosyncratic part `ε ~ N(0, I)` that no neutral reveals — the best any
+/// method that sees only the neutral can predict (in the mean-square sense). The
+/// personalization is not linear in `z` (rotation, shift limiter, asymmetry × amplitude),
+/// so the mean is taken by Monte Carlo with `pairs` antithetic pairs `±ε` (which cancel
+/// the linear terms exactly), drawn from `seed`.
+pub fn conditional_mean_blendshapes(pop: &Population, template: &Template, identity: &[f32], pairs: usize, seed: u64) -> Vec<Blendshape> {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let predicted = pop.predicted(identity);
+    let n_params = template.blendshapes.len() * PARAMS_PER_SHAPE;
+    let mut sum: Vec<Vec<Vec3>> = template.blendshapes.iter().map(|b| vec![Vec3::ZERO; b.indices.len()]).collect();
+    let draws = 2 * pairs.max(1);
+    for _ in 0..pairs.max(1) {
+        let eps = normals(&mut rng, n_params);
+        let neg: Vec<f32> = eps.iter().map(|e| -e).collect();
+        for e in [&eps, &neg] {
+            let z = pop.parameters(&predicted, e);
+            for (i, acc) in sum.iter_mut().enumerate() {
+                let d = pop.personalize_shape(template, i, &z[i * PARAMS_PER_SHAPE..(i + 1) * PARAMS_PER_SHAPE]);
+                acc.iter_mut().zip(d).for_each(|(a, x)| *a += x);
+            }
+        }
+    }
+    template
+        .blendshapes
+        .iter()
+        .zip(sum)
+        .map(|(b, s)| Blendshape { name: b.name.clone(), indices: b.indices.clone(), deltas: s.into_iter().map(|x| x / draws as f32).collect() })
+        .collect()
+}

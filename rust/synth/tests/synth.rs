@@ -256,3 +256,26 @@ fn the_reader_reports_damage_by_file() {
     let again = generate(template(), &SynthOptions { subjects: 1, seed: 2, performances: 0, force: false, textures: None }, &root, &Silent);
     assert!(again.unwrap_err().to_string().contains("already exists"));
 }
+
+#[test]
+fn conditional_mean_given_the_identity_is_converged_and_closer_to_the_truth_than_the_template() {
+    use facerig_synth::subject::{conditional_mean_blendshapes, make_subject, CONDITIONAL_MEAN_PAIRS};
+    use rand::SeedableRng;
+    let (t, pop) = (template(), population());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let s = make_subject(pop, t, "S".into(), &mut rng);
+    let a = conditional_mean_blendshapes(pop, t, &s.identity, CONDITIONAL_MEAN_PAIRS, 1);
+    let b = conditional_mean_blendshapes(pop, t, &s.identity, CONDITIONAL_MEAN_PAIRS, 2);
+    let sq = |x: &[facerig_core::template::Blendshape], y: &[facerig_core::template::Blendshape]| -> f64 {
+        x.iter().zip(y).map(|(p, q)| p.deltas.iter().zip(&q.deltas).map(|(u, v)| (*u - *v).length_squared() as f64).sum::<f64>()).sum()
+    };
+    let personalization = sq(&s.blendshapes, &t.blendshapes).sqrt();
+    // Two independent Monte Carlo estimates agree to a few % of the personalization.
+    let mc = sq(&a, &b).sqrt() / personalization;
+    assert!(mc < 0.05, "two estimates differ by {mc:.3} of the personalization");
+    // 70 % of the parameters' variance is the identity's: knowing it leaves about √0.3 of
+    // the personalization unexplained; the template leaves all of it.
+    let left = sq(&a, &s.blendshapes).sqrt() / personalization;
+    assert!(left < 0.8, "the conditional mean leaves {left:.3} of the personalization");
+    assert!(a.iter().zip(&t.blendshapes).all(|(x, y)| x.indices == y.indices && x.name == y.name));
+}

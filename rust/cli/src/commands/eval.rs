@@ -20,8 +20,9 @@ pub struct EvalArgs {
     /// The capture database (facerig-usd synth, or real scans in the same layout).
     #[arg(long, value_name = "DATASET")]
     dataset: PathBuf,
-    /// Comma-separated methods: template, dt, ebfr, truth (synthetic databases only),
-    /// learned (Estimation + Tuning networks), learned-estimation, learned-single-branch,
+    /// Comma-separated methods: template, dt, ebfr, truth and bound (synthetic databases
+    /// only; bound: the population's mean shapes given the true identity, the ceiling of
+    /// neutral-only methods), learned (Estimation + Tuning networks), learned-estimation, learned-single-branch,
     /// learned-compact (identity coefficients → linear offsets).
     #[arg(long, default_value = "template,dt,ebfr,truth", value_delimiter = ',')]
     methods: Vec<String>,
@@ -61,6 +62,44 @@ impl Method for TruthMethod {
     }
 }
 
+/// The ceiling of every method that sees only the neutral: `E[B | neutral]` under the
+/// population model, i.e. the mean blendshapes of the subject's true identity over the
+/// idiosyncratic part no neutral reveals (`facerig_synth::subject::conditional_mean_blendshapes`).
+/// Reconstructed on the observed neutral, like every neutral-only method, so the gap
+/// between it and them is the shapes' alone.
+struct BoundMethod {
+    truth: facerig_synth::truth::Truth,
+    population: facerig_synth::Population,
+}
+
+impl Method for BoundMethod {
+    fn name(&self) -> &str {
+        "bound"
+    }
+    fn shapes(&self, template: &Template, s: &SubjectData) -> Result<MethodShapes, String> {
+        let t = self.truth.subject(&s.meta.id).map_err(|e| e.to_string())?;
+        if t.meta.population_version != facerig_synth::population::POPULATION_VERSION {
+            return Err(format!(
+                "the database is population version {}, this build's model is version {}: its conditional mean would be another population's",
+                t.meta.population_version,
+                facerig_synth::population::POPULATION_VERSION
+            ));
+        }
+        // The Monte Carlo stream is the subject's own, so a row does not depend on which
+        // subjects ran beside it.
+        let seed = s.meta.id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+        let shapes = facerig_synth::subject::conditional_mean_blendshapes(
+            &self.population,
+            template,
+            &t.meta.identity,
+            facerig_synth::subject::CONDITIONAL_MEAN_PAIRS,
+            seed,
+        );
+        let v = template.vertex_count();
+        Ok(MethodShapes { neutral: s.neutral.clone(), deltas: shapes.iter().map(|b| b.dense(v)).collect() })
+    }
+}
+
 /// The Table 2 methods named `names` (template, dt, ebfr, truth, learned…), for
 /// `dataset_root` (truth reads its `truth/`); the CLI and the Python API share it.
 pub fn methods_by_name(template: &Template, dataset_root: &Path, names: &[String], models: Option<&Path>) -> Result<Vec<Box<dyn Method>>> {
@@ -85,7 +124,8 @@ pub fn methods_by_name(template: &Template, dataset_root: &Path, names: &[String
             "dt" => Box::new(DtMethod),
             "ebfr" => Box::new(EbfrMethod(EbfrParams::default())),
             "truth" => Box::new(TruthMethod { truth: facerig_synth::truth::Truth::open(dataset_root)? }),
-            other => bail!("unknown method '{other}' (template, dt, ebfr, truth, learned, learned-estimation, learned-single-branch, learned-compact)"),
+            "bound" => Box::new(BoundMethod { truth: facerig_synth::truth::Truth::open(dataset_root)?, population: facerig_synth::Population::new(template) }),
+            other => bail!("unknown method '{other}' (template, dt, ebfr, truth, bound, learned, learned-estimation, learned-single-branch, learned-compact)"),
         });
     }
     Ok(owned)
@@ -123,11 +163,21 @@ fn markdown(table: &Table, a: &EvalArgs) -> String {
     let mut s = format!("# Reconstruction error (mm, face region)\n\ndataset: {}\n\n", a.dataset.display());
     for (split, rows) in &table.splits {
         let regions: Vec<String> = rows.values().next().map(|r| r.regions.keys().cloned().collect()).unwrap_or_default();
-        s += &format!("## {split}\n\n| method | FACS | performance | {} | subjects | scans | s/subject |\n|---|---|---|{}---|---|---|\n", regions.join(" | "), "---|".repeat(regions.len()));
+        // The share of the template-to-bound gap closed, when the table has both rows.
+        let gap = rows.values().any(|r| r.gap_closed_facs.is_some());
+        let pct = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{:.0} %", 100.0 * v));
+        s += &format!(
+            "## {split}\n\n| method | FACS | performance | {}{} | subjects | scans | s/subject |\n|---|---|---|{}{}---|---|---|\n",
+            if gap { "gap closed (FACS, perf.) | " } else { "" },
+            regions.join(" | "),
+            if gap { "---|" } else { "" },
+            "---|".repeat(regions.len())
+        );
         for (name, r) in rows {
             let reg: Vec<String> = regions.iter().map(|k| format!("{:.3}", r.regions.get(k).copied().unwrap_or(0.0))).collect();
+            let g = if gap { format!("{}, {} | ", pct(r.gap_closed_facs), pct(r.gap_closed_performance)) } else { String::new() };
             s += &format!(
-                "| {name} | {:.3} | {:.3} | {} | {} | {} + {} | {:.2} |\n",
+                "| {name} | {:.3} | {:.3} | {g}{} | {} | {} + {} | {:.2} |\n",
                 r.facs_mm,
                 r.performance_mm,
                 reg.join(" | "),
