@@ -2,7 +2,7 @@
 //! neutral → per shape a reduced-rank linear map to its offsets on the template shape's
 //! face-region support, `ΔS_i = b_i + Σ_k (A_i P c + a_i)_k U_ik`, `P` shared by all shapes.
 
-use crate::face::{face_deltas, IdentityProjector};
+use crate::face::face_deltas;
 use crate::NetsError;
 use facerig_core::Template;
 use glam::Vec3;
@@ -28,7 +28,6 @@ pub struct Compact {
     b: Vec<f32>,
     /// (shape, face vertex) of each support entry, shape-major, vertices ascending.
     entries: Vec<(usize, usize)>,
-    projector: IdentityProjector,
 }
 
 fn tensor_f32(
@@ -116,20 +115,17 @@ impl Compact {
             a_vec: tensor_f32(&st, "a", &[n, k], path)?,
             u: tensor_f32(&st, "U", &[k, 3, nnz], path)?,
             b: tensor_f32(&st, "b", &[3, nnz], path)?,
-            projector: IdentityProjector::new(template, face),
             config,
             entries,
         })
     }
 
-    /// The identity coefficients the variant sees.
-    pub fn coefficients(&self, template: &Template, neutral: &[Vec3]) -> Vec<f32> {
-        self.projector.coefficients(template, neutral)
-    }
-
-    /// Face-region offsets `[N][V]` (cm).
-    pub fn offsets(&self, template: &Template, neutral: &[Vec3]) -> Vec<Vec<Vec3>> {
-        let c = self.coefficients(template, neutral);
+    /// Face-region offsets `[N][V]` (cm) for the identity coefficients `c` (the
+    /// predictor's [`crate::face::IdentityInput`]).
+    pub fn offsets(&self, c: &[f32]) -> Result<Vec<Vec<Vec3>>, NetsError> {
+        if c.len() != self.config.identity {
+            return Err(NetsError::Invalid(format!("{} identity coefficients, the compact variant takes {}", c.len(), self.config.identity)));
+        }
         let (n, k, d, q) = (
             self.config.shapes,
             self.config.rank,
@@ -159,6 +155,6 @@ impl Compact {
             }
             out[i][x] = Vec3::from_array(p);
         }
-        out
+        Ok(out)
     }
 }

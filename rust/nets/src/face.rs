@@ -7,7 +7,10 @@
 //! network's inputs and the sampling of its outputs match exactly.
 
 use facerig_core::geometry_image::UvLayout;
-use facerig_core::linalg::DenseCholesky;
+use facerig_core::identity::{
+    neutral_from_coefficients, sampled_mahalanobis_quantile, IdentityEstimate, IdentityFit, MAP_RESIDUAL_SD_CM,
+    TRAINING_RANGE_QUANTILE_Z,
+};
 use facerig_core::template::Blendshape;
 use facerig_core::Template;
 use glam::{Vec2, Vec3};
@@ -321,67 +324,77 @@ pub fn personalize(
     }
 }
 
-/// Least-squares identity coefficients of a neutral: `c = argmin Σ_x ‖S_0 + Σ_k c_k M_k(x)
-/// − neutral(x)‖²` over the face region, with the template's identity modes `M_k`. The
-/// compact variant's input (docs/design.md#compact-variant).
-#[derive(Clone, Debug)]
-pub struct IdentityProjector {
-    face: Range<u32>,
-    modes: usize,
-    /// Cholesky factorization of `MᵀM`.
-    chol: DenseCholesky,
+/// The identity fit the networks' input comes from, for training (the pack) and inference
+/// alike: the MAP fit of `facerig_core::identity` on the face region with the modes'
+/// prior (docs/blendshape-nets.md, "Input"). On a noiseless sampled identity the prior
+/// moves the weakest modes' coefficients by ~0.01 σ from the plain least-squares fit; on
+/// a real face it keeps those modes from absorbing misalignment and detail.
+pub fn identity_fit(template: &Template, face: Range<u32>) -> IdentityFit {
+    IdentityFit::new(template, face, MAP_RESIDUAL_SD_CM)
 }
 
-impl IdentityProjector {
-    pub fn new(template: &Template, face: Range<u32>) -> IdentityProjector {
-        let k = template.identity_count;
-        let rows: Vec<&[Vec3]> = (0..k)
-            .map(|i| &template.identity_mode(i)[face.start as usize..face.end as usize])
-            .collect();
-        let mut gram = vec![0.0f64; k * k];
-        for a in 0..k {
-            for b in 0..=a {
-                let s: f64 = rows[a]
-                    .iter()
-                    .zip(rows[b])
-                    .map(|(p, q)| p.dot(*q) as f64)
-                    .sum();
-                gram[a * k + b] = s;
-                gram[b * k + a] = s;
-            }
-        }
-        // The modes are linearly independent on the face region, so the Gram matrix is
-        // positive definite; a failure means a broken template.
-        let chol = DenseCholesky::of(&gram, k).expect("identity modes are independent on the face region");
-        IdentityProjector {
-            face,
-            modes: k,
-            chol,
-        }
+/// What the networks see of a neutral's identity (`learned` and `learned-compact` alike):
+/// the MAP fit, pulled back along its own direction to the edge of the training range
+/// when it lies beyond it. Beyond that edge the networks extrapolate (a linear map for
+/// the compact variant grows without bound), so the shapes are predicted for the nearest
+/// identity of the trained range and the report says so.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IdentityInput {
+    /// The MAP fit of the neutral.
+    pub estimate: IdentityEstimate,
+    /// The coefficients the networks see.
+    pub coefficients: Vec<f32>,
+    /// The edge of the training range (Mahalanobis distance).
+    pub training_max: f64,
+    /// The factor the coefficients were scaled by (1: within the range).
+    pub shrink: f64,
+}
+
+impl IdentityInput {
+    /// The input of `neutral` under `fit`.
+    pub fn of(template: &Template, fit: &IdentityFit, neutral: &[Vec3]) -> Result<IdentityInput, crate::NetsError> {
+        let estimate = fit.fit(template, neutral).map_err(|e| crate::NetsError::Invalid(e.to_string()))?;
+        let training_max = sampled_mahalanobis_quantile(fit.modes(), TRAINING_RANGE_QUANTILE_Z);
+        let shrink = if estimate.mahalanobis > training_max { training_max / estimate.mahalanobis } else { 1.0 };
+        let coefficients = estimate.coefficients.iter().map(|&c| (c as f64 * shrink) as f32).collect();
+        Ok(IdentityInput { estimate, coefficients, training_max, shrink })
     }
 
-    pub fn modes(&self) -> usize {
-        self.modes
+    pub fn beyond_training_range(&self) -> bool {
+        self.shrink < 1.0
     }
 
-    pub fn coefficients(&self, template: &Template, neutral: &[Vec3]) -> Vec<f32> {
-        let k = self.modes;
-        let f = self.face.start as usize..self.face.end as usize;
-        let offset: Vec<Vec3> = neutral[f.clone()]
-            .iter()
-            .zip(&template.neutral.positions[f.clone()])
-            .map(|(p, q)| *p - *q)
-            .collect();
-        let mut rhs: Vec<f64> = (0..k)
-            .map(|i| {
-                template.identity_mode(i)[f.clone()]
-                    .iter()
-                    .zip(&offset)
-                    .map(|(m, d)| m.dot(*d) as f64)
-                    .sum()
-            })
-            .collect();
-        self.chol.solve(&mut rhs);
-        rhs.into_iter().map(|x| x as f32).collect()
+    /// The neutral the image networks see: the template neutral plus the input identity
+    /// (the registration's residual detail is not part of what they were trained on).
+    pub fn neutral(&self, template: &Template) -> Vec<Vec3> {
+        neutral_from_coefficients(template, &self.coefficients)
+    }
+
+    /// The warning for an identity beyond the training range.
+    pub fn warning(&self) -> Option<String> {
+        self.beyond_training_range().then(|| {
+            format!(
+                "the neutral's identity is at Mahalanobis distance {:.1} ({:.2} σ per mode), beyond the networks' training range ({:.1}, the 99.9 % point of sampled identities): the blendshapes are predicted for the identity scaled back to {:.1} (× {:.2})",
+                self.estimate.mahalanobis,
+                self.estimate.rms_per_mode(),
+                self.training_max,
+                self.training_max,
+                self.shrink
+            )
+        })
+    }
+
+    /// report.json's `identity` entry.
+    pub fn report(&self, fit: &IdentityFit) -> serde_json::Value {
+        serde_json::json!({
+            "fit": "MAP on the face region, prior c ~ N(0, I)",
+            "residual_sd_cm": fit.residual_sd_cm(),
+            "mahalanobis": self.estimate.mahalanobis,
+            "rms_per_mode": self.estimate.rms_per_mode(),
+            "residual_rms_mm": 10.0 * self.estimate.residual_rms_cm,
+            "training_max_mahalanobis": self.training_max,
+            "beyond_training_range": self.beyond_training_range(),
+            "shrink": self.shrink,
+        })
     }
 }

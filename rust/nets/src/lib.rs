@@ -14,6 +14,7 @@ pub mod model;
 pub mod pack;
 pub mod predictor;
 pub mod resample;
+pub mod smooth;
 pub mod strain;
 pub mod texture;
 

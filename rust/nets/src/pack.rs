@@ -8,8 +8,8 @@
 //!
 //! | name | dtype, shape | what |
 //! |---|---|---|
-//! | `neutral_image` | f32 `[S, 3, R, R]` | identity offset `S_0^j − S_0` (cm), [`FaceSpace::identity_image`] |
-//! | `identity_coeffs` | f32 `[S, 100]` | least-squares identity coefficients of the neutral ([`face::IdentityProjector`]) |
+//! | `neutral_image` | f32 `[S, 3, R, R]` | identity offset of the input identity (cm), [`FaceSpace::identity_image`] of [`face::IdentityInput::neutral`] |
+//! | `identity_coeffs` | f32 `[S, 100]` | MAP identity coefficients of the neutral ([`face::identity_fit`], the input the compact variant sees at inference) |
 //! | `subject_split` | u8 `[S]` | 0 train, 1 test |
 //! | `scan_subject` | i64 `[K]` | subject of each scan |
 //! | `scan_expression` | i64 `[K]` | index into the metadata's expressions |
@@ -99,7 +99,7 @@ pub fn write_pack(
     let bwp_space = FaceSpace::new(template, options.bwp_resolution);
     let setup = EvalSetup::from_template(template);
     let face = space.vertices.clone();
-    let projector = face::IdentityProjector::new(template, face.clone());
+    let projector = face::identity_fit(template, face.clone());
     let v = face.len();
     let deltas = face::face_deltas(template, &face);
     let (branch_a, branch_b) = face::branches(&deltas);
@@ -127,8 +127,10 @@ pub fn write_pack(
         .par_iter()
         .map(|s| -> Result<SubjectData, NetsError> {
             let neutral = dataset.neutral(s)?;
-            let image = space.identity_image(template, &neutral);
-            let coeffs = projector.coefficients(template, &neutral);
+            // The networks' input exactly as inference computes it (face::IdentityInput).
+            let input = face::IdentityInput::of(template, &projector, &neutral)?;
+            let image = space.identity_image(template, &input.neutral(template));
+            let coeffs = input.coefficients;
             let mut scans = Vec::new();
             for e in dataset.facs_expressions(s) {
                 let scan = dataset.facs_scan(s, &e.name)?;

@@ -5,7 +5,8 @@
 //! Vertices outside the face region (part `Face`) keep the template delta: the secondary
 //! parts follow the face in the assembly stage (docs/design.md#assembly), not here.
 
-use crate::face::{personalize, FaceSpace};
+use crate::face::{identity_fit, personalize, FaceSpace, IdentityInput};
+use facerig_core::identity::IdentityFit;
 use crate::model::{Generator, NetworkFile, UpsampleImpl, WeightPredictor};
 use crate::NetsError;
 use candle_core::{Device, Tensor};
@@ -92,6 +93,8 @@ pub fn models_dir(explicit: Option<&Path>) -> Result<PathBuf, NetsError> {
 pub struct Predictor {
     pub dir: PathBuf,
     pub space: FaceSpace,
+    /// The identity fit every network's input comes from ([`IdentityInput`]).
+    pub identity: IdentityFit,
     pub device: Device,
     estimation: Generator,
     tuning: Option<Generator>,
@@ -171,6 +174,7 @@ impl Predictor {
         };
         Ok(Predictor {
             dir: dir.to_owned(),
+            identity: identity_fit(template, space.vertices.clone()),
             space,
             device,
             estimation,
@@ -190,11 +194,30 @@ impl Predictor {
         }
     }
 
-    /// The network input of a neutral, `[1, 3, R, R]`.
-    pub fn input(&self, template: &Template, neutral: &[Vec3]) -> Result<Tensor, NetsError> {
+    /// What the networks see of a neutral's identity: the MAP fit, scaled back to the
+    /// training range when beyond it (the same for every stage).
+    pub fn identity_input(&self, template: &Template, neutral: &[Vec3]) -> Result<IdentityInput, NetsError> {
+        if neutral.len() != template.vertex_count() {
+            return Err(NetsError::Invalid(format!(
+                "the neutral has {} vertices, the template {}",
+                neutral.len(),
+                template.vertex_count()
+            )));
+        }
+        if let Some(p) = neutral.iter().position(|p| !p.is_finite()) {
+            return Err(NetsError::Invalid(format!(
+                "the neutral's vertex {p} is not finite"
+            )));
+        }
+        IdentityInput::of(template, &self.identity, neutral)
+    }
+
+    /// The image networks' input for an identity input, `[1, 3, R, R]`: the geometry
+    /// image of the input identity's offset from the template neutral.
+    pub fn input(&self, template: &Template, identity: &IdentityInput) -> Result<Tensor, NetsError> {
         let r = self.space.resolution;
         Ok(Tensor::from_vec(
-            self.space.identity_image(template, neutral),
+            self.space.identity_image(template, &identity.neutral(template)),
             (1, 3, r, r),
             &self.device,
         )?)
@@ -230,26 +253,24 @@ impl Predictor {
         neutral: &[Vec3],
         stage: Stage,
     ) -> Result<Vec<Vec<Vec3>>, NetsError> {
-        if neutral.len() != template.vertex_count() {
-            return Err(NetsError::Invalid(format!(
-                "the neutral has {} vertices, the template {}",
-                neutral.len(),
-                template.vertex_count()
-            )));
-        }
-        if let Some(p) = neutral.iter().position(|p| !p.is_finite()) {
-            return Err(NetsError::Invalid(format!(
-                "the neutral's vertex {p} is not finite"
-            )));
-        }
+        self.offsets_for(template, &self.identity_input(template, neutral)?, stage)
+    }
+
+    /// The predicted face-region offsets for an identity input, `[N][V]` (cm).
+    pub fn offsets_for(
+        &self,
+        template: &Template,
+        identity: &IdentityInput,
+        stage: Stage,
+    ) -> Result<Vec<Vec<Vec3>>, NetsError> {
         if stage == Stage::Compact {
-            return Ok(self
+            return self
                 .compact
                 .as_ref()
                 .ok_or_else(|| missing(&self.dir, COMPACT_FILE))?
-                .offsets(template, neutral));
+                .offsets(&identity.coefficients);
         }
-        let images = self.offset_images(&self.input(template, neutral)?, stage)?;
+        let images = self.offset_images(&self.input(template, identity)?, stage)?;
         let flat: Vec<f32> = images.flatten_all()?.to_vec1()?;
         let n = template.blendshapes.len();
         Ok((0..n).map(|k| self.space.sample_chw(&flat, k)).collect())
@@ -262,7 +283,17 @@ impl Predictor {
         neutral: &[Vec3],
         stage: Stage,
     ) -> Result<Vec<Blendshape>, NetsError> {
-        let offsets = self.offsets(template, neutral, stage)?;
+        self.predict_for(template, &self.identity_input(template, neutral)?, stage)
+    }
+
+    /// The personalized blendshapes for an identity input (see [`Predictor::identity_input`]).
+    pub fn predict_for(
+        &self,
+        template: &Template,
+        identity: &IdentityInput,
+        stage: Stage,
+    ) -> Result<Vec<Blendshape>, NetsError> {
+        let offsets = self.offsets_for(template, identity, stage)?;
         let face = self.space.vertices.clone();
         Ok(template
             .blendshapes

@@ -150,13 +150,50 @@ fn personalized_shapes_keep_the_template_support_and_only_large_offsets_elsewher
 fn identity_coefficients_recover_a_sampled_identity() {
     let t = template();
     let face = t.part("Face").unwrap().vertices.clone();
-    let p = facerig_nets::face::IdentityProjector::new(t, face);
-    let (c, mesh) = facerig_core::identity::sample_identity(t, 11, 1.0);
-    let got = p.coefficients(t, &mesh.positions);
-    let worst = c
-        .iter()
-        .zip(&got)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
-    assert!(worst < 1e-2, "max coefficient error {worst}");
+    // Plain least squares and the networks' MAP fit both recover a sampled identity: on
+    // a noiseless face the prior moves the weakest modes' coefficients by ~0.01 σ (0.014
+    // here), far less than their spread.
+    for (fit, tolerance) in [
+        (facerig_core::identity::IdentityFit::new(t, face.clone(), 0.0), 1e-2),
+        (facerig_nets::face::identity_fit(t, face.clone()), 2e-2),
+    ] {
+        let (c, mesh) = facerig_core::identity::sample_identity(t, 11, 1.0);
+        let got = fit.fit(t, &mesh.positions).unwrap();
+        let worst = c
+            .iter()
+            .zip(&got.coefficients)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < tolerance, "σ {}: max coefficient error {worst}", fit.residual_sd_cm());
+        assert!(got.residual_rms_cm < 1e-3, "residual {}", got.residual_rms_cm);
+    }
+}
+
+#[test]
+fn an_identity_beyond_the_training_range_is_scaled_back_to_its_edge_and_said_so() {
+    let t = template();
+    let face = t.part("Face").unwrap().vertices.clone();
+    let fit = facerig_nets::face::identity_fit(t, face);
+    let (_, mesh) = facerig_core::identity::sample_identity(t, 11, 1.0);
+    let inside = facerig_nets::face::IdentityInput::of(t, &fit, &mesh.positions).unwrap();
+    assert_eq!(inside.shrink, 1.0);
+    assert!(inside.warning().is_none());
+    assert_eq!(inside.coefficients, inside.estimate.coefficients);
+    // 99.9 % of N(0, I_100) draws lie within √χ²(100, 0.999) = 12.22.
+    assert!((inside.training_max - 12.22).abs() < 0.02, "{}", inside.training_max);
+    // The same face at σ = 2: about twice as far, beyond the range.
+    let (_, far) = facerig_core::identity::sample_identity(t, 11, 2.0);
+    let out = facerig_nets::face::IdentityInput::of(t, &fit, &far.positions).unwrap();
+    assert!(out.estimate.mahalanobis > out.training_max, "{}", out.estimate.mahalanobis);
+    let norm = out.coefficients.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt();
+    assert!((norm - out.training_max).abs() < 1e-3 * out.training_max, "{norm}");
+    assert!(out.shrink < 0.7);
+    let w = out.warning().expect("a warning");
+    assert!(w.contains("beyond the networks' training range"), "{w}");
+    assert_eq!(out.report(&fit)["beyond_training_range"], true);
+    // A broken neutral is a named error.
+    let mut bad = mesh.positions.clone();
+    bad[5] = glam::Vec3::NAN;
+    let e = facerig_nets::face::IdentityInput::of(t, &fit, &bad).unwrap_err().to_string();
+    assert!(e.contains("vertex 5 is not finite"), "{e}");
 }

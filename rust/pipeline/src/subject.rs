@@ -92,22 +92,34 @@ pub fn build_subject(template: &Template, spec: &GenerateSpec, progress: &dyn Pr
         None => "the sampled identity".into(),
     };
     let t0 = Instant::now();
-    let shapes = blendshapes(template, spec.blendshapes, &neutral, spec.models.as_deref(), &what)?;
+    let (shapes, identity) = blendshapes(template, spec.blendshapes, &neutral, spec.models.as_deref(), &what)?;
     timings.insert("blendshapes_s", t0.elapsed().as_secs_f64());
     let mut subject = finish_subject(template, &neutral, &shapes, spec.blendshapes.name(), &what, inputs, subject_json, timings)?;
+    if let Some(identity) = identity {
+        subject.inputs_json["identity"] = identity;
+    }
     facerig_assembly::iris::set_iris(&mut subject.rig, spec.iris).map_err(anyhow::Error::msg)?;
     subject.assembly["iris"] = spec.iris.name().into();
     Ok(subject)
 }
 
-/// The method registry's dispatch: the subject's blendshapes by `method`.
-pub fn blendshapes<'t>(template: &'t Template, method: Method, neutral: &[Vec3], models: Option<&Path>, what: &str) -> Result<Cow<'t, [Blendshape]>> {
+/// The method registry's dispatch: the subject's blendshapes by `method`, and for the
+/// learned methods what the networks saw of the identity (report.json's
+/// `inputs.identity`: its MAP fit, Mahalanobis distance and whether it lies beyond the
+/// training range, which is also a warning).
+pub fn blendshapes<'t>(
+    template: &'t Template,
+    method: Method,
+    neutral: &[Vec3],
+    models: Option<&Path>,
+    what: &str,
+) -> Result<(Cow<'t, [Blendshape]>, Option<serde_json::Value>)> {
     Ok(match method {
-        Method::Template => Cow::Borrowed(&template.blendshapes[..]),
+        Method::Template => (Cow::Borrowed(&template.blendshapes[..]), None),
         Method::Dt => {
             let transfer = Transfer::for_template(template, neutral).with_context(|| what.to_owned())?;
             let names = template.blendshape_names();
-            Cow::Owned(sparse_shapes(&names, &transfer.transfer_shapes(&template.blendshapes), DELTA_THRESHOLD_CM))
+            (Cow::Owned(sparse_shapes(&names, &transfer.transfer_shapes(&template.blendshapes), DELTA_THRESHOLD_CM)), None)
         }
         Method::Learned | Method::LearnedEstimation | Method::LearnedCompact => {
             let dir = facerig_nets::models_dir(models)?;
@@ -116,7 +128,12 @@ pub fn blendshapes<'t>(template: &'t Template, method: Method, neutral: &[Vec3],
             if !predictor.has(stage) {
                 bail!("--blendshapes {}: its network is not in {}", method.name(), dir.display());
             }
-            Cow::Owned(predictor.predict(template, neutral, stage).with_context(|| what.to_owned())?)
+            let identity = predictor.identity_input(template, neutral).with_context(|| what.to_owned())?;
+            if let Some(w) = identity.warning() {
+                eprintln!("warning: {what}: {w}");
+            }
+            let shapes = predictor.predict_for(template, &identity, stage).with_context(|| what.to_owned())?;
+            (Cow::Owned(shapes), Some(identity.report(&predictor.identity)))
         }
     })
 }
