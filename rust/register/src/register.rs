@@ -531,11 +531,15 @@ pub fn register(
             // Landmarks fade with the stiffness: they guide the coarse levels, the surface
             // decides the fine ones (jaw-line landmarks are not precise on real scans).
             let beta = if lm_pairs.is_empty() { 0.0 } else { 2.0 * alpha / options.stiffness[0] * lm_share };
-            y = nicp_step(&region, &y0[..n], &m, &lm_pairs, alpha, beta, &brow_pairs, BROW_WEIGHT)?;
+            let held: Vec<(usize, Vec3, f64)> = brow_pairs.iter().map(|&(v, p)| (v, p, BROW_WEIGHT)).collect();
+            y = nicp_step(&region, &y0[..n], &m, &lm_pairs, alpha, beta, &held)?;
             progress.advance(1);
         }
     }
     progress.finish();
+    if !brow_pairs.is_empty() {
+        y = brow_pass(&region, &frame, &y, &brow_pairs, &lid_vertices(template, &region), options.stiffness[0], cos_max)?;
+    }
     stages.push(stage_report("non-rigid ICP", t3, &frame, &y, &region, cos_max));
 
     // 5. Laplacian detail step.
@@ -1013,8 +1017,6 @@ fn solve_identity(template: &Template, basis: &Basis, current: &[Vec3], matches:
     dense_spd_solve(&hv, &gv, k)
 }
 
-/// One non-rigid step: displacements `d` from `y0` minimizing
-/// `Σ w |y0 + d − q|² + α Σ_edges |d_i − d_j|² + β Σ_landmarks |y0 + d − L|² + ε|d|²`.
 /// The weight of a held landmark (the detected brows) in every non-rigid step: twice a
 /// matched vertex's (the first level's landmark weight, kept). Not in the detail step.
 /// (As a constraint, 1e3 in the non-rigid and detail steps, the registered brows reached
@@ -1022,8 +1024,47 @@ fn solve_identity(template: &Template, basis: &Basis, current: &[Vec3], matches:
 /// demoFace 2.83 → 3.10, its inner eye corners 3.1 → 3.6 mm.)
 const BROW_WEIGHT: f64 = 2.0;
 
-/// `held`: landmarks at the constant weight `held_weight` (not faded with the stiffness).
-#[allow(clippy::too_many_arguments)]
+/// The weight of a constraint in [`brow_pass`] (the detected brows, the held lids): far
+/// above a matched vertex's 1.
+const CONSTRAINT_WEIGHT: f64 = 1e3;
+/// Vertices this near (cm, template rest shape) to an eye landmark vertex (36–47) are the
+/// lids [`brow_pass`] holds: the lid margin and the skin just above and below it.
+const LID_RADIUS_CM: f32 = 0.5;
+/// Closest-point rounds of [`brow_pass`].
+const BROW_PASS_ITERATIONS: usize = 2;
+
+/// The lid vertices [`brow_pass`] holds in place ([`LID_RADIUS_CM`]).
+fn lid_vertices(template: &Template, region: &Region) -> Vec<usize> {
+    let neutral = &template.neutral.positions;
+    let eye: Vec<Vec3> = template.landmarks()[36..48].iter().map(|&v| neutral[v as usize]).collect();
+    (0..region.count).filter(|&i| eye.iter().any(|e| e.distance(neutral[i]) <= LID_RADIUS_CM)).collect()
+}
+
+/// After the non-rigid levels: the brow landmark vertices pulled onto the detected brows
+/// as constraints while the lids are held where the levels put them, from the current
+/// shape at stiffness `alpha` with the closest-point data term.
+///
+/// The levels hold the brows only at [`BROW_WEIGHT`] (james's registered brows 3.65 mm from
+/// the annotation against the detector's 2.56); held as constraints through every level,
+/// the coarse levels' wide membrane dragged the lids along (james's eyes 1.64 → 2.10 mm).
+/// Here the lids stay, so only the skin between brow and lid stretches, as it does when
+/// a brow moves. `alpha` is the schedule's coarsest stiffness: at the finest one (1) each
+/// constrained vertex moved alone and folded the triangles around it (docs/real-scans.md).
+fn brow_pass(region: &Region, frame: &ScanFrame, y: &[Vec3], brows: &[(usize, Vec3)], lids: &[usize], alpha: f64, cos_max: f32) -> Result<Vec<Vec3>, RegisterError> {
+    let mut y = y.to_vec();
+    for _ in 0..BROW_PASS_ITERATIONS {
+        let nrm = region.normals(&y);
+        let m = match_all(frame, &y, &nrm, cos_max, 3.0, 0.15, 0.6);
+        let held: Vec<(usize, Vec3, f64)> =
+            brows.iter().map(|&(v, p)| (v, p, CONSTRAINT_WEIGHT)).chain(lids.iter().map(|&i| (i, y[i], CONSTRAINT_WEIGHT))).collect();
+        y = nicp_step(region, &y, &m, &[], alpha, 0.0, &held)?;
+    }
+    Ok(y)
+}
+
+/// One non-rigid step: displacements `d` from `y0` minimizing
+/// `Σ w |y0 + d − q|² + α Σ_edges |d_i − d_j|² + β Σ_landmarks |y0 + d − L|² + Σ_held w_h |y0 + d − H|² + ε|d|²`;
+/// `held`: (vertex, target, weight), the weight constant (not faded with the stiffness).
 fn nicp_step(
     region: &Region,
     y0: &[Vec3],
@@ -1031,8 +1072,7 @@ fn nicp_step(
     landmarks: &[(usize, Vec3)],
     alpha: f64,
     beta: f64,
-    held: &[(usize, Vec3)],
-    held_weight: f64,
+    held: &[(usize, Vec3, f64)],
 ) -> Result<Vec<Vec3>, RegisterError> {
     let n = region.count;
     // ε keeps vertices of a patch with no match at all (a large hole) determined.
@@ -1048,7 +1088,7 @@ fn nicp_step(
             }
         }
     }
-    for (&(v, p), w) in landmarks.iter().map(|l| (l, beta)).chain(held.iter().map(|l| (l, held_weight))) {
+    for (v, p, w) in landmarks.iter().map(|&(v, p)| (v, p, beta)).chain(held.iter().copied()) {
         diag[v] += w;
         let r = (p - y0[v]).as_dvec3();
         for a in 0..3 {
@@ -1165,5 +1205,65 @@ fn place_secondary(template: &Template, y0: &[Vec3], full: &mut [Vec3], n: usize
     }
     for (k, o) in offset.iter().enumerate() {
         full[n + k] = y0[n + k] + *o;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{make_scan, motion, ScanOptions};
+    use facerig_core::{LoadOptions, Silent};
+
+    /// The template region as a scan (cm, the template's axes), with its search structure.
+    fn template_frame(template: &Template) -> ScanFrame {
+        let s = make_scan(
+            template,
+            &template.neutral.positions,
+            &ScanOptions {
+                subdivision: 1,
+                jitter: 0.0,
+                holes: 0,
+                hole_radius_cm: 0.0,
+                neck_cut_y: None,
+                noise_mm: 0.0,
+                units: Units::Cm,
+                motion: motion(DMat3::IDENTITY, DVec3::ZERO),
+                albedo_size: None,
+                layout: Default::default(),
+                seed: 1,
+            },
+        );
+        let scan = Scan::from_mesh(&s.mesh, Path::new("template.obj")).unwrap();
+        let positions = scan.raw_positions.clone();
+        let normals = scan.vertex_normals(&positions);
+        let bvh = Bvh::new(&positions, &scan.triangles);
+        ScanFrame { positions, normals, bvh, scan, from_raw: Similarity::IDENTITY }
+    }
+
+    /// The brow pass on the template itself: brow targets 3 mm below each brow landmark
+    /// vertex, on the surface. The brows reach them, the lids stay, no triangle folds.
+    #[test]
+    fn brow_pass_moves_the_brows_not_the_lids() {
+        let template = Template::load(&LoadOptions::default(), &Silent).unwrap();
+        let region = Region::new(&template);
+        let frame = template_frame(&template);
+        let y: Vec<Vec3> = template.neutral.positions[..region.count].to_vec();
+        let brows: Vec<(usize, Vec3)> = template.landmarks()[17..27]
+            .iter()
+            .map(|&v| (v as usize, frame.closest(y[v as usize] - Vec3::Y * 0.3, 1.0).expect("surface below the brow").target))
+            .collect();
+        let lids = lid_vertices(&template, &region);
+        assert!(lids.len() > 100, "{} lid vertices", lids.len());
+        let cos_max = 60f32.to_radians().cos();
+        let out = brow_pass(&region, &frame, &y, &brows, &lids, Options::default().stiffness[0], cos_max).unwrap();
+        for &(v, p) in &brows {
+            let e = out[v].distance(p) * 10.0;
+            assert!(e < 0.5, "brow vertex {v} is {e:.2} mm from its target (moved {:.2} mm)", out[v].distance(y[v]) * 10.0);
+        }
+        let lid_moved = lids.iter().map(|&i| out[i].distance(y[i]) * 10.0).fold(0.0f32, f32::max);
+        assert!(lid_moved < 0.2, "a lid vertex moved {lid_moved:.2} mm");
+        let (before, after) = (region.normals(&y), region.normals(&out));
+        let folded = before.iter().zip(&after).filter(|(a, b)| a.dot(**b) < 0.5).count();
+        assert_eq!(folded, 0, "{folded} vertex normals turned by more than 60°");
     }
 }
