@@ -449,32 +449,53 @@ impl Checker {
             }
             p
         };
+        // A pose reads the teeth check off the lips and teeth alone, an eye's checks off
+        // its lid, lid skin, eyeball and lash roots: where none of the pose's shapes moves
+        // those vertices (and, for an eye, its gaze does not turn the eyeball) they are
+        // the neutral's, bit for bit, and so is the measurement, taken once.
+        let mut touches = vec![0u8; neutral.len()];
+        let (mouth_bit, eye_bit) = (1u8, [2u8, 4u8]);
+        for &v in self.lips.vertices.iter().chain(&self.teeth) {
+            touches[v as usize] |= mouth_bit;
+        }
+        for (k, eye) in self.eyes.iter().enumerate() {
+            for v in eye.lid.vertices.iter().chain(&eye.skin.vertices).chain(&eye.lash_roots).copied().chain(eye.eyeball.clone()) {
+                touches[v as usize] |= eye_bit[k];
+            }
+        }
+        let moves: Vec<u8> = shapes.iter().map(|s| s.indices.iter().fold(0u8, |m, &v| m | touches.get(v as usize).copied().unwrap_or(0))).collect();
+        let teeth_at = |p: &[Vec3]| -> (f32, usize) {
+            let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
+            penetration(self.teeth.iter().map(|&i| p[i as usize]), |x| lips.closest(x, QUERY_RADIUS_CM))
+        };
+        let rest = neutral;
+        let rest_teeth = teeth_at(rest);
+        let rest_eyes = self.eyes.each_ref().map(|eye| eye_at(eye, rest));
         let poses: Vec<PoseMeasure> = self
             .poses
             .par_iter()
             .map(|pose| {
-                let p = pose_points(&pose.weights);
-                let lips = self.lips.at(&p, GRID_CELL_CM, QUERY_RADIUS_CM);
-                let (teeth_max, teeth_n) = penetration(self.teeth.iter().map(|&i| p[i as usize]), |x| lips.closest(x, QUERY_RADIUS_CM));
+                let moved = pose.weights.iter().zip(&moves).filter(|(w, _)| **w != 0.0).fold(0u8, |m, (_, &b)| m | b);
+                let turned = gaze_rotations(&self.names, &pose.weights, centres).map(|q| q != glam::Quat::IDENTITY);
+                let p = (moved != 0 || turned.iter().any(|&t| t)).then(|| pose_points(&pose.weights));
+                let p = p.as_deref().unwrap_or(rest);
+                let (teeth_max, teeth_n) = if moved & mouth_bit != 0 { teeth_at(p) } else { rest_teeth };
                 let mut eye_max: f32 = 0.0;
                 let mut eye_n = 0;
                 let mut lash_max: f32 = 0.0;
                 let mut lash_sum = 0.0;
                 let mut lash_n = 0;
-                for eye in &self.eyes {
-                    let lid = eye.lid.at(&p, GRID_CELL_CM, QUERY_RADIUS_CM);
-                    let front = Front::new(&eye.skin, &p, GRID_CELL_CM / 2.0);
-                    for i in eye.eyeball.clone() {
-                        if let Some(d) = front.behind(p[i as usize], QUERY_RADIUS_CM) {
-                            eye_max = eye_max.max(d);
-                            if d > PENETRATION_TOL_MM / 10.0 {
-                                eye_n += 1;
-                            }
-                        }
-                    }
-                    for &r in &eye.lash_roots {
-                        // Farther than the query radius counts as the radius: detached.
-                        let d = lid.closest(p[r as usize], QUERY_RADIUS_CM).map_or(QUERY_RADIUS_CM, |c| c.distance);
+                for (k, eye) in self.eyes.iter().enumerate() {
+                    let fresh;
+                    let m = if moved & eye_bit[k] != 0 || turned[k] {
+                        fresh = eye_at(eye, p);
+                        &fresh
+                    } else {
+                        &rest_eyes[k]
+                    };
+                    eye_max = eye_max.max(m.front_max);
+                    eye_n += m.front_points;
+                    for &d in &m.lash {
                         lash_max = lash_max.max(d);
                         lash_sum += d;
                         lash_n += 1;
@@ -503,6 +524,34 @@ impl Checker {
         }
         Measures { poses, lid_gap_mm, lid_eyeball_mm }
     }
+}
+
+/// One eye's share of a pose's measurement: how far its eyeball pokes in front of the
+/// lid skin (cm) and at how many points, and each lash root's distance to the lid (cm;
+/// the query radius where detached).
+struct EyeMeasure {
+    front_max: f32,
+    front_points: usize,
+    lash: Vec<f32>,
+}
+
+fn eye_at(eye: &Eye, p: &[Vec3]) -> EyeMeasure {
+    let lid = eye.lid.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
+    let front = Front::new(&eye.skin, p, GRID_CELL_CM / 2.0);
+    let mut m = EyeMeasure { front_max: 0.0, front_points: 0, lash: Vec::with_capacity(eye.lash_roots.len()) };
+    for i in eye.eyeball.clone() {
+        if let Some(d) = front.behind(p[i as usize], QUERY_RADIUS_CM) {
+            m.front_max = m.front_max.max(d);
+            if d > PENETRATION_TOL_MM / 10.0 {
+                m.front_points += 1;
+            }
+        }
+    }
+    for &r in &eye.lash_roots {
+        // Farther than the query radius counts as the radius: detached.
+        m.lash.push(lid.closest(p[r as usize], QUERY_RADIUS_CM).map_or(QUERY_RADIUS_CM, |c| c.distance));
+    }
+    m
 }
 
 /// Deepest penetration (cm) and the number of points deeper than the tolerance.

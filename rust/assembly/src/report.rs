@@ -9,6 +9,8 @@ use glam::Vec3;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+mod cache;
+
 struct Prepared {
     digest: String,
     assembler: Arc<Assembler>,
@@ -18,20 +20,54 @@ struct Prepared {
     lid_clearances: Arc<LidClearances>,
 }
 
-type Preparation = (Arc<Assembler>, Arc<Checker>, Arc<Measures>, Arc<ToothDepths>, Arc<LidClearances>, f64);
+/// The preparation, how it was had ("kept in the process", "read from the cache",
+/// "computed") and how long that took (s).
+type Preparation = (Arc<Assembler>, Arc<Checker>, Arc<Measures>, Arc<ToothDepths>, Arc<LidClearances>, &'static str, f64);
 
 fn prepared(template: &Template) -> Result<Preparation, AssemblyError> {
     static CACHE: Mutex<Option<Prepared>> = Mutex::new(None);
     let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(p) = cache.as_ref().filter(|p| p.digest == template.digest) {
-        return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), 0.0));
+        return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), "kept in the process", 0.0));
     }
     let t0 = Instant::now();
-    let assembler = Arc::new(Assembler::new(template)?);
-    let checker = Arc::new(Checker::new(template).map_err(AssemblyError::Template)?);
-    let reference = Arc::new(checker.measure(&template.neutral.positions, &template.blendshapes));
-    let tooth_depths = Arc::new(checker.tooth_depths(&template.neutral.positions, &template.blendshapes));
-    let lid_clearances = Arc::new(checker.lid_clearances(&template.neutral.positions, &template.blendshapes));
+    // The two precomputations read the template only: side by side.
+    let (assembler, checker) = rayon::join(|| Assembler::new(template), || Checker::new(template).map_err(AssemblyError::Template));
+    let (assembler, checker) = (Arc::new(assembler?), Arc::new(checker?));
+    // The template's own measurements: from the cache file beside the template cache
+    // when the template came from its cache (a freshly parsed template, e.g.
+    // --refresh-cache, measures afresh and rewrites it); none with --no-cache.
+    let file = template.cache_file.as_deref().and_then(|f| f.parent()).map(|dir| {
+        let key = cache::key(template, &checker.poses);
+        (cache::file(dir, &key), key)
+    });
+    let from_file = match &file {
+        Some((path, key)) if template.origin == facerig_core::template::LoadOrigin::Cache => match cache::read(path, key) {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("warning: {e}; measuring the template again");
+                None
+            }
+        },
+        _ => None,
+    };
+    let (measured, how) = match from_file {
+        Some(p) => (p, "read from the cache"),
+        None => {
+            let (n, b) = (&template.neutral.positions, &template.blendshapes);
+            let (reference, (tooth_depths, lid_clearances)) =
+                rayon::join(|| checker.measure(n, b), || rayon::join(|| checker.tooth_depths(n, b), || checker.lid_clearances(n, b)));
+            let p = cache::Prepared { reference, tooth_depths, lid_clearances };
+            if let Some((path, key)) = &file {
+                // The cache is an optimisation: failing to write it only costs speed.
+                if let Err(e) = cache::write(path, &p, key) {
+                    eprintln!("warning: assembly cache not written: {e}");
+                }
+            }
+            (p, "computed")
+        }
+    };
+    let (reference, tooth_depths, lid_clearances) = (Arc::new(measured.reference), Arc::new(measured.tooth_depths), Arc::new(measured.lid_clearances));
     *cache = Some(Prepared {
         digest: template.digest.clone(),
         assembler: assembler.clone(),
@@ -40,7 +76,7 @@ fn prepared(template: &Template) -> Result<Preparation, AssemblyError> {
         tooth_depths: tooth_depths.clone(),
         lid_clearances: lid_clearances.clone(),
     });
-    Ok((assembler, checker, reference, tooth_depths, lid_clearances, t0.elapsed().as_secs_f64()))
+    Ok((assembler, checker, reference, tooth_depths, lid_clearances, how, t0.elapsed().as_secs_f64()))
 }
 
 /// The assembled subject, the report section and one warning line per failed check.
@@ -54,7 +90,7 @@ pub struct Assembled {
 /// secondary offsets from its face motion, and checks the result against the template.
 pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blendshape]) -> Result<Assembled, AssemblyError> {
     let shapes_in = shapes;
-    let (assembler, checker, reference, tooth_depths, lid_clearances, prepare_s) = prepared(template)?;
+    let (assembler, checker, reference, tooth_depths, lid_clearances, preparation, prepare_s) = prepared(template)?;
     let t0 = Instant::now();
     let fit = assembler.fit_neutral(template, neutral)?;
     let fit_s = t0.elapsed().as_secs_f64();
@@ -105,6 +141,7 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
         "combination_clearance": &combinations,
         "drive": &drive,
         "checks": &checks,
+        "preparation": preparation,
         "timings": { "prepare_s": prepare_s, "fit_s": fit_s, "blink_s": blink_s, "lids_s": lids_s, "drive_s": drive_s, "lips_s": lips_s, "checks_s": checks_s },
     });
     if let Some(c) = input_checks {

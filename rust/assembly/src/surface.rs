@@ -24,15 +24,24 @@ pub struct Patch {
 /// A patch at one pose, ready for queries (one thread).
 pub struct PatchAt<'a> {
     patch: &'a Patch,
-    points: Vec<Vec3>,
     normals: Vec<Vec3>,
     origin: Vec3,
     cell: f32,
     dims: [i32; 3],
     starts: Vec<u32>,
     items: Vec<u32>,
+    /// Per triangle: its corners, and a sphere holding it (centre, radius), so a query
+    /// skips a triangle that cannot be nearer than the best so far without computing its
+    /// closest point (most of a query's triangles: [`PatchAt::closest`]).
+    corners: Vec<[Vec3; 3]>,
+    spheres: Vec<(Vec3, f32)>,
     stamp: RefCell<(u32, Vec<u32>)>,
 }
+
+/// Added to each triangle's bounding-sphere radius (cm): far more than the rounding of
+/// the distances compared (µm of µm at face scale), so a skipped triangle is one whose
+/// computed distance could not have been the smallest.
+const SPHERE_SLACK_CM: f32 = 1e-4;
 
 /// The closest point on a patch: its distance, signed by the surface normal.
 #[derive(Clone, Copy, Debug)]
@@ -143,9 +152,18 @@ impl Patch {
                 }
             }
         }
+        let corners: Vec<[Vec3; 3]> = self.triangles.iter().map(|t| t.map(|i| pts[i as usize])).collect();
+        let spheres = corners
+            .iter()
+            .map(|t| {
+                let centre = (t[0] + t[1] + t[2]) / 3.0;
+                (centre, t.iter().map(|p| p.distance(centre)).fold(0.0, f32::max) + SPHERE_SLACK_CM)
+            })
+            .collect();
         PatchAt {
             patch: self,
-            points: pts,
+            corners,
+            spheres,
             normals,
             origin,
             cell,
@@ -179,6 +197,11 @@ impl PatchAt<'_> {
         }
         let id = stamp.0;
         let mut best: Option<(f32, usize, [f32; 3], Vec3)> = None; // (d², triangle, bary, point)
+        // A triangle whose sphere lies farther than the best so far (or than the radius,
+        // which nothing beyond can be returned for) is skipped: its closest point cannot
+        // win the strict `<` below, so the triangles compared, in the same order, and the
+        // result are what the exhaustive search gives (ties included).
+        let mut bound = radius * radius;
         for r in 0..=rings {
             for dz in -r..=r {
                 for dy in -r..=r {
@@ -196,12 +219,16 @@ impl PatchAt<'_> {
                                 continue;
                             }
                             stamp.1[t as usize] = id;
-                            let tri = self.patch.triangles[t as usize];
-                            let [a, b, cpt] = tri.map(|i| self.points[i as usize]);
-                            let (q, bary, _) = closest_on_triangle(x, &[a, b, cpt]);
+                            let (centre, r_t) = self.spheres[t as usize];
+                            let gap = x.distance(centre) - r_t;
+                            if gap > 0.0 && gap * gap > bound {
+                                continue;
+                            }
+                            let (q, bary, _) = closest_on_triangle(x, &self.corners[t as usize]);
                             let d2 = x.distance_squared(q);
                             if best.is_none_or(|(bd, ..)| d2 < bd) {
                                 best = Some((d2, t as usize, bary, q));
+                                bound = bound.min(d2);
                             }
                         }
                     }
@@ -272,6 +299,52 @@ mod tests {
         // The shared diagonal is not a boundary.
         let c = at.closest(Vec3::new(0.3, 0.3, -0.1), 0.6).unwrap();
         assert!(!c.on_boundary && c.signed < 0.0);
+    }
+
+    /// The skipped triangles never held the answer: on a bumpy grid of triangles, every
+    /// query's distance is the smallest over all triangles, bit for bit, and `None`
+    /// exactly where all are beyond the radius.
+    #[test]
+    fn skipping_far_triangles_keeps_the_nearest() {
+        let n = 12;
+        let pts: Vec<Vec3> = (0..n * n)
+            .map(|k| {
+                let (i, j) = ((k % n) as f32, (k / n) as f32);
+                Vec3::new(0.1 * i, 0.1 * j, 0.03 * (1.7 * i).sin() * (1.3 * j).cos())
+            })
+            .collect();
+        let mut tris = Vec::new();
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let a = (j * n + i) as u32;
+                tris.push([a, a + 1, a + n as u32 + 1]);
+                tris.push([a, a + n as u32 + 1, a + n as u32]);
+            }
+        }
+        let patch = Patch::new(&tris);
+        let (cell, radius) = (0.07, 0.12);
+        let at = patch.at(&pts, cell, radius);
+        let mut found = 0;
+        for q in 0..2000u32 {
+            let h = |k: u32| ((q.wrapping_mul(2654435761).wrapping_add(k * 40503)) % 10007) as f32 / 10007.0;
+            let x = Vec3::new(1.4 * h(1) - 0.15, 1.4 * h(2) - 0.15, 0.5 * h(3) - 0.25);
+            let brute = patch
+                .triangles
+                .iter()
+                .map(|t| {
+                    let (c, _, _) = closest_on_triangle(x, &t.map(|i| pts[patch.vertices[i as usize] as usize]));
+                    x.distance_squared(c)
+                })
+                .fold(f32::INFINITY, f32::min);
+            match at.closest(x, radius) {
+                Some(c) => {
+                    found += 1;
+                    assert_eq!((c.distance * c.distance).to_bits(), (brute.sqrt() * brute.sqrt()).to_bits(), "query {x}");
+                }
+                None => assert!(brute > radius * radius, "query {x}: {brute} within the radius"),
+            }
+        }
+        assert!(found > 500, "{found} queries near the patch");
     }
 }
 
