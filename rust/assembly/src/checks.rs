@@ -117,13 +117,14 @@ impl EyeSurface {
         if shell.len() < 100 {
             return Err(format!("the template's sclera {k} has only {} triangles", shell.len()));
         }
+        let cones: Vec<(Vec3, f32)> = shell.iter().map(cone).collect();
         let extent = (0..EXTENT_ROWS * EXTENT_COLS)
             .into_par_iter()
             .map(|i| {
                 let (theta, phi) = ((i / EXTENT_COLS) as f32 * EXTENT_STEP_DEG, -180.0 + (i % EXTENT_COLS) as f32 * EXTENT_STEP_DEG);
                 let (st, ct) = theta.to_radians().sin_cos();
                 let (sp, cp) = phi.to_radians().sin_cos();
-                farthest_crossing(&shell, Vec3::new(st * cp, st * sp, ct)).unwrap_or(ball.radius)
+                farthest_crossing(&shell, &cones, Vec3::new(st * cp, st * sp, ct)).unwrap_or(ball.radius)
             })
             .collect();
         Ok(EyeSurface { centre: ball.centre, radius: ball.radius, extent })
@@ -163,10 +164,28 @@ impl EyeSurface {
     }
 }
 
-/// The farthest crossing of the ray from the origin along `u` with the triangles.
-fn farthest_crossing(shell: &[[Vec3; 3]], u: Vec3) -> Option<f32> {
+/// Slack on a triangle's cone (radians): far wider than the crossing test's tolerance
+/// (1e-5 of an edge, µrad here), so a ray outside the cone cannot cross the triangle.
+const CONE_SLACK_RAD: f32 = 0.01;
+
+/// The cone from the origin holding a triangle: its axis (towards the centroid) and the
+/// cosine of its half-angle, widened by [`CONE_SLACK_RAD`]; no cone (cosine −1) for a
+/// triangle that spans a quarter turn or more.
+fn cone(t: &[Vec3; 3]) -> (Vec3, f32) {
+    let axis = ((t[0] + t[1] + t[2]) / 3.0).normalize_or_zero();
+    let half = t.iter().map(|p| p.normalize_or_zero().dot(axis).clamp(-1.0, 1.0).acos()).fold(0.0, f32::max) + CONE_SLACK_RAD;
+    (axis, if axis == Vec3::ZERO || half >= std::f32::consts::FRAC_PI_2 { -1.0 } else { half.cos() })
+}
+
+/// The farthest crossing of the ray from the origin along `u` with the triangles
+/// (`cones`: theirs, [`cone`]; a ray outside one misses its triangle, so it is skipped
+/// and the crossings found, hence their maximum, are the exhaustive test's).
+fn farthest_crossing(shell: &[[Vec3; 3]], cones: &[(Vec3, f32)], u: Vec3) -> Option<f32> {
     let mut best: Option<f32> = None;
-    for [a, b, c] in shell {
+    for ([a, b, c], &(axis, cos)) in shell.iter().zip(cones) {
+        if u.dot(axis) < cos {
+            continue;
+        }
         let (e1, e2) = (*b - *a, *c - *a);
         let h = u.cross(e2);
         let det = e1.dot(h);
