@@ -160,6 +160,99 @@ pub struct Assembly {
     pub drive: DriveReport,
 }
 
+/// Cell of the skin's point grid for the residual carriers (cm): a few skin vertices a cell.
+const NEIGHBOUR_CELL_CM: f32 = 1.0;
+
+/// Points in a uniform grid (CSR cells), for exact k-nearest queries.
+struct PointGrid {
+    origin: Vec3,
+    cell: f32,
+    dims: [i32; 3],
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl PointGrid {
+    fn new(pts: &[Vec3], cell: f32) -> PointGrid {
+        let (lo, hi) = pts.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
+        let (lo, hi) = if pts.is_empty() { (Vec3::ZERO, Vec3::ZERO) } else { (lo, hi) };
+        let dims = [0, 1, 2].map(|k| (((hi[k] - lo[k]) / cell).floor() as i32 + 1).max(1));
+        let mut grid = PointGrid { origin: lo, cell, dims, starts: vec![0; (dims[0] * dims[1] * dims[2]) as usize + 1], items: vec![0; pts.len()] };
+        let cells: Vec<usize> = pts.iter().map(|p| grid.flat(grid.home(*p))).collect();
+        for &c in &cells {
+            grid.starts[c + 1] += 1;
+        }
+        for k in 1..grid.starts.len() {
+            grid.starts[k] += grid.starts[k - 1];
+        }
+        let mut fill = grid.starts.clone();
+        for (i, &c) in cells.iter().enumerate() {
+            grid.items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid
+    }
+
+    fn home(&self, p: Vec3) -> [i32; 3] {
+        [0, 1, 2].map(|k| (((p[k] - self.origin[k]) / self.cell).floor() as i32).clamp(0, self.dims[k] - 1))
+    }
+
+    fn flat(&self, c: [i32; 3]) -> usize {
+        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
+    }
+
+    /// The `k` points nearest `p` as (squared distance, index), nearest first, ties to
+    /// the lower index: exactly what one pass over all points in order keeps (the same
+    /// squared distances, compared the same way). Rings of cells around `p`'s cell are
+    /// added until the k-th is nearer than any point of an unvisited ring can be; a
+    /// point outside the grid is answered by the full pass.
+    fn nearest(&self, pts: &[Vec3], p: Vec3, k: usize) -> Vec<(f32, u32)> {
+        let rel = (p - self.origin) / self.cell;
+        let inside = (0..3).all(|a| rel[a] >= 0.0 && rel[a] < self.dims[a] as f32);
+        let mut found: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
+        let by_distance = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        if !inside || k == 0 {
+            found = pts.iter().enumerate().map(|(i, q)| (p.distance_squared(*q), i as u32)).collect();
+            found.sort_by(by_distance);
+            found.truncate(k);
+            return found;
+        }
+        let home = self.home(p);
+        let max_ring = self.dims.iter().copied().max().unwrap_or(1);
+        for r in 0..=max_ring {
+            for dz in -r..=r {
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                            continue;
+                        }
+                        let c = [home[0] + dx, home[1] + dy, home[2] + dz];
+                        if (0..3).any(|a| c[a] < 0 || c[a] >= self.dims[a]) {
+                            continue;
+                        }
+                        let f = self.flat(c);
+                        for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
+                            let cand = (p.distance_squared(pts[i as usize]), i);
+                            if found.len() < k || by_distance(&cand, &found[k - 1]).is_lt() {
+                                let at = found.partition_point(|b| by_distance(b, &cand).is_lt());
+                                found.insert(at, cand);
+                                found.truncate(k);
+                            }
+                        }
+                    }
+                }
+            }
+            // Unvisited points lie at least r cells away; the margin keeps a point at
+            // exactly that distance (a tie the lower index may win) from being missed.
+            let reach = r as f32 * self.cell;
+            if found.len() == k && found[k - 1].0 < reach * reach * (1.0 - 1e-4) {
+                break;
+            }
+        }
+        found
+    }
+}
+
 impl Assembler {
     pub fn new(template: &Template) -> Result<Assembler, AssemblyError> {
         let skin = skin_range(template).map_err(AssemblyError::Template)?;
@@ -189,19 +282,13 @@ impl Assembler {
 
         // Residual carriers: nearest skin vertices of every secondary vertex.
         let skin_pts = &rest[s.clone()];
+        let grid = PointGrid::new(skin_pts, NEIGHBOUR_CELL_CM);
         let carriers: Vec<Vec<(u32, f32)>> = (skin.end as usize..v)
             .into_par_iter()
             .map(|y| {
                 let p = rest[y];
-                let mut best: Vec<(f32, u32)> = Vec::with_capacity(RESIDUAL_NEIGHBOURS + 1);
-                for (i, q) in skin_pts.iter().enumerate() {
-                    let d2 = p.distance_squared(*q);
-                    if best.len() < RESIDUAL_NEIGHBOURS || d2 < best[best.len() - 1].0 {
-                        let at = best.partition_point(|b| b.0 <= d2);
-                        best.insert(at, (d2, i as u32 + skin.start));
-                        best.truncate(RESIDUAL_NEIGHBOURS);
-                    }
-                }
+                let best: Vec<(f32, u32)> =
+                    grid.nearest(skin_pts, p, RESIDUAL_NEIGHBOURS).into_iter().map(|(d2, i)| (d2, i + skin.start)).collect();
                 let d0 = best[0].0.sqrt();
                 let falloff = (-(d0 / RESIDUAL_FALLOFF_CM).powi(2)).exp();
                 let w: Vec<f32> = best.iter().map(|b| 1.0 / (b.0.sqrt() + 0.05)).collect();
