@@ -197,3 +197,55 @@ fn an_identity_beyond_the_training_range_is_scaled_back_to_its_edge_and_said_so(
     let e = facerig_nets::face::IdentityInput::of(t, &fit, &bad).unwrap_err().to_string();
     assert!(e.contains("vertex 5 is not finite"), "{e}");
 }
+
+#[test]
+fn the_low_frequency_step_solves_its_system_and_lowers_the_roughness_of_a_noisy_field() {
+    use facerig_nets::smooth::UniformLaplacian;
+    let t = template();
+    let face = t.part("Face").unwrap().vertices.clone();
+    let lap = UniformLaplacian::new(t, face.clone());
+    let v = t.vertex_count();
+    // A shape's delta plus vertex-wise noise, on the face region.
+    let shape = t.blendshapes.iter().find(|b| b.name == "jawOpen").unwrap().dense(v);
+    let noisy: Vec<Vec3> = (face.start..face.end)
+        .map(|i| shape[i as usize] + 0.02 * Vec3::new(((i * 7919) % 13) as f32 / 13.0 - 0.5, ((i * 104729) % 17) as f32 / 17.0 - 0.5, 0.0))
+        .collect();
+    assert_eq!(lap.smooth(&noisy, 0.0), noisy);
+    let smooth = lap.smooth(&noisy, 1.0);
+    let dense = |f: &[Vec3]| {
+        let mut d = vec![Vec3::ZERO; v];
+        d[face.start as usize..face.end as usize].copy_from_slice(f);
+        d
+    };
+    let (before, after) = (lap.mean_norm(&dense(&noisy)), lap.mean_norm(&dense(&smooth)));
+    assert!(after < 0.75 * before, "roughness {before} -> {after}");
+    // The minimizer of ‖x − o‖² + μ‖Lx‖² has a lower energy than the input and than a
+    // perturbation of itself.
+    let mut moved = smooth.clone();
+    moved[100] += Vec3::splat(0.01);
+    let energy = |x: &[Vec3]| -> f64 {
+        // ‖x − o‖² + ‖Lx‖² (μ = 1), with L from the umbrella over the mesh's edges.
+        let d = dense(x);
+        let mut e: f64 = x.iter().zip(&noisy).map(|(a, b)| (*a - *b).length_squared() as f64).sum();
+        let mut ring: Vec<Vec<u32>> = vec![Vec::new(); face.len()];
+        for f in 0..t.neutral.face_count() {
+            let p = t.neutral.faces.face(f);
+            for k in 0..p.len() {
+                for (a, b) in [(p[k], p[(k + 1) % p.len()]), (p[(k + 1) % p.len()], p[k])] {
+                    if face.contains(&a) && !ring[(a - face.start) as usize].contains(&b) {
+                        ring[(a - face.start) as usize].push(b);
+                    }
+                }
+            }
+        }
+        for (k, n) in ring.iter().enumerate() {
+            if !n.is_empty() {
+                let m = n.iter().map(|&j| d[j as usize]).sum::<Vec3>() / n.len() as f32;
+                e += (d[face.start as usize + k] - m).length_squared() as f64;
+            }
+        }
+        e
+    };
+    let (e_s, e_o, e_m) = (energy(&smooth), energy(&noisy), energy(&moved));
+    assert!(e_s < e_o && e_s < e_m, "energy: smoothed {e_s}, input {e_o}, perturbed {e_m}");
+}
