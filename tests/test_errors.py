@@ -3,6 +3,7 @@ panic, and no partial rig: --out is left as it was and no temporary folder remai
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -124,17 +125,18 @@ def test_foreign_folder_is_not_replaced(binary, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
 
 
-def test_earlier_output_is_replaced(binary, tmp_path):
+def test_earlier_output_is_replaced(binary, tmp_path, rig_usda):
+    # The earlier output: the session's usda rig (conftest), copied rather than made again.
     out = tmp_path / "rig"
-    run(binary, "generate", "--out", out, "--format", "usda")
+    shutil.copytree(rig_usda.parent, out)
     run(binary, "generate", "--out", out)
     assert sorted(p.name for p in out.iterdir()) == ["report.json", "rig.usdc", "textures"]
     assert leftovers(tmp_path) == []
 
 
-def test_a_failure_keeps_the_earlier_output(binary, tmp_path):
+def test_a_failure_keeps_the_earlier_output(binary, tmp_path, rig_grey):
     out = tmp_path / "rig"
-    run(binary, "generate", "--out", out)
+    shutil.copytree(rig_grey.parent, out)
     before = (out / "rig.usdc").read_bytes()
     fails(binary, out, "--albedo", tmp_path / "missing.png", expect=["missing.png"])
     assert (out / "rig.usdc").read_bytes() == before

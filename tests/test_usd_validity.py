@@ -197,10 +197,11 @@ def test_formats_hold_the_same_rig(rig_usdc, rig_usda, rig_usdz):
         assert all(np.array_equal(vals[0], v) for v in vals[1:])  # usda floats read back bit-exact
 
 
-def test_same_inputs_same_bytes(binary, tmp_path, albedo_png):
+def test_same_inputs_same_bytes(binary, tmp_path, albedo_png, rig_usdc):
+    """Two processes, the same inputs: the session's rig (conftest) and one made again."""
     from conftest import _generate
 
-    a = _generate(binary, tmp_path / "a", "usdc", albedo_png)
+    a = rig_usdc
     b = _generate(binary, tmp_path / "b", "usdc", albedo_png)
     assert a.read_bytes() == b.read_bytes()
     for tile in ["1001", "1002"]:
