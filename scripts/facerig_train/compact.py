@@ -1,5 +1,6 @@
 """The compact variant (docs/design.md#compact-variant): the neutral's identity coefficients
-`c` (least squares on the template's 100 identity modes, `identity_coeffs` in the pack) ->
+`c` (the MAP fit on the template's 100 identity modes, `identity_coeffs` in the pack;
+docs/blendshape-nets.md#input-the-identity-fit) ->
 per shape a reduced-rank linear map to its offsets on the face region:
 
     dS_i(x) = b_i(x) + sum_k h_ik U_ik(x),   h_i = A_i (P c) + a_i   (k < K)
