@@ -154,6 +154,30 @@ fn eval_writes_the_table_and_truth_beats_ebfr_beats_template() {
     assert!(!o.status.success() && stderr(&o).contains("unknown method 'magic'"), "{}", stderr(&o));
 }
 
+/// The ceiling row: the population's mean shapes given the true identity lie between the
+/// truth and the template, and every row reports the share of that gap it closes.
+#[test]
+fn eval_bound_lies_between_truth_and_template_and_the_gap_closed_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("db");
+    let o = run(&["synth", "--subjects", "4", "--seed", "22", "--performances", "4", "--out", db.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("eval");
+    let o = run(&["eval", "--dataset", db.to_str().unwrap(), "--methods", "template,truth,bound", "--subjects", "1", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    for split in ["train", "test"] {
+        for key in ["facs_mm", "performance_mm"] {
+            let e = |m: &str| table[split][m][key].as_f64().unwrap();
+            assert!(e("truth") < e("bound") && e("bound") < e("template"), "{split} {key}: {}", table[split]);
+        }
+        assert_eq!(table[split]["bound"]["gap_closed_facs"].as_f64(), Some(1.0));
+        assert_eq!(table[split]["template"]["gap_closed_performance"].as_f64(), Some(0.0));
+        assert!(table[split]["truth"]["gap_closed_facs"].as_f64().unwrap() > 1.0);
+    }
+    assert!(std::fs::read_to_string(out.join("eval.md")).unwrap().contains("gap closed (FACS, perf.)"));
+}
+
 /// `fit` from a subject's own scans, named after the FACS set, and `generate --blendshapes dt`.
 #[test]
 fn fit_and_dt_rigs_are_written_by_the_same_writer() {
