@@ -308,7 +308,7 @@ impl Checker {
                             (k, trial)
                         })
                         .collect();
-                    let keeps_clear = trials.iter().all(|(k, trial)| {
+                    let keeps_clear = trials.par_iter().all(|(k, trial)| {
                         let alone = with_rest(&allowed.shapes[*k]);
                         let before = max_excess(&self.contacts(neutral, &posed(neutral, &shapes[*k]), &alone));
                         max_excess(&self.contacts(neutral, &posed(neutral, trial), &alone)) <= before.max(SHAPE_ALONE_TOL_CM)
@@ -462,15 +462,14 @@ impl Checker {
             // [`Contact`]) and keeps the one that lowers the excess more; neither is
             // better on every shape (docs/assembly.md).
             let p = at(&pushed);
-            let (score, trial, after) = [Way::ToothNormal, Way::BackAlongMotion]
-                .into_iter()
-                .map(|way| {
-                    let trial = self.push_lips(&p, &contacts, &pushed, way);
-                    let after = self.contacts(neutral, &at(&trial), allowed);
-                    (total_excess(&after), trial, after)
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .expect("two ways");
+            let try_way = |way| {
+                let trial = self.push_lips(&p, &contacts, &pushed, way);
+                let after = self.contacts(neutral, &at(&trial), allowed);
+                (total_excess(&after), trial, after)
+            };
+            // The two ways are independent: side by side (the combinations run one by one).
+            let ways = rayon::join(|| try_way(Way::ToothNormal), || try_way(Way::BackAlongMotion));
+            let (score, trial, after) = [ways.0, ways.1].into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("two ways");
             // A push that does not lower the total excess (a tooth met from the wrong
             // side, a lip rolled over the teeth) is not taken: the shape keeps the best.
             if score >= total_excess(&contacts) {
