@@ -144,6 +144,52 @@ fn blend_with_zero_weights_is_the_neutral_and_matches_the_equation() {
     }
 }
 
+/// The blend against the per-texel equation in the same factored form and order
+/// (`a = Σ_i (α_i / 65535) code_i`, then `T_N + (a_c ΔT_C + a_s ΔT_S)`, `T_N` where
+/// `a = 0`): equal bit for bit, at a size that is no multiple of the tiling and with
+/// influence that has holes inside its boxes (whole zero tiles), negative and zero weights.
+#[test]
+fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
+    let mut seed = 23;
+    let (w, n) = (301usize, 12usize);
+    let mut b = random_blender(w, n, &mut seed);
+    // Punch holes: zero codes in stripes of rows and columns, so some tiles of a box are empty.
+    for (k, s) in b.shapes.iter_mut().enumerate() {
+        for y in 0..s.rows {
+            for x in 0..s.cols {
+                if (y / (17 + k)) % 2 == 1 || (x / (40 + 3 * k)) % 3 == 2 {
+                    s.data[2 * (y * s.cols + x)..2 * (y * s.cols + x) + 2].fill(0);
+                }
+            }
+        }
+    }
+    let b = Blender::new(b.maps, b.shapes);
+    let weights: Vec<f32> = (0..n).map(|i| if i % 4 == 1 { 0.0 } else { 2.0 * lcg(&mut seed) - 1.0 }).collect();
+    let out = b.blend(&weights);
+    let scale = 1.0f32 / 65535.0;
+    for (m, t) in b.maps.iter().zip(&out) {
+        let ch = t.channels;
+        for y in 0..w {
+            for x in 0..w {
+                let (mut ac, mut asx) = (0.0f32, 0.0f32);
+                for (s, &a) in b.shapes.iter().zip(&weights) {
+                    if a != 0.0 && y >= s.row0 && y < s.row0 + s.rows && x >= s.col0 && x < s.col0 + s.cols {
+                        let i = 2 * ((y - s.row0) * s.cols + x - s.col0);
+                        ac += a * scale * s.data[i] as f32;
+                        asx += a * scale * s.data[i + 1] as f32;
+                    }
+                }
+                let p = (y * w + x) * ch;
+                for q in 0..ch {
+                    let n = m.neutral.data[p + q];
+                    let v = if ac == 0.0 && asx == 0.0 { n } else { n + (ac * m.compress.data[p + q] + asx * m.stretch.data[p + q]) };
+                    assert_eq!(t.data[p + q].to_bits(), v.to_bits(), "texel ({x},{y}) channel {q}: {} vs {v}", t.data[p + q]);
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn packing_round_trips() {
     let mut seed = 5;
