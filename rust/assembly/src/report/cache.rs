@@ -14,6 +14,7 @@
 
 use crate::checks::{Measures, PoseMeasure};
 use crate::{LidClearances, ToothDepths};
+use facerig_core::template::content_digest;
 use facerig_core::Template;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::HashMap;
@@ -73,23 +74,6 @@ pub(crate) fn key(template: &Template, poses: &[crate::checks::Pose]) -> String 
 
 pub(crate) fn file(dir: &Path, key: &str) -> PathBuf {
     dir.join(format!("assembly-v{LAYOUT}-{key}.safetensors"))
-}
-
-fn content_digest<'a>(tensors: impl IntoIterator<Item = &'a [u8]>, meta: &HashMap<String, String>) -> String {
-    let mut h = twox_hash::XxHash3_64::with_seed(0);
-    for t in tensors {
-        h.write(&(t.len() as u64).to_le_bytes());
-        h.write(t);
-    }
-    let mut keys: Vec<&String> = meta.keys().filter(|k| k.as_str() != "content_digest").collect();
-    keys.sort();
-    for k in keys {
-        for part in [k.as_bytes(), meta[k].as_bytes()] {
-            h.write(&(part.len() as u64).to_le_bytes());
-            h.write(part);
-        }
-    }
-    format!("{:016x}", h.finish())
 }
 
 /// The cache file's bytes.

@@ -19,9 +19,10 @@ const LAYOUT_VERSION: &str = "4";
 const TENSORS: [&str; 7] =
     ["neutral.positions", "neutral.uvs", "faces.offsets", "faces.vertices", "faces.uvs", "expressions.deltas", "identities.deltas"];
 
-/// XXH3-64 of the tensors' bytes (in [`TENSORS`] order, each with its length) and of every
-/// metadata entry but the digest itself (sorted by key), as 16 hex digits.
-fn content_digest<'a>(tensors: impl IntoIterator<Item = &'a [u8]>, meta: &HashMap<String, String>) -> String {
+/// XXH3-64 of the tensors' bytes (in the order given, each with its length) and of every
+/// metadata entry but the digest itself (sorted by key), as 16 hex digits: the check every
+/// safetensors cache of the project (this one, the assembly's) records and verifies on load.
+pub fn content_digest<'a>(tensors: impl IntoIterator<Item = &'a [u8]>, meta: &HashMap<String, String>) -> String {
     use std::hash::Hasher;
     let mut h = twox_hash::XxHash3_64::with_seed(0);
     for t in tensors {

@@ -8,7 +8,7 @@ mod parts;
 mod read;
 mod source;
 
-pub use cache::CACHE_ENV;
+pub use cache::{content_digest, CACHE_ENV};
 pub use clean::{Blendshape, ShapeCleaning, DELTA_THRESHOLD_CM};
 pub use parts::{part_of_vertex, Part};
 pub use source::{Source, SourceKind, TEMPLATE_ENV};
