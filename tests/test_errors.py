@@ -140,3 +140,51 @@ def test_a_failure_keeps_the_earlier_output(binary, tmp_path, rig_grey):
     before = (out / "rig.usdc").read_bytes()
     fails(binary, out, "--albedo", tmp_path / "missing.png", expect=["missing.png"])
     assert (out / "rig.usdc").read_bytes() == before
+
+
+def _files(folder):
+    """Every file under `folder` but report.json (which records timings), as bytes."""
+    folder = Path(folder)
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file() and p.name != "report.json"}
+
+
+def test_a_killed_generate_leaves_the_old_rig_or_the_new_one(binary, tmp_path, rig_usda, rig_grey):
+    """`generate` replacing an earlier rig, SIGKILLed (no cleanup of its own can run) at
+    moments spread over its run, the last ones close to the swap: --out is the earlier rig
+    or the new one, complete, every time; never neither, never a mix. (The swap's own
+    steps are killed one by one in rust/core's fsutil tests; this is the real process.)"""
+    import signal
+    import subprocess
+    import time
+
+    from conftest import SUBJECT
+
+    old, new = _files(rig_usda.parent), _files(rig_grey.parent)  # new: what the command below writes
+    assert old != new
+    command = [str(binary), "generate", *SUBJECT, "--format", "usdc", "--out"]
+    start = time.monotonic()
+    subprocess.run([*command, str(tmp_path / "whole")], check=True, capture_output=True)
+    length = time.monotonic() - start
+    assert _files(tmp_path / "whole") == new
+
+    outcomes = []
+    for k, fraction in enumerate((0.3, 0.6, 0.85, 0.95, 0.99)):
+        out = tmp_path / f"killed{k}"
+        shutil.copytree(rig_usda.parent, out)
+        p = subprocess.Popen([*command, str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            p.wait(timeout=fraction * length)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+        now = _files(out)
+        assert now in (old, new), f"kill at {fraction:.0%} of {length:.1f} s: --out is neither rig ({sorted(now)})"
+        if now == new:
+            json.loads((out / "report.json").read_text())  # the new rig's report is complete too
+        outcomes.append((fraction, p.returncode, "new" if now == new else "old"))
+    # At least one kill landed before the swap: else the test killed nothing.
+    assert any(r == -signal.SIGKILL and o == "old" for _, r, o in outcomes), outcomes
+    # What a SIGKILL leaves (its temporary beside --out) the next run removes: its owner is gone.
+    subprocess.run([*command, str(tmp_path / "killed0")], check=True, capture_output=True)
+    assert _files(tmp_path / "killed0") == new
+    assert leftovers(tmp_path) == []
