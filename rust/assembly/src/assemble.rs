@@ -26,6 +26,7 @@
 use crate::linalg::{fit_scale_translation, fit_similarity, Similarity};
 use facerig_core::linalg::DenseCholesky;
 use crate::parts::{bodies, region_of_part, skin_range, Body, Region};
+use crate::surface::for_each_cell_on_ring;
 use crate::AssemblyError;
 use facerig_core::template::{Blendshape, DELTA_THRESHOLD_CM};
 use facerig_core::Template;
@@ -220,28 +221,16 @@ impl PointGrid {
         let home = self.home(p);
         let max_ring = self.dims.iter().copied().max().unwrap_or(1);
         for r in 0..=max_ring {
-            for dz in -r..=r {
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
-                            continue;
-                        }
-                        let c = [home[0] + dx, home[1] + dy, home[2] + dz];
-                        if (0..3).any(|a| c[a] < 0 || c[a] >= self.dims[a]) {
-                            continue;
-                        }
-                        let f = self.flat(c);
-                        for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
-                            let cand = (p.distance_squared(pts[i as usize]), i);
-                            if found.len() < k || by_distance(&cand, &found[k - 1]).is_lt() {
-                                let at = found.partition_point(|b| by_distance(b, &cand).is_lt());
-                                found.insert(at, cand);
-                                found.truncate(k);
-                            }
-                        }
+            for_each_cell_on_ring(home, r, self.dims, |f| {
+                for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
+                    let cand = (p.distance_squared(pts[i as usize]), i);
+                    if found.len() < k || by_distance(&cand, &found[k - 1]).is_lt() {
+                        let at = found.partition_point(|b| by_distance(b, &cand).is_lt());
+                        found.insert(at, cand);
+                        found.truncate(k);
                     }
                 }
-            }
+            });
             // Unvisited points lie at least r cells away; the margin keeps a point at
             // exactly that distance (a tie the lower index may win) from being missed.
             let reach = r as f32 * self.cell;

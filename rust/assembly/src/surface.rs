@@ -175,6 +175,28 @@ impl Patch {
     }
 }
 
+/// Calls `visit` with the flat index (x fastest, then y, then z) of every cell of a
+/// `dims` grid on the shell at Chebyshev distance `r` from cell `home`, z outermost: the
+/// ring order both grid searches of this crate (closest triangle here, k-nearest skin
+/// vertices in assemble.rs) visit cells in, so their answers, ties included, do not
+/// depend on who walks the rings. `home` may lie outside the grid.
+pub(crate) fn for_each_cell_on_ring(home: [i32; 3], r: i32, dims: [i32; 3], mut visit: impl FnMut(usize)) {
+    for dz in -r..=r {
+        for dy in -r..=r {
+            for dx in -r..=r {
+                if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                    continue;
+                }
+                let c = [home[0] + dx, home[1] + dy, home[2] + dz];
+                if (0..3).any(|k| c[k] < 0 || c[k] >= dims[k]) {
+                    continue;
+                }
+                visit(((c[2] * dims[1] + c[1]) * dims[0] + c[0]) as usize);
+            }
+        }
+    }
+}
+
 impl PatchAt<'_> {
     /// The closest point within `radius` (cm), or `None` when the patch is farther.
     pub fn closest(&self, x: Vec3, radius: f32) -> Option<Closest> {
@@ -203,37 +225,25 @@ impl PatchAt<'_> {
         // result are what the exhaustive search gives (ties included).
         let mut bound = radius * radius;
         for r in 0..=rings {
-            for dz in -r..=r {
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
-                            continue;
-                        }
-                        let cc = [home[0] + dx, home[1] + dy, home[2] + dz];
-                        if (0..3).any(|k| cc[k] < 0 || cc[k] >= self.dims[k]) {
-                            continue;
-                        }
-                        let f = ((cc[2] * self.dims[1] + cc[1]) * self.dims[0] + cc[0]) as usize;
-                        for &t in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
-                            if stamp.1[t as usize] == id {
-                                continue;
-                            }
-                            stamp.1[t as usize] = id;
-                            let (centre, r_t) = self.spheres[t as usize];
-                            let gap = x.distance(centre) - r_t;
-                            if gap > 0.0 && gap * gap > bound {
-                                continue;
-                            }
-                            let (q, bary, _) = closest_on_triangle(x, &self.corners[t as usize]);
-                            let d2 = x.distance_squared(q);
-                            if best.is_none_or(|(bd, ..)| d2 < bd) {
-                                best = Some((d2, t as usize, bary, q));
-                                bound = bound.min(d2);
-                            }
-                        }
+            for_each_cell_on_ring(home, r, self.dims, |f| {
+                for &t in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
+                    if stamp.1[t as usize] == id {
+                        continue;
+                    }
+                    stamp.1[t as usize] = id;
+                    let (centre, r_t) = self.spheres[t as usize];
+                    let gap = x.distance(centre) - r_t;
+                    if gap > 0.0 && gap * gap > bound {
+                        continue;
+                    }
+                    let (q, bary, _) = closest_on_triangle(x, &self.corners[t as usize]);
+                    let d2 = x.distance_squared(q);
+                    if best.is_none_or(|(bd, ..)| d2 < bd) {
+                        best = Some((d2, t as usize, bary, q));
+                        bound = bound.min(d2);
                     }
                 }
-            }
+            });
             // Unvisited triangles lie at least r·cell away.
             if let Some((d2, ..)) = best {
                 if d2 <= (r as f32 * c).powi(2) {
