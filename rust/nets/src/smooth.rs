@@ -20,24 +20,8 @@ pub struct UniformLaplacian {
 
 impl UniformLaplacian {
     pub fn new(template: &Template, face: Range<u32>) -> UniformLaplacian {
-        let mesh = &template.neutral;
-        let mut neighbours: Vec<Vec<u32>> = vec![Vec::new(); face.len()];
-        let mut add = |a: u32, b: u32| {
-            if face.contains(&a) {
-                let n = &mut neighbours[(a - face.start) as usize];
-                if !n.contains(&b) {
-                    n.push(b);
-                }
-            }
-        };
-        for f in 0..mesh.face_count() {
-            let p = mesh.faces.face(f);
-            for k in 0..p.len() {
-                let (a, b) = (p[k], p[(k + 1) % p.len()]);
-                add(a, b);
-                add(b, a);
-            }
-        }
+        let mut rings = template.neutral.one_rings();
+        let neighbours = rings.drain(face.start as usize..face.end as usize).collect();
         UniformLaplacian { face, neighbours }
     }
 

@@ -168,25 +168,6 @@ pub struct Population {
     pub lateral: Vec<f32>,
 }
 
-/// Each vertex's one-ring (its edge neighbours) on the template's mesh.
-fn one_rings(template: &Template) -> Vec<Vec<u32>> {
-    let mesh = &template.neutral;
-    let mut ring: Vec<Vec<u32>> = vec![Vec::new(); mesh.vertex_count()];
-    for f in 0..mesh.face_count() {
-        let face = mesh.faces.face(f);
-        for k in 0..face.len() {
-            let (a, b) = (face[k], face[(k + 1) % face.len()]);
-            if !ring[a as usize].contains(&b) {
-                ring[a as usize].push(b);
-            }
-            if !ring[b as usize].contains(&a) {
-                ring[b as usize].push(a);
-            }
-        }
-    }
-    ring
-}
-
 /// Least-squares gradient weights per vertex over its one-ring on the template neutral:
 /// `∂f/∂axis (v) ≈ Σ_n w[v][n] (f(n) − f(v))`.
 fn gradient_weights(template: &Template, ring: &[Vec<u32>], axis: Vec3) -> Vec<Vec<(u32, f32)>> {
@@ -236,7 +217,7 @@ impl Population {
         let mut rng = ChaCha8Rng::seed_from_u64(POPULATION_SEED);
         let n_shapes = template.blendshapes.len();
         let mlp = Mlp::new(&mut rng, template.identity_count, n_shapes * PARAMS_PER_SHAPE);
-        let rings = one_rings(template);
+        let rings = template.neutral.one_rings();
         let gx = gradient_weights(template, &rings, Vec3::X);
         let gy = gradient_weights(template, &rings, Vec3::Y);
         let pos = &template.neutral.positions;

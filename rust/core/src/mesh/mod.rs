@@ -114,6 +114,26 @@ impl Mesh {
         self.positions.len()
     }
 
+    /// Each vertex's one-ring: its edge neighbours, in the order the faces first meet them
+    /// (the uniform Laplacian's stencil, for the population's gradients and the learned
+    /// shapes' smoothing alike).
+    pub fn one_rings(&self) -> Vec<Vec<u32>> {
+        let mut ring: Vec<Vec<u32>> = vec![Vec::new(); self.vertex_count()];
+        for f in 0..self.face_count() {
+            let face = self.faces.face(f);
+            for k in 0..face.len() {
+                let (a, b) = (face[k], face[(k + 1) % face.len()]);
+                if !ring[a as usize].contains(&b) {
+                    ring[a as usize].push(b);
+                }
+                if !ring[b as usize].contains(&a) {
+                    ring[b as usize].push(a);
+                }
+            }
+        }
+        ring
+    }
+
     pub fn face_count(&self) -> usize {
         self.faces.len()
     }
