@@ -41,6 +41,14 @@ def blendshapes(argv):
     p.add_argument("--compact-label-share", type=float, default=0.0,
                    help="compact variant with solved weights: share of the reconstruction loss taken at the FACS "
                         "labels instead, so each shape keeps its meaning at the weights a rig is posed with (default 0)")
+    p.add_argument("--compact-activation", default="linear", choices=["linear", "tanh"],
+                   help="compact variant: shared identity code P c (linear) or tanh(P c + p), a hidden layer of "
+                        "--compact-bottleneck units (default linear)")
+    p.add_argument("--compact-input-noise", type=float, default=0.0,
+                   help="compact variant: sd of Gaussian noise added to the identity coefficients in training (default 0)")
+    p.add_argument("--compact-train-all", action="store_true",
+                   help="compact variant: train on every subject of the pack, both splits, no validation (a training "
+                        "database drawn with another seed than the one evaluated)")
     p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
     p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
     p.add_argument("--compact-batch", type=int, default=16, help="compact variant: subjects per batch")
@@ -109,7 +117,8 @@ def blendshapes(argv):
         o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
                                                                     weight_decay=a.compact_weight_decay))
         net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank, bottleneck=a.compact_bottleneck,
-                                 weights=a.compact_weights, label_share=a.compact_label_share)
+                                 weights=a.compact_weights, label_share=a.compact_label_share, activation=a.compact_activation,
+                                 input_noise=a.compact_input_noise, train_all=a.compact_train_all)
         summaries["compact"] = s
         export.save_tensors(net.export_tensors(), net.config, out / T.FILES["compact"], dtype, s)
         print(json.dumps(s))

@@ -3,11 +3,15 @@
 docs/blendshape-nets.md#input-the-identity-fit) ->
 per shape a reduced-rank linear map to its offsets on the face region:
 
-    dS_i(x) = b_i(x) + sum_k h_ik U_ik(x),   h_i = A_i (P c) + a_i   (k < K)
+    dS_i(x) = b_i(x) + sum_k h_ik U_ik(x),   h_i = A_i g(c) + a_i   (k < K)
 
-with `P` a projection of the identity shared by all shapes (Q < 100 outputs: the shapes'
-personalizations draw on common identity traits, so one projection is estimated from all).
-on the vertices the template shape moves (its support; zero elsewhere), trained with the
+with `g` shared by all shapes (the shapes' personalizations draw on common identity traits,
+so one map is estimated from all): `g(c) = P c` (`activation: linear`, Q < 100 outputs, the
+shipped variant until issue 24) or `g(c) = tanh(P c + p)` (`activation: tanh`, a hidden
+layer of Q units: the population's personalization is a tanh perceptron of the identity,
+docs/synth.md, of which a linear map captures only the linear part; K up to the nine
+personalization parameters per shape). On the vertices the template shape moves (its
+support; zero elsewhere), trained with the
 Estimation Stage loss L_rec + L_reg, where the weights are either the FACS labels
 (`weights: labels`) or, per step, the bounded least-squares weights of each scan for the
 current shapes, started from the labels (`weights: solved`: the evaluation's own solve).
@@ -28,7 +32,13 @@ from . import losses
 from .data import Pack
 
 
-def default_config(pack: Pack, rank: int = 4, bottleneck: int = 32, weights: str = "labels", label_share: float = 0.0) -> dict:
+ACTIVATIONS = ("linear", "tanh")
+
+
+def default_config(pack: Pack, rank: int = 4, bottleneck: int = 32, weights: str = "labels", label_share: float = 0.0,
+                   activation: str = "linear") -> dict:
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {ACTIVATIONS}, not {activation!r}")
     if not 0.0 <= label_share <= 1.0:
         raise ValueError(f"label_share must lie in [0, 1], not {label_share}")
     if label_share > 0.0 and weights != "solved":
@@ -40,6 +50,7 @@ def default_config(pack: Pack, rank: int = 4, bottleneck: int = 32, weights: str
         "shapes": pack.shapes,
         "rank": rank,
         "bottleneck": bottleneck,
+        "activation": activation,
         "identity": pack.t["identity_coeffs"].shape[1],
         "face_vertices": pack.meta["face_vertices"],
         "active": pack.active(),
@@ -53,35 +64,52 @@ class Compact(nn.Module):
         n, k, d, q = config["shapes"], config["rank"], config["identity"], config["bottleneck"]
         v = support.shape[1]
         self.register_buffer("support", support.float(), persistent=False)  # [N, V]
+        # Unit-variance pre-activations for c ~ N(0, I): tanh starts in its curved range.
         self.P = nn.Parameter(torch.randn(q, d) / d**0.5)
+        self.hidden = config.get("activation", "linear") == "tanh"
+        if self.hidden:
+            self.p = nn.Parameter(torch.zeros(q))
         self.A = nn.Parameter(torch.randn(n, k, q) / q**0.5)
         self.a = nn.Parameter(torch.zeros(n, k))
         self.U = nn.Parameter(torch.zeros(n, k, 3, v))
         self.b = nn.Parameter(torch.zeros(n, 3, v))
 
+    def code(self, c: torch.Tensor) -> torch.Tensor:
+        """The shared identity code `g(c)` `[B, Q]`."""
+        g = c @ self.P.t()
+        return torch.tanh(g + self.p) if self.hidden else g
+
     def forward(self, c: torch.Tensor) -> torch.Tensor:
         """`c` `[B, D]` -> offsets `[B, N, 3, V]` (cm)."""
-        h = torch.einsum("nkq,bq->bnk", self.A, c @ self.P.t()) + self.a
+        h = torch.einsum("nkq,bq->bnk", self.A, self.code(c)) + self.a
         out = self.b + torch.einsum("bnk,nkcv->bncv", h, self.U)
         return out * self.support[None, :, None, :]
 
     def export_tensors(self) -> dict:
-        """Support entries only: `U` `[K, 3, nnz]`, `b` `[3, nnz]`; `P`, `A`, `a`."""
+        """Support entries only: `U` `[K, 3, nnz]`, `b` `[3, nnz]`; `P`, `A`, `a` (and `p`, tanh)."""
         n, v = self.support.shape
         idx = self.support.reshape(-1).nonzero().squeeze(1)  # shape-major, vertex ascending
         k = self.config["rank"]
         u = self.U.detach().permute(1, 2, 0, 3).reshape(k, 3, n * v)[:, :, idx]
         b = self.b.detach().permute(1, 0, 2).reshape(3, n * v)[:, idx]
-        return {"P": self.P.detach(), "A": self.A.detach(), "a": self.a.detach(), "U": u, "b": b}
+        out = {"P": self.P.detach(), "A": self.A.detach(), "a": self.a.detach(), "U": u, "b": b}
+        if self.hidden:
+            out["p"] = self.p.detach()
+        return out
 
 
 def support_of(pack: Pack) -> torch.Tensor:
     return pack.t["template_delta"].abs().sum(-1) > 0
 
 
-def compact_loss(net: Compact, pack: Pack, subjects: list[int]):
+def compact_loss(net: Compact, pack: Pack, subjects: list[int], input_noise: float = 0.0):
+    """`input_noise` > 0 (training only): each identity coefficient gets N(0, input_noise²)
+    added, the spread of what a real registration's misalignment and residue do to the fit."""
     t = pack.t
-    delta = net(t["identity_coeffs"][subjects])
+    c = t["identity_coeffs"][subjects]
+    if input_noise > 0.0:
+        c = c + input_noise * torch.randn_like(c)
+    delta = net(c)
     solved = net.config.get("weights") == "solved"
     share = float(net.config.get("label_share", 0.0))
     total = rec_sum = reg_sum = mm_sum = 0.0

@@ -2,10 +2,13 @@
 
     python -m facerig_train fixture --out rust/nets/tests/fixtures/parity.safetensors
     python -m facerig_train fixture --models models --shipped-out rust/nets/tests/fixtures/shipped.safetensors
+    python -m facerig_train fixture --compact-out rust/nets/tests/fixtures/compact_parity.safetensors
 
 `parity`: small networks of every kind (two-branch generator with an inactive shape,
 tuning generator, weight predictor; random weights and random instance-norm affines), fixed
-inputs and their PyTorch outputs, float32. `shipped`: a fixed input, run through the shipped
+inputs and their PyTorch outputs, float32. `compact_parity`: small compact
+variants (linear and tanh identity code, random support, random weights), fixed identity
+coefficients and their offsets on the support. `shipped`: a fixed input, run through the shipped
 weights of `models/`, and every 61st output value (the Rust test loads `models/` itself).
 """
 
@@ -62,6 +65,36 @@ def parity(out: Path):
     print(f"wrote {out} ({out.stat().st_size} bytes)")
 
 
+def compact_parity(out: Path):
+    """Two small compact variants, `linear.*` and `tanh.*`: their exported tensors (the
+    support entries only, as shipped), the support mask `support` `[N, V]`, the input
+    `input.c` `[2, D]` and PyTorch's offsets `output.<activation>` `[2, N, 3, V]`."""
+    from . import compact as C
+
+    g = torch.Generator().manual_seed(3)
+    n, v, d, k, q = 5, 12, 7, 3, 6
+    support = torch.rand(n, v, generator=g) < 0.6
+    support[4] = False  # a shape with no support (like the pupils), inactive
+    active = [True, True, True, True, False]
+    c = torch.randn(2, d, generator=g)
+    tensors = {"support": support.float(), "input.c": c}
+    meta = {}
+    for activation in C.ACTIVATIONS:
+        config = {"kind": "compact", "weights": "solved", "label_share": 0.0, "shapes": n, "rank": k, "bottleneck": q,
+                  "activation": activation, "identity": d, "face_vertices": [100, 100 + v], "active": active}
+        net = C.Compact(config, support)
+        with torch.no_grad():
+            for prm in net.parameters():
+                prm.copy_(torch.randn(prm.shape, generator=g))
+            tensors[f"output.{activation}"] = net(c)
+        for name, value in net.export_tensors().items():
+            tensors[f"{activation}.{name}"] = value
+        meta[f"config.{activation}"] = json.dumps(config)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.contiguous().float() for k, v in tensors.items()}, str(out), metadata=meta)
+    print(f"wrote {out} ({out.stat().st_size} bytes)")
+
+
 def shipped(models: Path, out: Path, stride: int = 61):
     est = export.load(models / FILES["estimation"])
     cfg = est.config
@@ -93,12 +126,15 @@ def shipped(models: Path, out: Path, stride: int = 61):
 def main(argv):
     p = argparse.ArgumentParser(prog="python -m facerig_train fixture")
     p.add_argument("--out", type=Path, default=None, help="parity fixture (small random networks)")
+    p.add_argument("--compact-out", type=Path, default=None, help="compact variant parity fixture")
     p.add_argument("--models", type=Path, default=None, help="shipped models folder")
     p.add_argument("--shipped-out", type=Path, default=None, help="fixture for the shipped weights")
     a = p.parse_args(argv)
     if a.out:
         parity(a.out)
+    if a.compact_out:
+        compact_parity(a.compact_out)
     if a.models and a.shipped_out:
         shipped(a.models, a.shipped_out)
-    if not a.out and not (a.models and a.shipped_out):
-        p.error("nothing to do: give --out and/or --models with --shipped-out")
+    if not a.out and not a.compact_out and not (a.models and a.shipped_out):
+        p.error("nothing to do: give --out, --compact-out and/or --models with --shipped-out")

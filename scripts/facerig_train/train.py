@@ -194,9 +194,10 @@ def plot(csv_path: Path, png: Path, title: str):
 
 
 def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, pack: Pack, o: StageOptions,
-             trainable_fn=None) -> dict:
+             trainable_fn=None, train_subjects: list[int] | None = None) -> dict:
     """Generic resumable loop. `step_fn(subjects, iteration)` -> (loss, stats);
-    `val_fn()` -> (loss, stats). Returns a summary."""
+    `val_fn()` -> (loss, stats), or None for no validation (a pack whose every subject is
+    training data). `train_subjects`: default the pack's training split. Returns a summary."""
     work.mkdir(parents=True, exist_ok=True)
     ckpt = work / "checkpoint.pt"
     torch.manual_seed(o.seed)
@@ -208,7 +209,7 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
         optim = torch.optim.AdamW(opt_params, lr=o.lr, weight_decay=o.weight_decay)
     else:
         raise ValueError(f"unknown optimizer {o.optimizer}")
-    batches = Batches(pack.subjects(TRAIN), o.batch, o.seed)
+    batches = Batches(pack.subjects(TRAIN) if train_subjects is None else train_subjects, o.batch, o.seed)
     start, elapsed, running = 0, 0.0, None
     if o.resume and ckpt.exists():
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
@@ -261,7 +262,7 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
             bar.update(1)
             bar.set_postfix(loss=f"{running:.4f}", mm=f"{stats['rec_mm']:.3f}")
             row = None
-            if it % o.val_every == 0 or it == o.iterations:
+            if val_fn is not None and (it % o.val_every == 0 or it == o.iterations):
                 for m in modules.values():
                     m.eval()
                 vl, vs = val_fn()
@@ -412,27 +413,35 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
 
 
 def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4, bottleneck: int = 32, weights: str = "labels",
-                  label_share: float = 0.0):
+                  label_share: float = 0.0, activation: str = "linear", input_noise: float = 0.0, train_all: bool = False):
+    """`train_all`: every subject of the pack trains (a database drawn with another seed than
+    the evaluation's, both of its splits training data), and there is no validation."""
     from . import compact as C
 
-    config = C.default_config(pack, rank, bottleneck, weights, label_share)
+    config = C.default_config(pack, rank, bottleneck, weights, label_share, activation)
     torch.manual_seed(o.seed)
     net = C.Compact(config, C.support_of(pack)).to(device)
     test = pack.subjects(TEST)
 
     def step(subjects, it):
-        return C.compact_loss(net, pack, subjects)
+        return C.compact_loss(net, pack, subjects, input_noise)
 
     def val():
         return evaluate(lambda part: C.compact_loss(net, pack, part), test, pack, chunk=16)
 
-    # Weight decay on the identity map only (A): the bases and the mean are data-rich.
-    params = [{"params": [net.P, net.A], "weight_decay": o.weight_decay}, {"params": [net.a, net.U, net.b], "weight_decay": 0.0}]
-    summary = run_loop("compact", work, {"net": net}, params, step, val, pack, o)
+    # Weight decay on the identity map only (P, A; not the hidden bias): the bases and the mean are data-rich.
+    params = [{"params": [net.P, net.A], "weight_decay": o.weight_decay},
+              {"params": [net.a, net.U, net.b] + ([net.p] if net.hidden else []), "weight_decay": 0.0}]
+    every = sorted(pack.subjects(TRAIN) + test)
+    summary = run_loop("compact", work, {"net": net}, params, step, None if train_all else val, pack, o,
+                       train_subjects=every if train_all else None)
     summary["parameters"] = sum(p.numel() for p in net.export_tensors().values())
     summary["rank"] = rank
     summary["bottleneck"] = bottleneck
     summary["weights"] = weights
     summary["label_share"] = label_share
+    summary["activation"] = activation
+    summary["input_noise"] = input_noise
+    summary["train_subjects"] = len(every) if train_all else len(pack.subjects(TRAIN))
     summary["weight_decay"] = o.weight_decay
     return net.eval(), summary

@@ -173,6 +173,32 @@ def test_compact_variant_trains_and_exports_support_entries(tmp_path):
     assert torch.allclose(flat, rebuilt, atol=1e-5)
 
 
+def test_compact_tanh_code_trains_on_every_subject_and_exports_its_hidden_bias(tmp_path):
+    p = tiny_pack()
+    o = T.StageOptions(iterations=40, lr=1e-2, batch=4, seed=0, val_every=20, checkpoint_every=40, weight_decay=0.1)
+    net, s = T.train_compact(p, tmp_path / "c", o, "cpu", rank=3, bottleneck=4, weights="solved", activation="tanh",
+                             input_noise=0.1, train_all=True)
+    assert s["iterations"] == 40 and s["train_subjects"] == 8 and "val_loss" not in s
+    rows = (tmp_path / "c" / "log.csv").read_text().splitlines()
+    assert all(r.split(",")[4] == "" for r in rows[1:])  # no validation column: every subject trained
+    e = net.export_tensors()
+    assert e["p"].shape == (4,) and float(e["p"].abs().sum()) > 0  # the hidden bias trained
+    c = p.t["identity_coeffs"][:2]
+    d = net(c)
+    sup = C.support_of(p)
+    shape_of = sup.nonzero()[:, 0]
+    for b in range(2):
+        h = torch.einsum("nkq,q->nk", e["A"], torch.tanh(e["P"] @ c[b] + e["p"])) + e["a"]
+        rebuilt = e["b"] + torch.einsum("ke,kce->ce", h[shape_of].t(), e["U"])
+        flat = d[b].permute(1, 0, 2).reshape(3, -1)[:, sup.reshape(-1)]
+        assert torch.allclose(flat, rebuilt, atol=1e-5)
+    # The code is not linear in the identity: g(2c) != 2 g(c) - g(0) in general.
+    z = torch.zeros(1, c.shape[1])
+    assert not torch.allclose(net.code(2 * c[:1]), 2 * net.code(c[:1]) - net.code(z), atol=1e-3)
+    with pytest.raises(ValueError, match="activation"):
+        C.default_config(p, 2, 3, "solved", 0.0, "relu")
+
+
 def test_compact_label_share_mixes_the_loss_at_the_labels_into_the_solved_one():
     p = tiny_pack()
     subjects = p.subjects(T.TRAIN)[:3]

@@ -1,6 +1,8 @@
 //! The compact variant (scripts/facerig_train/compact.py): identity coefficients of the
-//! neutral → per shape a reduced-rank linear map to its offsets on the template shape's
-//! face-region support, `ΔS_i = b_i + Σ_k (A_i P c + a_i)_k U_ik`, `P` shared by all shapes.
+//! neutral → a shared identity code `g(c)` → per shape a reduced-rank map to its offsets on
+//! the template shape's face-region support, `ΔS_i = b_i + Σ_k (A_i g(c) + a_i)_k U_ik`, with
+//! `g(c) = P c` (`activation: linear`) or `tanh(P c + p)` (`activation: tanh`, a hidden layer:
+//! the population's personalization is a tanh perceptron of the identity, docs/synth.md).
 
 use crate::face::face_deltas;
 use crate::NetsError;
@@ -14,14 +16,23 @@ pub struct CompactConfig {
     pub shapes: usize,
     pub rank: usize,
     pub bottleneck: usize,
+    /// `linear` (files written before issue 24 have no such key) or `tanh`.
+    #[serde(default = "linear")]
+    pub activation: String,
     pub identity: usize,
     pub face_vertices: [u32; 2],
     pub active: Vec<bool>,
 }
 
+fn linear() -> String {
+    "linear".to_owned()
+}
+
 pub struct Compact {
     pub config: CompactConfig,
     p_mat: Vec<f32>,
+    /// The hidden layer's bias (`tanh` only).
+    p_bias: Option<Vec<f32>>,
     a_mat: Vec<f32>,
     a_vec: Vec<f32>,
     u: Vec<f32>,
@@ -102,6 +113,39 @@ impl Compact {
             })
             .collect();
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
+        Compact::from_tensors(&st, config, entries, path)
+    }
+
+    /// The network from its tensors (`P`, `A`, `a`, `U`, `b`, and `p` for `tanh`), with the
+    /// (shape, face vertex) of each support entry, shape-major, vertices ascending (what
+    /// [`Compact::load`] rebuilds from the template; the parity test gives its own).
+    pub fn from_tensors(
+        st: &safetensors::SafeTensors,
+        config: CompactConfig,
+        entries: Vec<(usize, usize)>,
+        path: &Path,
+    ) -> Result<Compact, NetsError> {
+        let bad = |message: String| NetsError::Model {
+            path: path.to_owned(),
+            message,
+        };
+        let v = config.face_vertices[1].saturating_sub(config.face_vertices[0]) as usize;
+        if let Some(&(i, x)) = entries
+            .iter()
+            .find(|&&(i, x)| i >= config.shapes || x >= v)
+        {
+            return Err(bad(format!(
+                "support entry (shape {i}, vertex {x}) outside {} shapes × {v} face vertices",
+                config.shapes
+            )));
+        }
+        if config.active.len() != config.shapes {
+            return Err(bad(format!(
+                "{} active flags for {} shapes",
+                config.active.len(),
+                config.shapes
+            )));
+        }
         let (n, k, d, q, nnz) = (
             config.shapes,
             config.rank,
@@ -109,12 +153,18 @@ impl Compact {
             config.bottleneck,
             entries.len(),
         );
+        let p_bias = match config.activation.as_str() {
+            "linear" => None,
+            "tanh" => Some(tensor_f32(st, "p", &[q], path)?),
+            other => return Err(bad(format!("activation {other:?}: expected linear or tanh"))),
+        };
         Ok(Compact {
-            p_mat: tensor_f32(&st, "P", &[q, d], path)?,
-            a_mat: tensor_f32(&st, "A", &[n, k, q], path)?,
-            a_vec: tensor_f32(&st, "a", &[n, k], path)?,
-            u: tensor_f32(&st, "U", &[k, 3, nnz], path)?,
-            b: tensor_f32(&st, "b", &[3, nnz], path)?,
+            p_mat: tensor_f32(st, "P", &[q, d], path)?,
+            p_bias,
+            a_mat: tensor_f32(st, "A", &[n, k, q], path)?,
+            a_vec: tensor_f32(st, "a", &[n, k], path)?,
+            u: tensor_f32(st, "U", &[k, 3, nnz], path)?,
+            b: tensor_f32(st, "b", &[3, nnz], path)?,
             config,
             entries,
         })
@@ -133,7 +183,13 @@ impl Compact {
             self.config.bottleneck,
         );
         let pc: Vec<f32> = (0..q)
-            .map(|r| (0..d).map(|j| self.p_mat[r * d + j] * c[j]).sum::<f32>())
+            .map(|r| {
+                let g = (0..d).map(|j| self.p_mat[r * d + j] * c[j]).sum::<f32>();
+                match &self.p_bias {
+                    Some(p) => (g + p[r]).tanh(),
+                    None => g,
+                }
+            })
             .collect();
         let h: Vec<f32> = (0..n * k)
             .map(|r| self.a_vec[r] + (0..q).map(|j| self.a_mat[r * q + j] * pc[j]).sum::<f32>())
