@@ -6,6 +6,7 @@
 pub mod albedo;
 pub mod bvh;
 pub mod detect;
+mod features;
 mod error;
 pub mod init;
 pub mod landmarks;

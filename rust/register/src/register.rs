@@ -106,6 +106,9 @@ pub struct DetectionReport {
     /// Where the brow landmarks came from: dlib's iBUG shape predictor (fitted) or
     /// MediaPipe's contours (reported only); empty when nothing was detected.
     pub brows: String,
+    /// The nose line (iBUG 27–30) from the scan's shape (`features::nose_line`): "profile
+    /// (…)" when it was fitted, else why not; empty with the user's landmarks.
+    pub nose: String,
     /// The detected iBUG 68 landmarks in the scan's own coordinates (null where not
     /// found: the jaw line always).
     pub landmarks: Vec<Option<[f32; 3]>>,
@@ -537,8 +540,21 @@ pub fn register(
         }
     }
     progress.finish();
-    if !brow_pairs.is_empty() {
-        y = brow_pass(&region, &frame, &y, &brow_pairs, &lid_vertices(template, &region), options.stiffness[0], cos_max)?;
+    // The landmarks the levels leave where the template's smooth shape puts them, pulled
+    // onto where the scan defines them: dlib's brows and, without the user's landmarks,
+    // the nose line from the scan's profile.
+    let mut pulled = brow_pairs.clone();
+    if !user_landmarks {
+        match crate::features::nose_line(&frame, &sim.rotation, &y, &lm_vertices) {
+            Ok(nose) => {
+                detection.nose = "profile (pronasale, nasion, bridge in thirds)".into();
+                pulled.extend(nose.iter().map(|&(i, p)| (lm_vertices[i] as usize, p)));
+            }
+            Err(why) => detection.nose = format!("not fitted: {why}"),
+        }
+    }
+    if !pulled.is_empty() {
+        y = landmark_pass(&region, &frame, &y, &pulled, &lid_vertices(template, &region), options.stiffness[0], cos_max)?;
     }
     stages.push(stage_report("non-rigid ICP", t3, &frame, &y, &region, cos_max));
 
@@ -678,6 +694,7 @@ fn run_detector(frame: &ScanFrame, options: &Options) -> (Option<crate::detect::
                 scale_ratio: None,
                 seconds,
                 brows: String::new(),
+                nose: String::new(),
                 landmarks: Vec::new(),
             };
             (Some(d), report)
@@ -1024,25 +1041,26 @@ fn solve_identity(template: &Template, basis: &Basis, current: &[Vec3], matches:
 /// demoFace 2.83 → 3.10, its inner eye corners 3.1 → 3.6 mm.)
 const BROW_WEIGHT: f64 = 2.0;
 
-/// The weight of a constraint in [`brow_pass`] (the detected brows, the held lids): far
+/// The weight of a constraint in [`landmark_pass`] (the detected brows, the held lids): far
 /// above a matched vertex's 1.
 const CONSTRAINT_WEIGHT: f64 = 1e3;
 /// Vertices this near (cm, template rest shape) to an eye landmark vertex (36–47) are the
-/// lids [`brow_pass`] holds: the lid margin and the skin just above and below it.
+/// lids [`landmark_pass`] holds: the lid margin and the skin just above and below it.
 const LID_RADIUS_CM: f32 = 0.5;
-/// Closest-point rounds of [`brow_pass`].
+/// Closest-point rounds of [`landmark_pass`].
 const BROW_PASS_ITERATIONS: usize = 2;
 
-/// The lid vertices [`brow_pass`] holds in place ([`LID_RADIUS_CM`]).
+/// The lid vertices [`landmark_pass`] holds in place ([`LID_RADIUS_CM`]).
 fn lid_vertices(template: &Template, region: &Region) -> Vec<usize> {
     let neutral = &template.neutral.positions;
     let eye: Vec<Vec3> = template.landmarks()[36..48].iter().map(|&v| neutral[v as usize]).collect();
     (0..region.count).filter(|&i| eye.iter().any(|e| e.distance(neutral[i]) <= LID_RADIUS_CM)).collect()
 }
 
-/// After the non-rigid levels: the brow landmark vertices pulled onto the detected brows
-/// as constraints while the lids are held where the levels put them, from the current
-/// shape at stiffness `alpha` with the closest-point data term.
+/// After the non-rigid levels: landmark vertices (`targets`: dlib's brows, the nose line
+/// from the scan's profile) pulled onto their targets as constraints while the lids are
+/// held where the levels put them, from the current shape at stiffness `alpha` with the
+/// closest-point data term.
 ///
 /// The levels hold the brows only at [`BROW_WEIGHT`] (james's registered brows 3.65 mm from
 /// the annotation against the detector's 2.56); held as constraints through every level,
@@ -1050,13 +1068,13 @@ fn lid_vertices(template: &Template, region: &Region) -> Vec<usize> {
 /// Here the lids stay, so only the skin between brow and lid stretches, as it does when
 /// a brow moves. `alpha` is the schedule's coarsest stiffness: at the finest one (1) each
 /// constrained vertex moved alone and folded the triangles around it (docs/real-scans.md).
-fn brow_pass(region: &Region, frame: &ScanFrame, y: &[Vec3], brows: &[(usize, Vec3)], lids: &[usize], alpha: f64, cos_max: f32) -> Result<Vec<Vec3>, RegisterError> {
+fn landmark_pass(region: &Region, frame: &ScanFrame, y: &[Vec3], targets: &[(usize, Vec3)], lids: &[usize], alpha: f64, cos_max: f32) -> Result<Vec<Vec3>, RegisterError> {
     let mut y = y.to_vec();
     for _ in 0..BROW_PASS_ITERATIONS {
         let nrm = region.normals(&y);
         let m = match_all(frame, &y, &nrm, cos_max, 3.0, 0.15, 0.6);
         let held: Vec<(usize, Vec3, f64)> =
-            brows.iter().map(|&(v, p)| (v, p, CONSTRAINT_WEIGHT)).chain(lids.iter().map(|&i| (i, y[i], CONSTRAINT_WEIGHT))).collect();
+            targets.iter().map(|&(v, p)| (v, p, CONSTRAINT_WEIGHT)).chain(lids.iter().map(|&i| (i, y[i], CONSTRAINT_WEIGHT))).collect();
         y = nicp_step(region, &y, &m, &[], alpha, 0.0, &held)?;
     }
     Ok(y)
@@ -1255,7 +1273,7 @@ mod tests {
         let lids = lid_vertices(&template, &region);
         assert!(lids.len() > 100, "{} lid vertices", lids.len());
         let cos_max = 60f32.to_radians().cos();
-        let out = brow_pass(&region, &frame, &y, &brows, &lids, Options::default().stiffness[0], cos_max).unwrap();
+        let out = landmark_pass(&region, &frame, &y, &brows, &lids, Options::default().stiffness[0], cos_max).unwrap();
         for &(v, p) in &brows {
             let e = out[v].distance(p) * 10.0;
             assert!(e < 0.5, "brow vertex {v} is {e:.2} mm from its target (moved {:.2} mm)", out[v].distance(y[v]) * 10.0);
