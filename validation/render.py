@@ -9,7 +9,9 @@ recorded in every result)."""
 
 from __future__ import annotations
 
+import functools
 import glob
+import hashlib
 import math
 import os
 from dataclasses import dataclass
@@ -174,43 +176,67 @@ def _subdivision(n):
     return np.stack([1.0 - ij[..., 0] - ij[..., 1], ij[..., 0], ij[..., 1]], -1)
 
 
-def alpha_tested(tm, opacity, threshold, n=24):
-    """The surface of a TriMesh where `opacity` (an (H, W) array, rows from v = 1 down, as
-    stored) is at least `threshold`, as geometry: each triangle is cut into n² sub-triangles
-    and those whose centre's texel is below the threshold dropped (triangles wholly above it
-    are kept as they are). What an alpha test shows — the lashes as strands, the sclera open
-    over the cornea — for an integrator that does not pass through masked surfaces (direct
-    lighting: a `mask` BSDF renders black behind it) and with shadows that follow the
-    strands. n = 24 gives sub-triangles under a texel of the 1024² lash mask."""
-    h, w = opacity.shape
-    sub = _subdivision(n)  # (S, 3, 3)
-    centre = sub.mean(1)  # (S, 3)
-    f = tm.faces.astype(np.int64)
-    uv = tm.uv.astype(np.float64)[f]  # (T, 3, 2); tm.uv is v-flipped: row = v·H
-    cuv = np.einsum("sk,tkc->tsc", centre, uv)
-    col = np.clip((cuv[..., 0] * w).astype(np.int64), 0, w - 1)
-    row = np.clip((cuv[..., 1] * h).astype(np.int64), 0, h - 1)
-    on = opacity[row, col] >= threshold  # (T, S)
-    whole = on.all(1)
-    keep = submesh(tm, whole)
-    mixed = np.flatnonzero(on.any(1) & ~whole)
-    t_idx, s_idx = np.nonzero(on[mixed])
-    t_idx = mixed[t_idx]
-    wts = sub[s_idx]  # (K, 3 corners, 3 weights)
-    def interp(a):
-        return np.einsum("kcw,kwd->kcd", wts, a.astype(np.float64)[f[t_idx]]).reshape(-1, a.shape[1])
-    nrm = interp(tm.normals)
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-20)
-    # Each new vertex stands for the corner of its triangle it is nearest to.
-    src = tm.source_point[f[t_idx][np.arange(len(t_idx))[:, None], wts.argmax(2)]].ravel()
-    k = len(keep.positions)
-    faces = (k + np.arange(3 * len(t_idx))).reshape(-1, 3).astype(np.uint32)
-    mats = None if tm.tri_material is None else np.concatenate([keep.tri_material, tm.tri_material[t_idx]])
-    return TriMesh(tm.name, np.concatenate([keep.positions, interp(tm.positions).astype(np.float32)]),
-                   np.concatenate([keep.normals, nrm.astype(np.float32)]),
-                   np.concatenate([keep.uv, interp(tm.uv).astype(np.float32)]),
-                   np.concatenate([keep.faces, faces]), np.concatenate([keep.source_point, src]), tm.tile,
-                   tm.uv_handedness, mats, tm.looks)
+class AlphaCut:
+    """The surface of a TriMesh where an opacity texture (an (H, W) array, rows from v = 1
+    down, as stored) is at least a threshold, as geometry: each triangle is cut into n²
+    sub-triangles and those whose centre's texel is below the threshold dropped (triangles
+    wholly above it are kept as they are). What an alpha test shows — the lashes as strands,
+    the sclera open over the cornea — for an integrator that does not pass through masked
+    surfaces (direct lighting: a `mask` BSDF renders black behind it) and with shadows that
+    follow the strands. n = 24 gives sub-triangles under a texel of the 1024² lash mask.
+
+    The cut depends on the triangles and UVs only. A rig's lash and eye cards keep their triangles and UVs in every
+    pose, so one cut serves every pose of a run (`cut_for`); `apply` then interpolates only
+    the pose's positions and normals, with the same operations as cutting afresh."""
+
+    def __init__(self, tm, opacity, threshold, n):
+        h, w = opacity.shape
+        sub = _subdivision(n)  # (S, 3, 3)
+        centre = sub.mean(1)  # (S, 3)
+        f = tm.faces.astype(np.int64)
+        uv = tm.uv.astype(np.float64)[f]  # (T, 3, 2); tm.uv is v-flipped: row = v·H
+        cuv = np.einsum("sk,tkc->tsc", centre, uv)
+        col = np.clip((cuv[..., 0] * w).astype(np.int64), 0, w - 1)
+        row = np.clip((cuv[..., 1] * h).astype(np.int64), 0, h - 1)
+        on = opacity[row, col] >= threshold  # (T, S)
+        self.whole = on.all(1)
+        mixed = np.flatnonzero(on.any(1) & ~self.whole)
+        t_idx, s_idx = np.nonzero(on[mixed])
+        self.t_idx = mixed[t_idx]
+        self.wts = sub[s_idx]  # (K, 3 corners, 3 weights)
+        self.corners = f[self.t_idx]  # (K, 3)
+        # Each new vertex stands for the corner of its triangle it is nearest to.
+        self.src = tm.source_point[self.corners[np.arange(len(self.t_idx))[:, None], self.wts.argmax(2)]].ravel()
+        self.uv = self.interp(tm.uv).astype(np.float32)
+
+    def interp(self, a):
+        return np.einsum("kcw,kwd->kcd", self.wts, a.astype(np.float64)[self.corners]).reshape(-1, a.shape[1])
+
+    def apply(self, tm):
+        keep = submesh(tm, self.whole)
+        nrm = self.interp(tm.normals)
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-20)
+        k = len(keep.positions)
+        faces = (k + np.arange(3 * len(self.t_idx))).reshape(-1, 3).astype(np.uint32)
+        mats = None if tm.tri_material is None else np.concatenate([keep.tri_material, tm.tri_material[self.t_idx]])
+        return TriMesh(tm.name, np.concatenate([keep.positions, self.interp(tm.positions).astype(np.float32)]),
+                       np.concatenate([keep.normals, nrm.astype(np.float32)]),
+                       np.concatenate([keep.uv, self.uv]),
+                       np.concatenate([keep.faces, faces]), np.concatenate([keep.source_point, self.src]), tm.tile,
+                       tm.uv_handedness, mats, tm.looks)
+
+
+_CUTS: dict = {}
+
+
+def cut_for(tm, opacity_path, channel, threshold, n=24):
+    """The AlphaCut of a mesh's triangles and UVs against an opacity texture, made once per
+    distinct (triangles, UVs, texture, threshold) in this process."""
+    key = (hashlib.sha1(tm.faces.tobytes() + tm.uv.tobytes() + tm.source_point.tobytes()).hexdigest(),
+           str(opacity_path), channel, float(threshold), n)
+    if key not in _CUTS:
+        _CUTS[key] = AlphaCut(tm, read_png(opacity_path)[..., channel], threshold, n)
+    return _CUTS[key]
 
 
 def _uv_handedness(tm):
@@ -325,13 +351,19 @@ def srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=64)
+def linear_rgb(path):
+    """A colour texture's RGB decoded from sRGB, contiguous; decoded once per file in a
+    process (a rig's eye and tooth textures are read for every pose and view)."""
+    return np.ascontiguousarray(srgb_to_linear(read_png(path)[..., :3]))
+
+
 def look_bsdf(look):
     """A usdrig.Look as a principled BSDF: the diffuse texture's RGB decoded from sRGB (its
-    alpha, where it has one, is the opacity and is applied as geometry: alpha_tested)."""
+    alpha, where it has one, is the opacity and is applied as geometry: AlphaCut)."""
     m = init()
     if isinstance(look.diffuse, (str, Path)):
-        rgb = srgb_to_linear(read_png(look.diffuse)[..., :3])
-        base = {"type": "bitmap", "bitmap": m.Bitmap(np.ascontiguousarray(rgb)), "raw": True, "wrap_mode": "clamp"}
+        base = {"type": "bitmap", "bitmap": m.Bitmap(linear_rgb(str(look.diffuse))), "raw": True, "wrap_mode": "clamp"}
     else:
         base = {"type": "rgb", "value": [float(x) for x in look.diffuse]}
     return m.load_dict({"type": "principled", "base_color": base, "roughness": float(look.roughness),
@@ -347,7 +379,7 @@ def looked_meshes(tm):
         look = tm.looks[mat]
         piece = submesh(tm, tm.tri_material == mat, f"{tm.name}_{Path(mat).name}")
         if look.opacity is not None:
-            piece = alpha_tested(piece, read_png(look.opacity)[..., look.opacity_channel], look.opacity_threshold)
+            piece = cut_for(piece, look.opacity, look.opacity_channel, look.opacity_threshold).apply(piece)
         if len(piece.faces):
             out.append((piece, look))
     return out
@@ -392,36 +424,46 @@ def studio_envmap(width=128):
     return env
 
 
-def build_scene(meshes_bsdfs, target, height, view, res, spp, seed):
-    """The fixed studio environment (studio_envmap) and a perspective camera orbiting the target by the view's yaw; box reconstruction filter on the
-    film, which makes renders bitwise repeatable."""
+def sensor(target, height, view, res, spp, seed):
+    """A perspective camera orbiting the target by the view's yaw; box reconstruction filter
+    on the film, which makes renders bitwise repeatable."""
     m = init()
     yaw = math.radians(VIEWS[view])
     fov = 30.0
     dist = 0.48 * height / math.tan(math.radians(fov / 2))
     eye = [target[0] + dist * math.sin(yaw), target[1] + 0.05 * height, target[2] + dist * math.cos(yaw)]
+    return {
+        "type": "perspective",
+        "fov": fov,
+        "to_world": m.ScalarTransform4f().look_at(origin=eye, target=[float(x) for x in target], up=[0, 1, 0]),
+        "sampler": {"type": "independent", "sample_count": spp, "seed": seed},
+        "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"},
+                 "pixel_format": "rgba"},
+    }
+
+
+def build_scene(meshes_bsdfs, target, height, views, res, spp, seed):
+    """The fixed studio environment (studio_envmap), the meshes, and one sensor per view
+    (`sensor`), in view order: the meshes and their acceleration structure are built once
+    for every view (render(scene, ..., sensor=i)); each view's image is the one a scene with
+    that sensor alone gives, bit for bit."""
+    m = init()
     scene = {
         "type": "scene",
         "integrator": INTEGRATORS[INTEGRATOR],
-        "sensor": {
-            "type": "perspective",
-            "fov": fov,
-            "to_world": m.ScalarTransform4f().look_at(origin=eye, target=[float(x) for x in target], up=[0, 1, 0]),
-            "sampler": {"type": "independent", "sample_count": spp, "seed": seed},
-            "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"},
-                     "pixel_format": "rgba"},
-        },
         "light": {"type": "envmap", "bitmap": m.Bitmap(studio_envmap()), "scale": 1.0},
     }
+    for i, view in enumerate(views):
+        scene[f"sensor_{i}_{view}"] = sensor(target, height, view, res, spp, seed)
     for i, (tm, bsdf) in enumerate(meshes_bsdfs):
         scene[f"mesh_{i}_{tm.name}"] = mi_mesh(tm, bsdf)
     return m.load_dict(scene)
 
 
-def render(scene, spp, seed):
-    """Linear RGBA float32 (H, W, 4)."""
+def render(scene, spp, seed, sensor=0):
+    """Linear RGBA float32 (H, W, 4) of the scene's sensor number `sensor`."""
     m = init()
-    img = m.render(scene, spp=spp, seed=seed)
+    img = m.render(scene, spp=spp, seed=seed, sensor=sensor)
     return np.array(img, dtype=np.float32)
 
 

@@ -111,7 +111,9 @@ def save_png(path, rgb):
     from PIL import Image
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path)
+    # Level 1: these are review pictures, rewritten every run; on 60 of the reduced run's
+    # pictures the default level 6 took 2.5x as long for files 3.6 % smaller.
+    Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path, compress_level=1)
 
 
 TRUTH_SHAPE = "truth-shape"

@@ -58,11 +58,11 @@ def render_views(parts, maps_by_tile, camera, views, res, spp, seed):
     for tm in meshes:
         if tm.looks:
             scene_meshes += [(piece, R.look_bsdf(look)) for piece, look in R.looked_meshes(tm)]
+    scene = R.build_scene(scene_meshes, camera[0], camera[1], views, res, spp, seed)
     out = Renders(build_seconds=time.perf_counter() - t0)
-    for view in views:
+    for i, view in enumerate(views):
         t1 = time.perf_counter()
-        scene = R.build_scene(scene_meshes, camera[0], camera[1], view, res, spp, seed)
-        out.images[view] = R.render(scene, spp, seed)
+        out.images[view] = R.render(scene, spp, seed, sensor=i)
         out.seconds[view] = time.perf_counter() - t1
     return out
 
