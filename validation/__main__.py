@@ -1,4 +1,4 @@
-"""python -m validation run [--config reduced|full|PATH] [--out DIR] [--dataset DB] [--binary PATH]
+"""python -m validation run [--config reduced|full|PATH] [--out DIR] [--dataset DB] [--binary PATH] [--fresh]
 python -m validation render --rig RIG [--weights W.json] --out DIR [--res N --spp N --seed N]
 
 `run` exits 1 when a threshold is crossed (the report lists which), 2 on an error."""
@@ -22,6 +22,9 @@ def main(argv=None):
     r.add_argument("--dataset", type=Path, help="an existing database with textures (default: make one in OUT/db)")
     r.add_argument("--binary", type=Path, help="facerig-usd (default: target/release/facerig-usd)")
     r.add_argument("--skip-eval", action="store_true", help="renders only")
+    r.add_argument("--fresh", action="store_true",
+                   help="render every case again (default: cases an interrupted run of the same settings, "
+                        "binary and code finished, saved in OUT/cases/, are kept and re-judged)")
     r.add_argument("--res", type=int)
     r.add_argument("--spp", type=int)
     r.add_argument("--subjects", type=int)
@@ -41,7 +44,7 @@ def main(argv=None):
             for k in ("res", "spp", "subjects"):
                 if getattr(a, k) is not None:
                     setattr(cfg, k, getattr(a, k))
-            res = main_run(cfg, a.out, a.dataset, a.binary or BINARY, a.skip_eval)
+            res = main_run(cfg, a.out, a.dataset, a.binary or BINARY, a.skip_eval, a.fresh)
             print(a.out / "report.md")
             for f in res["failures"]:
                 print(f"threshold crossed: {f}", file=sys.stderr)

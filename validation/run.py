@@ -4,6 +4,7 @@ figures against their thresholds."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -142,13 +143,83 @@ def check_render(row, cfg):
     return bad
 
 
+def file_digest(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def case_key(cfg: Config, ds: Dataset, binary):
+    """What a case's rows depend on: the render settings, the database, the binary that
+    made the rigs and this package's code. Thresholds are left out on purpose: a finished
+    case is judged again under the current ones, so recalibrating them re-renders nothing."""
+    code = hashlib.sha256()
+    for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        code.update(f.name.encode() + f.read_bytes())
+    settings = {"res": cfg.res, "spp": cfg.spp, "seed": cfg.seed, "views": cfg.views, "methods": cfg.methods,
+                "dynamic": cfg.dynamic, "texture_res": cfg.texture_res, "variant": R.VARIANT,
+                "dataset": str(Path(ds.root).resolve()), "dataset_meta": ds.meta,
+                "binary": file_digest(binary), "code": code.hexdigest()}
+    return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def case_file(out: Path, subject, expression):
+    return out / "cases" / subject / f"{expression}.json"
+
+
+def finished_case(path: Path, key):
+    """A case's rows from an earlier, interrupted run with the same key, else None."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return saved if saved.get("key") == key else None
+
+
+def save_case(path: Path, key, rows, timings):
+    """Written whole or not at all (a run killed here leaves no half case to resume from)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps({"key": key, "rows": rows, "timings": timings}))
+    os.replace(tmp, path)
+
+
 def run_renders(cfg: Config, ds: Dataset, binary, out: Path, subjects=None):
     """Every (subject, expression, view): the reference and each configuration, metrics,
-    pictures. Returns the result rows and timing records."""
+    pictures. Returns the result rows and timing records.
+
+    Each finished (subject, expression) is saved under OUT/cases/ with the key of what it
+    depends on (`case_key`); a run interrupted and started again with the same command
+    skips the finished cases (their rows re-judged under the current thresholds), so the
+    hours-long full configuration can be run in pieces."""
     work = out / "work"
     rows, timings = [], []
     subjects = subjects or ds.subjects[: cfg.subjects or None]
+    key = case_key(cfg, ds, binary)
+    plan = []
     for subject in subjects:
+        exprs = cfg.expressions or ds.expressions(subject)
+        plan.append((subject, [e for e in exprs if e in set(ds.expressions(subject))]))
+    total = sum(len(e) for _, e in plan)
+    done = 0
+    for subject, exprs in plan:
+        todo = []
+        for expression in exprs:
+            saved = finished_case(case_file(out, subject, expression), key)
+            if saved is None:
+                todo.append(expression)
+                continue
+            for row in saved["rows"]:
+                row["failures"] = check_render(row, cfg)
+            rows += saved["rows"]
+            timings += saved["timings"]
+            done += 1
+        if len(todo) < len(exprs):
+            log(f"{subject}: {len(exprs) - len(todo)} of {len(exprs)} cases finished earlier, kept")
+        if not todo:
+            continue
         t0 = time.perf_counter()
         rigs = subject_rigs(binary, ds, subject, cfg, work)
         log(f"{subject}: {len(rigs)} rigs in {time.perf_counter() - t0:.1f} s")
@@ -157,15 +228,14 @@ def run_renders(cfg: Config, ds: Dataset, binary, out: Path, subjects=None):
         ranges = template_parts(binary)
         ids = {n: template_ids(p.points, neutral, ranges[n]) for n, p in first.parts.items()}
         camera = S.rest_camera(first.parts)
-        exprs = cfg.expressions or ds.expressions(subject)
-        exprs = [e for e in exprs if e in set(ds.expressions(subject))]
-        for expression in exprs:
+        for expression in todo:
+            case_rows, case_timings = [], []
             weights = ds.true_weights(subject, expression)
             ref_parts = reference_parts(first, ds, subject, expression, ids)
             ref = S.render_views(ref_parts,
                                  reference_maps(ds, subject, expression, first.textures[1001].roughness),
                                  camera, cfg.views, cfg.res, cfg.spp, cfg.seed)
-            timings.append({"what": "reference", "subject": subject, "expression": expression, **ref.seconds})
+            case_timings.append({"what": "reference", "subject": subject, "expression": expression, **ref.seconds})
             ref_disp = {v: R.to_srgb(img) for v, img in ref.images.items()}
             case_dir = out / "images" / subject / expression
             for v, (rgb, _) in ref_disp.items():
@@ -177,7 +247,7 @@ def run_renders(cfg: Config, ds: Dataset, binary, out: Path, subjects=None):
                     binary, texture_rig, weights, work / subject / expression / method)
                 parts = ref_parts if method == TRUTH_SHAPE else posed_parts(rigs[method], weights)
                 rr = S.render_views(parts, maps, camera, cfg.views, cfg.res, cfg.spp, cfg.seed)
-                timings.append({"what": label, "subject": subject, "expression": expression, **rr.seconds})
+                case_timings.append({"what": label, "subject": subject, "expression": expression, **rr.seconds})
                 for v, img in rr.images.items():
                     rgb, alpha = R.to_srgb(img)
                     m, err = M.compare(ref_disp[v][0], ref_disp[v][1], rgb, alpha)
@@ -186,9 +256,13 @@ def run_renders(cfg: Config, ds: Dataset, binary, out: Path, subjects=None):
                     save_png(case_dir / f"{v}_{tag}_flip.png", M.magma(err))
                     row = {"subject": subject, "expression": expression, "view": v, "config": label, **m}
                     row["failures"] = check_render(row, cfg)
-                    rows.append(row)
-            log(f"{subject} {expression}: " + ", ".join(
-                f"{r['config']} {r['view']} FLIP {r['flip']:.4f}" for r in rows[-len(labels(cfg)) * len(cfg.views):]))
+                    case_rows.append(row)
+            save_case(case_file(out, subject, expression), key, case_rows, case_timings)
+            rows += case_rows
+            timings += case_timings
+            done += 1
+            log(f"[{done}/{total}] {subject} {expression}: " + ", ".join(
+                f"{r['config']} {r['view']} FLIP {r['flip']:.4f}" for r in case_rows))
     return rows, timings
 
 
@@ -226,9 +300,11 @@ def run_eval(cfg: Config, ds: Dataset, binary, out: Path):
     return {"table": table, "checks": checks, "seconds": seconds, "markdown": (ev / "eval.md").read_text()}
 
 
-def main_run(cfg: Config, out: Path, dataset=None, binary=BINARY, skip_eval=False):
+def main_run(cfg: Config, out: Path, dataset=None, binary=BINARY, skip_eval=False, fresh=False):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if fresh:
+        shutil.rmtree(out / "cases", ignore_errors=True)
     t_all = time.perf_counter()
     if dataset is None:
         dataset = make_dataset(binary, cfg, out / "db")

@@ -283,3 +283,54 @@ def test_eyes_lashes_and_teeth_are_in_the_scene(subject):
     skin_jaw = {n: p for n, p in posed_parts(rig, jaw).items() if n not in OTHER_PARTS}
     mouth = (np.abs(lum(None, jaw) - lum(skin_jaw, jaw)) > 0.05)[int(0.42 * 128):]
     assert mouth.sum() > 20, mouth.sum()  # teeth, gums and tongue in the open mouth
+
+
+def test_an_interrupted_run_resumes_from_its_finished_cases(subject, binary, tmp_path, capsys):
+    """Each finished case is saved with the key of its settings, binary and code: a second
+    run of the same command keeps them (same rows, pictures not rewritten) and renders only
+    what is missing; other settings or --fresh render again."""
+    ds, _, _ = subject
+    exprs = ["E01_AU1+AU2", EXPR]
+    cfg = tmp_path / "c.toml"
+
+    def write_config(spp):
+        cfg.write_text(f"""[run]
+subjects = 1
+expressions = {json.dumps(exprs)}
+res = 48
+spp = {spp}
+views = ["front"]
+methods = ["template"]
+dynamic = []
+[thresholds.render]
+"*" = {{ flip_max = 0.9 }}
+""")
+
+    out = tmp_path / "out"
+
+    def run(*extra):
+        capsys.readouterr()
+        assert main(["run", "--config", str(cfg), "--dataset", str(ds.root), "--out", str(out), "--skip-eval",
+                     "--binary", str(binary), *extra]) == 0
+        return json.loads((out / "results.json").read_text())["rows"], capsys.readouterr().out
+
+    write_config(2)
+    first, _ = run()
+    cases = {e: out / "cases" / "S0001" / f"{e}.json" for e in exprs}
+    assert all(c.is_file() for c in cases.values())
+    kept_picture = out / "images" / "S0001" / exprs[0] / "front_template_static.png"
+    stamp = kept_picture.stat().st_mtime_ns
+    cases[EXPR].unlink()  # as if the run had been killed during its second case
+    again, log = run()
+    assert "1 of 2 cases finished earlier, kept" in log
+    assert again == first
+    assert kept_picture.stat().st_mtime_ns == stamp
+    assert cases[EXPR].is_file()
+
+    write_config(3)  # other settings: nothing is kept
+    other, log = run()
+    assert "finished earlier" not in log
+    assert kept_picture.stat().st_mtime_ns != stamp
+    stamp = kept_picture.stat().st_mtime_ns
+    _, log = run("--fresh")
+    assert "finished earlier" not in log and kept_picture.stat().st_mtime_ns != stamp
