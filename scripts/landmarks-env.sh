@@ -25,10 +25,15 @@ dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
 PY
 }
 
-make_env "$env_dir" requirements-landmarks.txt
+# Installed once per user and shared by every checkout (scripts/venv-lib.sh shared_env):
+# a fresh clone (CI) then takes seconds instead of a ~40 s install.
+shared="${FACERIG_LANDMARKS_VENV:-${XDG_CACHE_HOME:-$HOME/.cache}/facerig-usd/venv-landmarks}"
+shared_env "$env_dir" requirements-landmarks.txt "$shared"
 if ! imports; then
   echo "landmarks-env: $env_dir does not import mediapipe; reinstalling" >&2
-  rm -f "$env_dir/.requirements.sha256"
-  make_env "$env_dir" requirements-landmarks.txt
+  holder="$env_dir"
+  [[ -f "$env_dir/.facerig-shared" ]] && holder="$shared"
+  rm -f "$holder/.requirements.sha256"
+  shared_env "$env_dir" requirements-landmarks.txt "$shared"
   imports || { echo "landmarks-env: $env_dir: mediapipe 0.10.14 still does not import" >&2; exit 1; }
 fi

@@ -18,21 +18,7 @@ cd "$(dirname "$0")/.."
 # shellcheck source=scripts/venv-lib.sh
 source scripts/venv-lib.sh
 
-if [[ -d .venv-train && ! -L .venv-train && ! -f .venv-train/.facerig-shared ]]; then
-  make_env .venv-train requirements-train.txt .requirements.sha256 scripts
-  exit 0
-fi
-
-shared="${FACERIG_TRAIN_VENV:-${XDG_CACHE_HOME:-$HOME/.cache}/facerig-usd/venv-train}"
-mkdir -p "$(dirname "$shared")"
-make_env "$shared" requirements-train.txt
-
-[[ -L .venv-train ]] && rm .venv-train
-[[ -x .venv-train/bin/python ]] || "${PYTHON:-python3}" -m venv --without-pip .venv-train
-purelib() { "$1" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'; }
-site="$(purelib .venv-train/bin/python)"
-printf '%s\n' "$(pwd -P)/scripts" >"$site/facerig-train-scripts.pth"
-printf '%s\n' "$(purelib "$shared/bin/python")" >"$site/facerig-train-shared.pth"
-touch .venv-train/.facerig-shared
+shared_env .venv-train requirements-train.txt \
+  "${FACERIG_TRAIN_VENV:-${XDG_CACHE_HOME:-$HOME/.cache}/facerig-usd/venv-train}" scripts
 .venv-train/bin/python -c 'import torch, safetensors, pytest, facerig_train' ||
   { echo "train-env: .venv-train does not import torch/facerig_train" >&2; exit 1; }

@@ -1,4 +1,4 @@
-# Sourced by scripts/python-env.sh and scripts/train-env.sh: one way to make a virtual
+# Sourced by scripts/python-env.sh, train-env.sh and landmarks-env.sh: one way to make a virtual
 # environment that is only (re)installed when what it is made from changed.
 #
 #   make_env DIR REQUIREMENTS [STAMP] [EDITABLE]
@@ -26,3 +26,32 @@ make_env() {
   echo "$want" >"$stamp"
   echo "$(basename "$0" .sh): $dir ready ($req)"
 }
+
+# A checkout's environment whose packages are installed once per user and shared by every
+# checkout on the machine (CI clones the repository afresh for every run):
+#
+#   shared_env LOCAL REQUIREMENTS SHARED [EXTRA_PATH]
+#
+# SHARED: a full environment made by make_env from REQUIREMENTS; LOCAL: a small environment
+# of this checkout (no pip) whose .pth file adds SHARED's packages (and EXTRA_PATH, e.g.
+# this checkout's own sources). A LOCAL that is a full environment of its own (made before
+# sharing) is kept and updated as it is.
+shared_env() {
+  local local_dir="$1" req="$2" shared="$3" extra="${4:-}"
+  if [[ -d "$local_dir" && ! -L "$local_dir" && ! -f "$local_dir/.facerig-shared" ]]; then
+    make_env "$local_dir" "$req" .requirements.sha256 "$extra"
+    return 0
+  fi
+  mkdir -p "$(dirname "$shared")"
+  make_env "$shared" "$req"
+  [[ -L "$local_dir" ]] && rm "$local_dir"
+  [[ -x "$local_dir/bin/python" ]] || "${PYTHON:-python3}" -m venv --without-pip "$local_dir"
+  local site name
+  site="$(_purelib "$local_dir/bin/python")"
+  name="$(basename "$local_dir" | sed 's/^\.venv-//')"
+  [[ -z "$extra" ]] || printf '%s\n' "$(cd "$extra" && pwd -P)" >"$site/facerig-$name-scripts.pth"
+  printf '%s\n' "$(_purelib "$shared/bin/python")" >"$site/facerig-$name-shared.pth"
+  touch "$local_dir/.facerig-shared"
+}
+
+_purelib() { "$1" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'; }
