@@ -15,4 +15,7 @@ source scripts/venv-lib.sh
 make_env .venv requirements.txt
 make_env .venv requirements-validation.txt .requirements-validation.sha256
 make_env .venv requirements-python-api.txt .requirements-python-api.sha256
-make_env .venv-blender requirements-blender.txt
+# bpy (~1 GB installed) is the bulk of a fresh install and has nothing of this checkout in
+# it: installed once per user and shared by every checkout (scripts/venv-lib.sh shared_env).
+shared_env .venv-blender requirements-blender.txt \
+  "${FACERIG_BLENDER_VENV:-${XDG_CACHE_HOME:-$HOME/.cache}/facerig-usd/venv-blender}"
