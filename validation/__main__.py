@@ -1,5 +1,6 @@
 """python -m validation run [--config reduced|full|PATH] [--out DIR] [--dataset DB] [--binary PATH] [--fresh]
 python -m validation render --rig RIG [--weights W.json] --out DIR [--res N --spp N --seed N]
+python -m validation sheet --rig RIG --out SHEET.png [--shapes neutral,jawOpen,...] [--view front|three_quarter]
 
 `run` exits 1 when a threshold is crossed (the report lists which), 2 on an error."""
 
@@ -35,6 +36,16 @@ def main(argv=None):
     g.add_argument("--res", type=int, default=256)
     g.add_argument("--spp", type=int, default=16)
     g.add_argument("--seed", type=int, default=1)
+    h = sub.add_parser("sheet", help="a contact sheet of one rig (its static maps) at several poses, side by side")
+    h.add_argument("--rig", type=Path, required=True)
+    h.add_argument("--shapes", default="neutral,jawOpen,mouthSmile_L+mouthSmile_R,browInnerUp_L+browInnerUp_R",
+                   help="comma-separated poses; '+' joins shapes set to 1 together; 'neutral' sets none "
+                        "(scripts/render_blender.py's syntax)")
+    h.add_argument("--view", default="three_quarter", choices=["front", "three_quarter"])
+    h.add_argument("--out", type=Path, required=True, help="the sheet (PNG)")
+    h.add_argument("--res", type=int, default=384)
+    h.add_argument("--spp", type=int, default=32)
+    h.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
     try:
         if a.cmd == "run":
@@ -62,6 +73,31 @@ def main(argv=None):
             for v, img in out.images.items():
                 save_png(a.out / f"{v}.png", R.to_srgb(img)[0])
                 print(f"{a.out / (v + '.png')} ({out.seconds[v]:.2f} s, {R.VARIANT})")
+            return 0
+        if a.cmd == "sheet":
+            import numpy as np
+            from PIL import Image, ImageDraw
+
+            from . import render as R
+            from . import scene as S
+            from .run import static_maps
+            from .usdrig import open_rig, posed_parts
+
+            rig = open_rig(a.rig)
+            maps, camera = static_maps(rig), S.rest_camera(rig.parts)
+            tiles = []
+            for pose in a.shapes.split(","):
+                weights = {} if pose == "neutral" else {name: 1.0 for name in pose.split("+")}
+                img = S.render_views(posed_parts(rig, weights), maps, camera, [a.view], a.res, a.spp, a.seed)
+                tile = Image.fromarray((np.clip(R.to_srgb(img.images[a.view])[0], 0, 1) * 255 + 0.5).astype(np.uint8))
+                ImageDraw.Draw(tile).text((6, 4), pose, fill=(235, 235, 235))
+                tiles.append(tile)
+            sheet = Image.new("RGB", (a.res * len(tiles), a.res))
+            for i, tile in enumerate(tiles):
+                sheet.paste(tile, (i * a.res, 0))
+            a.out.parent.mkdir(parents=True, exist_ok=True)
+            sheet.save(a.out)
+            print(f"{a.out} ({len(tiles)} poses, {a.res}², {a.spp} spp, Mitsuba {R.VARIANT})")
             return 0
     except (ValueError, RuntimeError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
