@@ -334,3 +334,20 @@ dynamic = []
     stamp = kept_picture.stat().st_mtime_ns
     _, log = run("--fresh")
     assert "finished earlier" not in log and kept_picture.stat().st_mtime_ns != stamp
+
+
+def test_sheet_puts_each_pose_side_by_side(subject, tmp_path):
+    """`python -m validation sheet`: one tile per pose, in order; the open jaw's tile differs
+    from the neutral's around the mouth, and an unknown shape is an error naming it."""
+    _, rig, base = subject
+    out = tmp_path / "sheet.png"
+    assert main(["sheet", "--rig", str(base / "rig"), "--shapes", "neutral,jawOpen", "--view", "front",
+                 "--res", "64", "--spp", "2", "--out", str(out)]) == 0
+    from PIL import Image
+
+    sheet = np.asarray(Image.open(out), dtype=np.float32)
+    assert sheet.shape == (64, 128, 3)
+    neutral, jaw = sheet[16:, :64], sheet[16:, 64:]  # below the labels
+    assert np.abs(neutral - jaw).mean() > 0.5
+    assert main(["sheet", "--rig", str(base / "rig"), "--shapes", "jawOpenn", "--out", str(tmp_path / "x.png")]) == 2
+    assert not (tmp_path / "x.png").exists()
