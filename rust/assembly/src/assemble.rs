@@ -26,7 +26,7 @@
 use crate::linalg::{fit_scale_translation, fit_similarity, Similarity};
 use facerig_core::linalg::DenseCholesky;
 use crate::parts::{bodies, region_of_part, skin_range, Body, Region};
-use crate::surface::for_each_cell_on_ring;
+use crate::surface::PointGrid;
 use crate::AssemblyError;
 use facerig_core::template::{Blendshape, DELTA_THRESHOLD_CM};
 use facerig_core::Template;
@@ -163,84 +163,6 @@ pub struct Assembly {
 
 /// Cell of the skin's point grid for the residual carriers (cm): a few skin vertices a cell.
 const NEIGHBOUR_CELL_CM: f32 = 1.0;
-
-/// Points in a uniform grid (CSR cells), for exact k-nearest queries.
-struct PointGrid {
-    origin: Vec3,
-    cell: f32,
-    dims: [i32; 3],
-    starts: Vec<u32>,
-    items: Vec<u32>,
-}
-
-impl PointGrid {
-    fn new(pts: &[Vec3], cell: f32) -> PointGrid {
-        let (lo, hi) = pts.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
-        let (lo, hi) = if pts.is_empty() { (Vec3::ZERO, Vec3::ZERO) } else { (lo, hi) };
-        let dims = [0, 1, 2].map(|k| (((hi[k] - lo[k]) / cell).floor() as i32 + 1).max(1));
-        let mut grid = PointGrid { origin: lo, cell, dims, starts: vec![0; (dims[0] * dims[1] * dims[2]) as usize + 1], items: vec![0; pts.len()] };
-        let cells: Vec<usize> = pts.iter().map(|p| grid.flat(grid.home(*p))).collect();
-        for &c in &cells {
-            grid.starts[c + 1] += 1;
-        }
-        for k in 1..grid.starts.len() {
-            grid.starts[k] += grid.starts[k - 1];
-        }
-        let mut fill = grid.starts.clone();
-        for (i, &c) in cells.iter().enumerate() {
-            grid.items[fill[c] as usize] = i as u32;
-            fill[c] += 1;
-        }
-        grid
-    }
-
-    fn home(&self, p: Vec3) -> [i32; 3] {
-        [0, 1, 2].map(|k| (((p[k] - self.origin[k]) / self.cell).floor() as i32).clamp(0, self.dims[k] - 1))
-    }
-
-    fn flat(&self, c: [i32; 3]) -> usize {
-        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
-    }
-
-    /// The `k` points nearest `p` as (squared distance, index), nearest first, ties to
-    /// the lower index: exactly what one pass over all points in order keeps (the same
-    /// squared distances, compared the same way). Rings of cells around `p`'s cell are
-    /// added until the k-th is nearer than any point of an unvisited ring can be; a
-    /// point outside the grid is answered by the full pass.
-    fn nearest(&self, pts: &[Vec3], p: Vec3, k: usize) -> Vec<(f32, u32)> {
-        let rel = (p - self.origin) / self.cell;
-        let inside = (0..3).all(|a| rel[a] >= 0.0 && rel[a] < self.dims[a] as f32);
-        let mut found: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
-        let by_distance = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-        if !inside || k == 0 {
-            found = pts.iter().enumerate().map(|(i, q)| (p.distance_squared(*q), i as u32)).collect();
-            found.sort_by(by_distance);
-            found.truncate(k);
-            return found;
-        }
-        let home = self.home(p);
-        let max_ring = self.dims.iter().copied().max().unwrap_or(1);
-        for r in 0..=max_ring {
-            for_each_cell_on_ring(home, r, self.dims, |f| {
-                for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
-                    let cand = (p.distance_squared(pts[i as usize]), i);
-                    if found.len() < k || by_distance(&cand, &found[k - 1]).is_lt() {
-                        let at = found.partition_point(|b| by_distance(b, &cand).is_lt());
-                        found.insert(at, cand);
-                        found.truncate(k);
-                    }
-                }
-            });
-            // Unvisited points lie at least r cells away; the margin keeps a point at
-            // exactly that distance (a tie the lower index may win) from being missed.
-            let reach = r as f32 * self.cell;
-            if found.len() == k && found[k - 1].0 < reach * reach * (1.0 - 1e-4) {
-                break;
-            }
-        }
-        found
-    }
-}
 
 impl Assembler {
     pub fn new(template: &Template) -> Result<Assembler, AssemblyError> {

@@ -26,6 +26,7 @@
 
 use crate::blink::{add_offsets, posed};
 use crate::checks::{Checker, GRID_CELL_CM, PENETRATION_TOL_MM, QUERY_RADIUS_CM};
+use crate::surface::Answers;
 use facerig_core::template::Blendshape;
 use facerig_core::Template;
 use glam::Vec3;
@@ -153,6 +154,18 @@ pub struct ToothDepths {
     pub combinations: Vec<Vec<f32>>,
 }
 
+/// Each tooth vertex's depth inside the lips (cm, 0 outside) from its closest lip point.
+fn depths(answers: &Answers) -> Vec<f32> {
+    answers
+        .closest
+        .iter()
+        .map(|c| match c {
+            Some(c) if c.signed < 0.0 && !c.on_boundary => -c.signed,
+            _ => 0.0,
+        })
+        .collect()
+}
+
 /// The rig at blendshape weights `w`.
 fn weighted(neutral: &[Vec3], shapes: &[Blendshape], w: &[f32]) -> Vec<Vec3> {
     let mut p = neutral.to_vec();
@@ -212,14 +225,15 @@ impl Checker {
 
     /// The depth (cm, 0 outside) of every tooth vertex inside the lips at a pose.
     pub(crate) fn depths_at(&self, p: &[Vec3]) -> Vec<f32> {
-        let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
-        self.teeth
-            .iter()
-            .map(|&v| match lips.closest(p[v as usize], QUERY_RADIUS_CM) {
-                Some(c) if c.signed < 0.0 && !c.on_boundary => -c.signed,
-                _ => 0.0,
-            })
-            .collect()
+        depths(&self.teeth_in_lips(p, None))
+    }
+
+    /// Every tooth vertex's closest point on the lips at pose `p`; given the answers at
+    /// another pose (`before`), searched again only where the lips moved near the tooth
+    /// or the tooth moved ([`crate::surface::PatchAt::closest_all`]: the same answers).
+    pub(crate) fn teeth_in_lips(&self, p: &[Vec3], before: Option<&Answers>) -> Answers {
+        let teeth: Vec<Vec3> = self.teeth.iter().map(|&v| p[v as usize]).collect();
+        self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM).closest_all(&teeth, QUERY_RADIUS_CM, before)
     }
 
     /// Pushes each shape's lips off the teeth where they sink deeper than `allowed` (the
@@ -228,7 +242,8 @@ impl Checker {
     /// `shapes` must carry their secondary offsets already (the teeth's motion).
     /// Returns what changed, per shape that had any excess.
     pub fn clear_teeth(&self, neutral: &[Vec3], shapes: &mut [Blendshape], allowed: &ToothDepths) -> Vec<LipClearance> {
-        let at_rest = self.depths_at(neutral);
+        let rest = self.teeth_in_lips(neutral, None);
+        let at_rest = depths(&rest);
         // A shape that moves neither a lip nor a tooth leaves both at the neutral, whose
         // depths are allowed: it cannot have an excess, so it is not measured.
         let mut mouth = vec![false; neutral.len()];
@@ -241,7 +256,7 @@ impl Checker {
             .filter(|(shape, _)| shape.indices.iter().any(|&v| mouth[v as usize]))
             .filter_map(|(shape, allowed)| {
                 let allowed: Vec<f32> = allowed.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect();
-                self.clear_shape(neutral, shape, &allowed)
+                self.clear_shape(neutral, shape, &allowed, &rest)
             })
             .collect()
     }
@@ -258,13 +273,14 @@ impl Checker {
     /// changes). Combinations are taken in order, each measured on the shapes as
     /// the ones before left them.
     pub fn clear_combinations(&self, neutral: &[Vec3], shapes: &mut [Blendshape], allowed: &ToothDepths) -> Vec<LipClearance> {
-        let at_rest = self.depths_at(neutral);
+        let rest = self.teeth_in_lips(neutral, None);
+        let at_rest = depths(&rest);
         let with_rest = |a: &[f32]| -> Vec<f32> { a.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect() };
         let mut out = Vec::new();
         for (pose, allow) in self.combinations(shapes.len()).iter().zip(&allowed.combinations) {
             let allow = with_rest(allow);
             let base = weighted(neutral, shapes, &pose.weights);
-            let contacts = self.contacts(neutral, &base, &allow);
+            let (contacts, answers) = self.contacts(neutral, &base, &allow, Some(&rest));
             if contacts.is_empty() {
                 continue;
             }
@@ -278,7 +294,7 @@ impl Checker {
                 lining_motion: 1.0,
                 ..Default::default()
             };
-            let push = self.push_off(neutral, &base, &allow, contacts);
+            let push = self.push_off(neutral, &base, &allow, (contacts, answers));
             report.passes = push.passes;
             // The combination's shapes, the one that moves the pushed lip vertices most first:
             // the push undoes its motion there.
@@ -299,6 +315,16 @@ impl Checker {
                     splits.push(candidates.iter().filter(|c| c.2 > 0.0).map(|&(k, w, m)| (k, w, m / total)).collect());
                 }
                 splits.extend(candidates.iter().map(|&(k, w, _)| vec![(k, w, 1.0)]));
+                // Each receiving shape alone as it is now: its largest excess and its teeth's
+                // lip points, which a trial (the same shape with the push on some lip
+                // vertices) is measured from. Taken once per shape, not once per split.
+                let alone: Vec<(usize, std::sync::OnceLock<(f32, Answers)>)> = candidates.iter().map(|c| (c.0, std::sync::OnceLock::new())).collect();
+                let alone_now = |k: usize| {
+                    alone.iter().find(|a| a.0 == k).expect("a candidate").1.get_or_init(|| {
+                        let (contacts, answers) = self.contacts(neutral, &posed(neutral, &shapes[k]), &with_rest(&allowed.shapes[k]), Some(&rest));
+                        (max_excess(&contacts), answers)
+                    })
+                };
                 for split in splits {
                     let trials: Vec<(usize, Blendshape)> = split
                         .iter()
@@ -309,9 +335,9 @@ impl Checker {
                         })
                         .collect();
                     let keeps_clear = trials.par_iter().all(|(k, trial)| {
-                        let alone = with_rest(&allowed.shapes[*k]);
-                        let before = max_excess(&self.contacts(neutral, &posed(neutral, &shapes[*k]), &alone));
-                        max_excess(&self.contacts(neutral, &posed(neutral, trial), &alone)) <= before.max(SHAPE_ALONE_TOL_CM)
+                        let (before, answers) = alone_now(*k);
+                        let after = self.contacts(neutral, &posed(neutral, trial), &with_rest(&allowed.shapes[*k]), Some(answers)).0;
+                        max_excess(&after) <= before.max(SHAPE_ALONE_TOL_CM)
                     });
                     if keeps_clear {
                         report.into = Some(trials.iter().map(|(k, _)| shapes[*k].name.clone()).collect::<Vec<_>>().join("+"));
@@ -329,9 +355,9 @@ impl Checker {
         out
     }
 
-    fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32]) -> Option<LipClearance> {
+    fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32], rest: &Answers) -> Option<LipClearance> {
         let base = posed(neutral, shape);
-        let contacts = self.contacts(neutral, &base, allowed);
+        let (contacts, answers) = self.contacts(neutral, &base, allowed, Some(rest));
         if contacts.is_empty() {
             return None;
         }
@@ -341,7 +367,7 @@ impl Checker {
             excess_before_mm: 10.0 * max_excess(&contacts),
             ..Default::default()
         };
-        let mut best = (1.0, self.push_off(neutral, &base, allowed, contacts));
+        let mut best = (1.0, self.push_off(neutral, &base, allowed, (contacts, answers.clone())));
         // Where the lips, pushed as far as they go, still meet the teeth, the teeth went
         // farther than the face: the shape's jaw motion fitted from the skin (a network's
         // `jawLeft` or `mouthRight` slides the chin less than the template's) carries the
@@ -363,7 +389,7 @@ impl Checker {
                 for ((&v, d), _) in shape.indices.iter().zip(&shape.deltas).zip(&on_jaw).filter(|(_, &j)| j) {
                     p[v as usize] -= (1.0 - share) * *d;
                 }
-                let start = self.contacts(neutral, &p, allowed);
+                let start = self.contacts(neutral, &p, allowed, Some(&answers));
                 let trial = self.push_off(neutral, &p, allowed, start);
                 let clear = trial.contacts.is_empty();
                 // A share that clears is taken; one that does not must lower the excess
@@ -415,7 +441,7 @@ impl Checker {
                 for ((&v, d), &w) in shape.indices.iter().zip(&shape.deltas).zip(&depth).filter(|(_, &w)| w > 0.0) {
                     p[v as usize] -= (1.0 - keep) * w * *d;
                 }
-                let start = self.contacts(neutral, &p, allowed);
+                let start = self.contacts(neutral, &p, allowed, Some(&answers));
                 let trial = self.push_off(neutral, &p, allowed, start);
                 let clear = trial.contacts.is_empty();
                 let reference = chosen.as_ref().map_or(push.score(), |c| c.1.score());
@@ -444,7 +470,10 @@ impl Checker {
     }
 
     /// Pushes the lips of the pose `base` off the teeth, pass by pass, re-measured each time.
-    fn push_off(&self, neutral: &[Vec3], base: &[Vec3], allowed: &[f32], mut contacts: Vec<Contact>) -> Push {
+    /// `start`: the contacts at `base` and the teeth's lip points they come from; each
+    /// pass is measured from the one before (it moved only lip vertices near contacts).
+    fn push_off(&self, neutral: &[Vec3], base: &[Vec3], allowed: &[f32], start: (Vec<Contact>, Answers)) -> Push {
+        let (mut contacts, mut answers) = start;
         let at = |pushed: &BTreeMap<u32, Vec3>| {
             let mut p = base.to_vec();
             for (&v, d) in pushed {
@@ -464,18 +493,18 @@ impl Checker {
             let p = at(&pushed);
             let try_way = |way| {
                 let trial = self.push_lips(&p, &contacts, &pushed, way);
-                let after = self.contacts(neutral, &at(&trial), allowed);
-                (total_excess(&after), trial, after)
+                let (after, answers) = self.contacts(neutral, &at(&trial), allowed, Some(&answers));
+                (total_excess(&after), trial, after, answers)
             };
             // The two ways are independent: side by side (the combinations run one by one).
             let ways = rayon::join(|| try_way(Way::ToothNormal), || try_way(Way::BackAlongMotion));
-            let (score, trial, after) = [ways.0, ways.1].into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("two ways");
+            let (score, trial, after, measured) = [ways.0, ways.1].into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("two ways");
             // A push that does not lower the total excess (a tooth met from the wrong
             // side, a lip rolled over the teeth) is not taken: the shape keeps the best.
             if score >= total_excess(&contacts) {
                 break;
             }
-            (pushed, contacts, passes) = (trial, after, pass + 1);
+            (pushed, contacts, answers, passes) = (trial, after, measured, pass + 1);
         }
         Push { offsets: pushed, contacts, passes }
     }
@@ -504,18 +533,26 @@ impl Checker {
         trial
     }
 
-    /// Tooth vertices deeper in the lips than allowed, each with the way out for the lip.
-    fn contacts(&self, neutral: &[Vec3], p: &[Vec3], allowed: &[f32]) -> Vec<Contact> {
+    /// Tooth vertices deeper in the lips than allowed, each with the way out for the lip,
+    /// and the teeth's closest lip points they come from ([`Checker::teeth_in_lips`],
+    /// searched again from `before` where given: a pose that moved the lips only near a
+    /// few contacts).
+    fn contacts(&self, neutral: &[Vec3], p: &[Vec3], allowed: &[f32], before: Option<&Answers>) -> (Vec<Contact>, Answers) {
+        let answers = self.teeth_in_lips(p, before);
+        (self.contacts_of(neutral, p, allowed, &answers), answers)
+    }
+
+    fn contacts_of(&self, neutral: &[Vec3], p: &[Vec3], allowed: &[f32], answers: &Answers) -> Vec<Contact> {
         let tol = PENETRATION_TOL_MM / 10.0;
-        let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
         let normals = self.teeth_normals(p);
         let first = self.teeth[0];
         let motion = |v: u32| p[v as usize] - neutral[v as usize];
         self.teeth
             .iter()
             .zip(allowed)
-            .filter_map(|(&v, &allow)| {
-                let c = lips.closest(p[v as usize], QUERY_RADIUS_CM)?;
+            .zip(&answers.closest)
+            .filter_map(|((&v, &allow), c)| {
+                let c = (*c)?;
                 let excess = -c.signed - allow.max(tol);
                 if c.signed >= 0.0 || c.on_boundary || excess <= SLACK_CM {
                     return None;

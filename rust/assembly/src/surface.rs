@@ -56,6 +56,32 @@ pub struct Closest {
     /// there, to carry per-vertex quantities (the lip's motion) to the point.
     pub triangle: [u32; 3],
     pub bary: [f32; 3],
+    /// The triangle's index in the patch.
+    pub(crate) local: u32,
+}
+
+/// The closest points of a set of query points on a patch at one pose
+/// ([`PatchAt::closest_all`]), with the pose's grid origin, triangles and normals, which
+/// the next pose's answers are compared with.
+#[derive(Clone)]
+pub struct Answers {
+    origin: Vec3,
+    cell: f32,
+    radius: f32,
+    corners: Vec<[Vec3; 3]>,
+    normals: Vec<Vec3>,
+    points: Vec<Vec3>,
+    /// Per query point, in order: [`PatchAt::closest`].
+    pub closest: Vec<Option<Closest>>,
+    /// How many of the points were searched (the others kept their earlier answer): what
+    /// the tests check the carrying-over by.
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub(crate) searched: usize,
+}
+
+/// A point's bits: "unchanged" means the same floats, not close ones.
+fn bits(p: Vec3) -> [u32; 3] {
+    p.to_array().map(f32::to_bits)
 }
 
 impl Patch {
@@ -197,6 +223,104 @@ pub(crate) fn for_each_cell_on_ring(home: [i32; 3], r: i32, dims: [i32; 3], mut 
     }
 }
 
+/// Points in a uniform grid (CSR cells): exact k-nearest queries (the residual carriers
+/// in assemble.rs) and the points within a distance ([`PatchAt::closest_all`]).
+pub(crate) struct PointGrid {
+    origin: Vec3,
+    cell: f32,
+    dims: [i32; 3],
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl PointGrid {
+    pub(crate) fn new(pts: &[Vec3], cell: f32) -> PointGrid {
+        let (lo, hi) = pts.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
+        let (lo, hi) = if pts.is_empty() { (Vec3::ZERO, Vec3::ZERO) } else { (lo, hi) };
+        let dims = [0, 1, 2].map(|k| (((hi[k] - lo[k]) / cell).floor() as i32 + 1).max(1));
+        let mut grid = PointGrid { origin: lo, cell, dims, starts: vec![0; (dims[0] * dims[1] * dims[2]) as usize + 1], items: vec![0; pts.len()] };
+        let cells: Vec<usize> = pts.iter().map(|p| grid.flat(grid.home(*p))).collect();
+        for &c in &cells {
+            grid.starts[c + 1] += 1;
+        }
+        for k in 1..grid.starts.len() {
+            grid.starts[k] += grid.starts[k - 1];
+        }
+        let mut fill = grid.starts.clone();
+        for (i, &c) in cells.iter().enumerate() {
+            grid.items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid
+    }
+
+    fn home(&self, p: Vec3) -> [i32; 3] {
+        [0, 1, 2].map(|k| (((p[k] - self.origin[k]) / self.cell).floor() as i32).clamp(0, self.dims[k] - 1))
+    }
+
+    fn flat(&self, c: [i32; 3]) -> usize {
+        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
+    }
+
+    /// The `k` points nearest `p` as (squared distance, index), nearest first, ties to
+    /// the lower index: exactly what one pass over all points in order keeps (the same
+    /// squared distances, compared the same way). Rings of cells around `p`'s cell are
+    /// added until the k-th is nearer than any point of an unvisited ring can be; a
+    /// point outside the grid is answered by the full pass.
+    pub(crate) fn nearest(&self, pts: &[Vec3], p: Vec3, k: usize) -> Vec<(f32, u32)> {
+        let rel = (p - self.origin) / self.cell;
+        let inside = (0..3).all(|a| rel[a] >= 0.0 && rel[a] < self.dims[a] as f32);
+        let mut found: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
+        let by_distance = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        if !inside || k == 0 {
+            found = pts.iter().enumerate().map(|(i, q)| (p.distance_squared(*q), i as u32)).collect();
+            found.sort_by(by_distance);
+            found.truncate(k);
+            return found;
+        }
+        let home = self.home(p);
+        let max_ring = self.dims.iter().copied().max().unwrap_or(1);
+        for r in 0..=max_ring {
+            for_each_cell_on_ring(home, r, self.dims, |f| {
+                for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
+                    let cand = (p.distance_squared(pts[i as usize]), i);
+                    if found.len() < k || by_distance(&cand, &found[k - 1]).is_lt() {
+                        let at = found.partition_point(|b| by_distance(b, &cand).is_lt());
+                        found.insert(at, cand);
+                        found.truncate(k);
+                    }
+                }
+            });
+            // Unvisited points lie at least r cells away; the margin keeps a point at
+            // exactly that distance (a tie the lower index may win) from being missed.
+            let reach = r as f32 * self.cell;
+            if found.len() == k && found[k - 1].0 < reach * reach * (1.0 - 1e-4) {
+                break;
+            }
+        }
+        found
+    }
+
+    /// Calls `visit` with the index of every point within `r` of `p` (squared distances
+    /// compared, `≤`), in no particular order.
+    pub(crate) fn for_each_within(&self, pts: &[Vec3], p: Vec3, r: f32, mut visit: impl FnMut(usize)) {
+        // The cells of the box around `p` (clamped: the points all lie in the grid).
+        let (lo, hi) = (self.home(p - Vec3::splat(r)), self.home(p + Vec3::splat(r)));
+        for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                for x in lo[0]..=hi[0] {
+                    let f = self.flat([x, y, z]);
+                    for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
+                        if p.distance_squared(pts[i as usize]) <= r * r {
+                            visit(i as usize);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 impl PatchAt<'_> {
     /// The closest point within `radius` (cm), or `None` when the patch is farther.
     pub fn closest(&self, x: Vec3, radius: f32) -> Option<Closest> {
@@ -266,7 +390,63 @@ impl PatchAt<'_> {
             point: q,
             triangle: tri.map(|i| self.patch.vertices[i as usize]),
             bary,
+            local: t as u32,
         })
+    }
+
+    /// [`PatchAt::closest`] of each of `points`, bit for bit, kept with what a later pose
+    /// of the same patch compares with. Given the answers at an earlier pose (`before`),
+    /// only the points whose answer may have changed are searched again: a point that
+    /// moved; one whose nearest triangle moved, or a normal at its corners turned; one
+    /// that a moved triangle now comes as near as its answer (or the radius, where it
+    /// had none). Every other point keeps its answer, which the search would give again:
+    /// its triangles and their normals are as they were, every moved one is farther than
+    /// the answer (by the bounding spheres' slack, far above the rounding), and with the
+    /// grid's origin and cell the same the unmoved triangles are visited in the same order,
+    /// so a tie goes the same way. A push pass moves the lips near a few contacts only
+    /// (lips.rs), so most teeth keep theirs.
+    pub fn closest_all(self, points: &[Vec3], radius: f32, before: Option<&Answers>) -> Answers {
+        let before = before.filter(|b| {
+            b.origin == self.origin && b.cell == self.cell && b.radius == radius && b.points.len() == points.len() && b.corners.len() == self.corners.len()
+        });
+        let mut search = vec![true; points.len()];
+        if let Some(b) = before {
+            let moved: Vec<bool> = self.corners.iter().zip(&b.corners).map(|(n, o)| n.map(bits) != o.map(bits)).collect();
+            let turned: Vec<bool> = self.normals.iter().zip(&b.normals).map(|(n, o)| bits(*n) != bits(*o)).collect();
+            let moved_list: Vec<usize> = (0..moved.len()).filter(|&t| moved[t]).collect();
+            // Where most triangles moved (another shape), searching every point is cheaper.
+            if 2 * moved_list.len() < moved.len() {
+                let mut reach = vec![radius; points.len()];
+                for (i, (x, old)) in points.iter().zip(&b.points).enumerate() {
+                    search[i] = bits(*x) != bits(*old)
+                        || b.closest[i].is_some_and(|c| {
+                            moved[c.local as usize] || self.patch.triangles[c.local as usize].iter().any(|&k| turned[k as usize])
+                        });
+                    if let Some(c) = &b.closest[i] {
+                        reach[i] = c.distance;
+                    }
+                }
+                let grid = PointGrid::new(points, self.cell);
+                for &t in &moved_list {
+                    let (centre, r_t) = self.spheres[t];
+                    grid.for_each_within(points, centre, r_t + radius, |i| {
+                        if !search[i] && points[i].distance(centre) - r_t <= reach[i] {
+                            search[i] = true;
+                        }
+                    });
+                }
+            }
+        }
+        let closest = points
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| match before {
+                Some(b) if !search[i] => b.closest[i],
+                _ => self.closest(x, radius),
+            })
+            .collect();
+        let searched = if before.is_some() { search.iter().filter(|&&s| s).count() } else { points.len() };
+        Answers { origin: self.origin, cell: self.cell, radius, corners: self.corners, normals: self.normals, points: points.to_vec(), closest, searched }
     }
 
     fn on_boundary(&self, tri: [u32; 3], bary: [f32; 3]) -> bool {
@@ -355,6 +535,75 @@ mod tests {
             }
         }
         assert!(found > 500, "{found} queries near the patch");
+    }
+
+    fn same(a: &Option<Closest>, b: &Option<Closest>) -> bool {
+        match (a, b) {
+            (None, None) => true,
+            (Some(a), Some(b)) => {
+                (a.signed.to_bits(), a.distance.to_bits(), a.on_boundary, bits(a.point), a.triangle, a.bary.map(f32::to_bits), a.local)
+                    == (b.signed.to_bits(), b.distance.to_bits(), b.on_boundary, bits(b.point), b.triangle, b.bary.map(f32::to_bits), b.local)
+            }
+            _ => false,
+        }
+    }
+
+    /// Answers carried over from an earlier pose are the fresh search's, field for field:
+    /// a bumpy sheet whose vertices near a few spots are pushed (as a lip pass does), and
+    /// a few query points moved, over many rounds, each measured from the one before.
+    #[test]
+    fn answers_from_an_earlier_pose_are_a_fresh_search() {
+        let n = 24;
+        let mut pts: Vec<Vec3> = (0..n * n)
+            .map(|k| {
+                let (i, j) = ((k % n) as f32, (k / n) as f32);
+                Vec3::new(0.1 * i, 0.1 * j, 0.03 * (1.7 * i).sin() * (1.3 * j).cos())
+            })
+            .collect();
+        let mut tris = Vec::new();
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let a = (j * n + i) as u32;
+                tris.push([a, a + 1, a + n as u32 + 1]);
+                tris.push([a, a + n as u32 + 1, a + n as u32]);
+            }
+        }
+        let patch = Patch::new(&tris);
+        let (cell, radius) = (0.07, 0.12);
+        let h = |q: u32, k: u32| ((q.wrapping_mul(2654435761).wrapping_add(k * 40503)) % 10007) as f32 / 10007.0;
+        let mut queries: Vec<Vec3> = (0..1500u32).map(|q| Vec3::new(2.6 * h(q, 1) - 0.15, 2.6 * h(q, 2) - 0.15, 0.4 * h(q, 3) - 0.2)).collect();
+        // Exact ties: queries right above vertices, whose fans share that closest point.
+        queries.extend((0..n * n).step_by(7).map(|k| pts[k] + Vec3::new(0.0, 0.0, 0.05)));
+        let mut answers = patch.at(&pts, cell, radius).closest_all(&queries, radius, None);
+        let (mut kept_somewhere, mut searched_somewhere, mut fewer) = (false, false, 0);
+        for round in 0..12u32 {
+            // Push the vertices within 0.25 of two spots (the corner vertex stays: the
+            // grid's origin does not move).
+            let spots = [Vec3::new(2.3 * h(round, 4), 2.3 * h(round, 5), 0.0), Vec3::new(2.3 * h(round, 6), 2.3 * h(round, 7), 0.0)];
+            for (k, p) in pts.iter_mut().enumerate().skip(1) {
+                if spots.iter().any(|s| p.truncate().distance(s.truncate()) < 0.25) {
+                    *p += Vec3::new(0.0, 0.0, 0.02 * (h(round, k as u32) - 0.3));
+                }
+            }
+            for q in queries.iter_mut().step_by(97) {
+                *q += Vec3::new(0.01, -0.02, 0.005);
+            }
+            let fresh: Vec<Option<Closest>> = {
+                let at = patch.at(&pts, cell, radius);
+                queries.iter().map(|&x| at.closest(x, radius)).collect()
+            };
+            let next = patch.at(&pts, cell, radius).closest_all(&queries, radius, Some(&answers));
+            for (i, (a, b)) in next.closest.iter().zip(&fresh).enumerate() {
+                assert!(same(a, b), "round {round}, query {i} at {}: {a:?} against {b:?}", queries[i]);
+                let was = &answers.closest[i];
+                kept_somewhere |= same(a, was) && a.is_some();
+                searched_somewhere |= !same(a, was);
+            }
+            fewer += (next.searched < queries.len() / 2) as usize;
+            answers = next;
+        }
+        assert!(kept_somewhere && searched_somewhere, "the rounds must both keep answers and change some");
+        assert!(fewer >= 6, "only {fewer} of 12 rounds searched fewer than half the points again");
     }
 }
 
