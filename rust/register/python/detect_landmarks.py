@@ -14,6 +14,13 @@ Two ways to call it:
       every line of stdin holding a JSON list of image paths (or {"paths": [...], "ibug68":
       true} to run dlib too) one line {"results": [...]}; exits at the end of stdin.
 
+  python detect_landmarks.py --ibug68-server (dlib alone, in a second process beside the first)
+      imports no MediaPipe; prints {"ready": true, "dlib": VERSION or null} once dlib's model
+      is loaded, then for every line of stdin holding a JSON list of image paths one line
+      {"results": [...]} of dlib's 68 points per image (null: no face, or no dlib). The Rust
+      side starts it with the MediaPipe server so that its imports and model load (about a
+      second, holding the GIL) and its detections run on the other core.
+
 Each result is null (no face) or {"score": S, "points": [[x_px, y_px], ... 478], "ibug68":
 [[x_px, y_px], ... 68] or null}: S is the face detector's confidence (0 when the mesh found a
 face the detector did not), the points are MediaPipe's canonical face-mesh landmarks with
@@ -32,47 +39,100 @@ os.environ.setdefault("GLOG_minloglevel", "2")
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 import cv2  # noqa: E402  (installed with mediapipe: opencv-contrib-python)
-import mediapipe as mp  # noqa: E402
 
-try:  # optional: the iBUG-convention points (brows) where dlib and its model are there
-    import dlib  # noqa: E402
-    import face_recognition_models  # noqa: E402
-except ImportError:
-    dlib = None
+# MediaPipe and dlib are imported where they are first needed (`Detector`, `Ibug`): the
+# dlib server never imports MediaPipe, and the MediaPipe server loads dlib only when a
+# request asks it for the iBUG points.
 
 
-def face_oval():
-    """MediaPipe's own list of the face-contour points (its drawing connections)."""
-    edges = mp.solutions.face_mesh_connections.FACEMESH_FACE_OVAL
-    return sorted({i for e in edges for i in e})
+def read_rgb(path):
+    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise RuntimeError(f"{path}: not an image OpenCV can read")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def face_solutions():
+    """MediaPipe's face mesh and face detector modules (and the mesh's connections), imported
+    without running the `mediapipe` and `mediapipe.python.solutions` package files: those
+    import every other solution, the tasks API and the drawing utilities, which import
+    matplotlib (together about three quarters of the detector's start), and nothing here
+    uses them. The modules, their graphs and models are the same ones."""
+    import importlib.util
+    import types
+
+    for name in ("mediapipe", "mediapipe.python.solutions"):
+        if name not in sys.modules:
+            spec = importlib.util.find_spec(name)  # imports the parent package (mediapipe.python)
+            package = types.ModuleType(name)
+            package.__path__ = list(spec.submodule_search_locations)
+            package.__spec__ = spec
+            sys.modules[name] = package
+            parent, _, child = name.rpartition(".")
+            if parent:
+                setattr(sys.modules[parent], child, package)
+    from mediapipe.python.solutions import face_detection, face_mesh, face_mesh_connections
+
+    return face_mesh, face_detection, face_mesh_connections
+
+
+class Ibug:
+    """dlib's HOG face detector and 68-point shape predictor; `available` is False where
+    dlib or its model package is not installed (optional: the iBUG-convention brows)."""
+
+    def __init__(self):
+        import importlib.util
+
+        # The model's path inside the face-recognition-models package, found without
+        # importing it (its __init__ imports pkg_resources for the same path).
+        models = importlib.util.find_spec("face_recognition_models")
+        try:
+            import dlib
+        except ImportError:
+            dlib = None
+        if dlib is None or models is None:
+            self.version, self.available = None, False
+            return
+        model = os.path.join(models.submodule_search_locations[0], "models", "shape_predictor_68_face_landmarks.dat")
+        self.version, self.available = dlib.__version__, True
+        self.detector = dlib.get_frontal_face_detector()
+        self.predictor = dlib.shape_predictor(model)
+
+    def points(self, rgb):
+        if not self.available:
+            return None
+        boxes = self.detector(rgb, 1)
+        if len(boxes) == 0:
+            return None
+        box = max(boxes, key=lambda b: b.area())
+        shape = self.predictor(rgb, box)
+        # dlib's part coordinates are integer pixel indices: + 0.5 is the pixel's centre.
+        return [[p.x + 0.5, p.y + 0.5] for p in shape.parts()]
 
 
 class Detector:
     def __init__(self):
-        self.mesh = mp.solutions.face_mesh.FaceMesh(
-            static_image_mode=True, max_num_faces=1, refine_landmarks=True, min_detection_confidence=0.3
-        )
-        self.faces = mp.solutions.face_detection.FaceDetection(model_selection=0, min_detection_confidence=0.3)
-        self.ibug = None
-        if dlib is not None:
-            self.ibug = (dlib.get_frontal_face_detector(), dlib.shape_predictor(face_recognition_models.pose_predictor_model_location()))
+        from importlib.metadata import version
+
+        face_mesh, face_detection, connections = face_solutions()
+        self.version = version("mediapipe")
+        # MediaPipe's own list of the face-contour points (its drawing connections).
+        self.face_oval = sorted({i for e in connections.FACEMESH_FACE_OVAL for i in e})
+        self.mesh = face_mesh.FaceMesh(static_image_mode=True, max_num_faces=1, refine_landmarks=True, min_detection_confidence=0.3)
+        self.faces = face_detection.FaceDetection(model_selection=0, min_detection_confidence=0.3)
+        self._ibug = None
+
+    @property
+    def ibug(self):
+        if self._ibug is None:
+            self._ibug = Ibug()
+        return self._ibug
 
     def ibug68(self, rgb):
-        if self.ibug is None:
-            return None
-        boxes = self.ibug[0](rgb, 1)
-        if len(boxes) == 0:
-            return None
-        box = max(boxes, key=lambda b: b.area())
-        shape = self.ibug[1](rgb, box)
-        # dlib's part coordinates are integer pixel indices: + 0.5 is the pixel's centre.
-        return [[p.x + 0.5, p.y + 0.5] for p in shape.parts()]
+        return self.ibug.points(rgb)
 
     def detect(self, path, ibug68):
-        bgr = cv2.imread(path, cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise RuntimeError(f"{path}: not an image OpenCV can read")
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        rgb = read_rgb(path)
         h, w = rgb.shape[:2]
         found = self.mesh.process(rgb)
         if not found.multi_face_landmarks:
@@ -90,10 +150,24 @@ class Detector:
         return [self.detect(p, False) for p in request]
 
 
+def ibug68_server():
+    ibug = Ibug()
+    print(json.dumps({"ready": True, "dlib": ibug.version}), flush=True)
+    for line in sys.stdin:
+        line = line.strip()
+        if not line:
+            continue
+        print(json.dumps({"results": [ibug.points(read_rgb(p)) for p in json.loads(line)]}), flush=True)
+    return 0
+
+
 def main(argv):
-    header = {"mediapipe": mp.__version__, "face_oval": face_oval(), "dlib": dlib.__version__ if dlib is not None else None}
+    if argv == ["--ibug68-server"]:
+        return ibug68_server()
     detector = Detector()
+    header = {"mediapipe": detector.version, "face_oval": detector.face_oval}
     if argv:
+        header["dlib"] = detector.ibug.version
         paths = argv
         if len(argv) == 1 and argv[0].endswith(".json"):
             with open(argv[0]) as f:

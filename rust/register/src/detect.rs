@@ -71,7 +71,14 @@ impl Detector {
 
     /// Starts the detector (imports mediapipe, loads the models).
     pub fn start(&self) -> Result<Session, RegisterError> {
-        Session::start(&self.python)
+        Session::start(&self.python, false)
+    }
+
+    /// [`Detector::start`], with dlib's shape predictor in a second process started beside
+    /// it (for [`Session::detect_with`]'s iBUG points): its imports, model load and
+    /// detections run on another core while MediaPipe's do.
+    pub fn start_with_ibug68(&self) -> Result<Session, RegisterError> {
+        Session::start(&self.python, true)
     }
 }
 
@@ -133,39 +140,41 @@ struct Ready {
 }
 
 #[derive(Deserialize)]
-struct Batch {
-    results: Vec<Option<Face2d>>,
+struct IbugReady {
+    dlib: Option<String>,
 }
 
-/// A running detector: one process for every batch of views.
-pub struct Session {
-    child: Child,
-    stdin: Option<ChildStdin>,
-    stdout: BufReader<ChildStdout>,
-    dir: TempDir,
-    images: usize,
-    /// mediapipe's version as the process reports it.
-    pub mediapipe_version: String,
-    /// MediaPipe's face-contour points (`FACEMESH_FACE_OVAL`).
-    pub face_oval: Vec<u16>,
-    /// Seconds from spawn to ready (Python start, imports, model load).
-    pub startup_seconds: f64,
+#[derive(Deserialize)]
+struct Batch<T> {
+    results: Vec<Option<T>>,
 }
 
 fn failed(message: String) -> RegisterError {
     RegisterError::Failed(format!("landmark detection: {message}"))
 }
 
-impl Session {
-    fn start(python: &Path) -> Result<Session, RegisterError> {
-        let t0 = Instant::now();
-        let dir = TempDir::new().map_err(|e| failed(format!("temporary folder: {e}")))?;
-        let script = dir.0.join("detect_landmarks.py");
-        std::fs::write(&script, DETECTOR_SCRIPT).map_err(|e| failed(format!("{}: {e}", script.display())))?;
-        let log = dir.0.join("stderr.txt");
+const DETECTOR_NAME: &str = "detect_landmarks.py";
+/// The script's argument for its dlib-only server.
+const IBUG_SERVER: &str = "--ibug68-server";
+
+/// One Python process running [`DETECTOR_SCRIPT`]: a JSON request a line on its stdin, a
+/// JSON line back for each; its stderr goes to a file quoted when it fails.
+struct Process {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    stdout: BufReader<ChildStdout>,
+    log: PathBuf,
+    name: String,
+}
+
+impl Process {
+    fn spawn(python: &Path, dir: &TempDir, args: &[&str], log: &str) -> Result<Process, RegisterError> {
+        let script = dir.0.join(DETECTOR_NAME);
+        let log = dir.0.join(log);
         let stderr = std::fs::File::create(&log).map_err(|e| failed(format!("{}: {e}", log.display())))?;
         let mut child = Command::new(python)
             .arg(&script)
+            .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(stderr)
@@ -173,18 +182,13 @@ impl Session {
             .map_err(|e| failed(format!("cannot run {} ({PYTHON_ENV} or {VENV_DIR}): {e}", python.display())))?;
         let stdin = child.stdin.take();
         let stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
-        let mut session = Session { child, stdin, stdout, dir, images: 0, mediapipe_version: String::new(), face_oval: Vec::new(), startup_seconds: 0.0 };
-        let line = session.read_line()?;
-        let ready: Ready = serde_json::from_str(&line).map_err(|e| session.died(&format!("bad first line from the detector ({e}): {line:.200}")))?;
-        session.mediapipe_version = ready.mediapipe;
-        session.face_oval = ready.face_oval;
-        session.startup_seconds = t0.elapsed().as_secs_f64();
-        Ok(session)
+        let name = std::iter::once(DETECTOR_NAME).chain(args.iter().copied()).collect::<Vec<_>>().join(" ");
+        Ok(Process { child, stdin, stdout, log, name })
     }
 
     fn stderr_tail(&self) -> String {
         let mut s = String::new();
-        if let Ok(mut f) = std::fs::File::open(self.dir.0.join("stderr.txt")) {
+        if let Ok(mut f) = std::fs::File::open(&self.log) {
             let _ = f.read_to_string(&mut s);
         }
         let lines: Vec<&str> = s.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -194,7 +198,7 @@ impl Session {
     fn died(&mut self, what: &str) -> RegisterError {
         let _ = self.child.kill();
         let _ = self.child.wait();
-        failed(format!("{what}; {} said:\n{}", DETECTOR_NAME, self.stderr_tail()))
+        failed(format!("{what}; {} said:\n{}", self.name, self.stderr_tail()))
     }
 
     fn read_line(&mut self) -> Result<String, RegisterError> {
@@ -206,46 +210,30 @@ impl Session {
         }
     }
 
-    /// Detects on every image (RGB, `size × size`, row 0 at the top): MediaPipe only.
-    pub fn detect(&mut self, images: &[Image]) -> Result<Vec<Option<Face2d>>, RegisterError> {
-        self.detect_with(images, false)
+    fn read<T: serde::de::DeserializeOwned>(&mut self, what: &str) -> Result<T, RegisterError> {
+        let line = self.read_line()?;
+        serde_json::from_str(&line).map_err(|e| self.died(&format!("bad {what} from the detector ({e}): {line:.200}")))
     }
 
-    /// [`Session::detect`], with dlib's iBUG points too when `ibug68` (the close-ups only:
-    /// on the search round's 128 views it would triple the detection time).
-    pub fn detect_with(&mut self, images: &[Image], ibug68: bool) -> Result<Vec<Option<Face2d>>, RegisterError> {
-        let mut paths = Vec::with_capacity(images.len());
-        for img in images {
-            let p = self.dir.0.join(format!("view{:04}.ppm", self.images));
-            self.images += 1;
-            img.write_ppm(&p).map_err(|e| failed(format!("{}: {e}", p.display())))?;
-            paths.push(p.to_string_lossy().into_owned());
-        }
-        let request = if ibug68 { serde_json::json!({ "paths": paths, "ibug68": true }) } else { serde_json::json!(paths) }.to_string();
+    fn send(&mut self, request: &str) -> Result<(), RegisterError> {
         let sent = self.stdin.as_mut().map(|s| writeln!(s, "{request}").and_then(|_| s.flush()));
         if !matches!(sent, Some(Ok(()))) {
             return Err(self.died("cannot write to the detector"));
         }
-        let line = self.read_line()?;
-        let batch: Batch = serde_json::from_str(&line).map_err(|e| self.died(&format!("bad output from the detector ({e}): {line:.200}")))?;
-        for p in &paths {
-            let _ = std::fs::remove_file(p);
-        }
-        if batch.results.len() != images.len() {
-            return Err(self.died(&format!("{} results for {} images", batch.results.len(), images.len())));
-        }
-        for f in batch.results.iter().flatten() {
-            if f.points.len() != MEDIAPIPE_POINTS {
-                return Err(self.died(&format!("a face with {} points, not {MEDIAPIPE_POINTS}", f.points.len())));
-            }
+        Ok(())
+    }
+
+    /// The results of one request of `count` images.
+    fn results<T: serde::de::DeserializeOwned>(&mut self, count: usize) -> Result<Vec<Option<T>>, RegisterError> {
+        let batch: Batch<T> = self.read("output")?;
+        if batch.results.len() != count {
+            return Err(self.died(&format!("{} results for {count} images", batch.results.len())));
         }
         Ok(batch.results)
     }
 }
 
-const DETECTOR_NAME: &str = "detect_landmarks.py";
-
-impl Drop for Session {
+impl Drop for Process {
     fn drop(&mut self) {
         drop(self.stdin.take()); // EOF: the script's loop ends
         for _ in 0..50 {
@@ -256,6 +244,114 @@ impl Drop for Session {
         }
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// The dlib server: spawned with the MediaPipe one, its ready line read when first asked.
+enum IbugServer {
+    Starting(Process),
+    Ready(Process),
+    /// dlib or its model package is not installed where the server runs.
+    Missing,
+}
+
+/// A running detector: one MediaPipe process for every batch of views, and, when started
+/// with [`Detector::start_with_ibug68`], a dlib process beside it.
+pub struct Session {
+    mediapipe: Process,
+    ibug: Option<IbugServer>,
+    images: usize,
+    /// mediapipe's version as the process reports it.
+    pub mediapipe_version: String,
+    /// MediaPipe's face-contour points (`FACEMESH_FACE_OVAL`).
+    pub face_oval: Vec<u16>,
+    /// Seconds from spawn to ready (Python start, imports, model load).
+    pub startup_seconds: f64,
+    // Last: the processes end (dropped above) before their folder goes.
+    dir: TempDir,
+}
+
+impl Session {
+    fn start(python: &Path, ibug68: bool) -> Result<Session, RegisterError> {
+        let t0 = Instant::now();
+        let dir = TempDir::new().map_err(|e| failed(format!("temporary folder: {e}")))?;
+        let script = dir.0.join(DETECTOR_NAME);
+        std::fs::write(&script, DETECTOR_SCRIPT).map_err(|e| failed(format!("{}: {e}", script.display())))?;
+        let mut mediapipe = Process::spawn(python, &dir, &[], "stderr.txt")?;
+        let ibug = if ibug68 { Some(IbugServer::Starting(Process::spawn(python, &dir, &[IBUG_SERVER], "stderr-dlib.txt")?)) } else { None };
+        let ready: Ready = mediapipe.read("first line")?;
+        Ok(Session {
+            mediapipe,
+            ibug,
+            images: 0,
+            mediapipe_version: ready.mediapipe,
+            face_oval: ready.face_oval,
+            startup_seconds: t0.elapsed().as_secs_f64(),
+            dir,
+        })
+    }
+
+    /// Detects on every image (RGB, `size × size`, row 0 at the top): MediaPipe only.
+    pub fn detect(&mut self, images: &[Image]) -> Result<Vec<Option<Face2d>>, RegisterError> {
+        self.detect_with(images, false)
+    }
+
+    /// [`Session::detect`], with dlib's iBUG points too when `ibug68` (the close-ups only:
+    /// on the search round's 128 views it would triple the detection time) on the faces
+    /// MediaPipe found: from the dlib process where the session has one (both processes
+    /// work at once), else from the MediaPipe process (which then loads dlib itself).
+    pub fn detect_with(&mut self, images: &[Image], ibug68: bool) -> Result<Vec<Option<Face2d>>, RegisterError> {
+        let mut paths = Vec::with_capacity(images.len());
+        for img in images {
+            let p = self.dir.0.join(format!("view{:04}.ppm", self.images));
+            self.images += 1;
+            img.write_ppm(&p).map_err(|e| failed(format!("{}: {e}", p.display())))?;
+            paths.push(p.to_string_lossy().into_owned());
+        }
+        let list = serde_json::json!(paths).to_string();
+        let separate = ibug68 && self.ibug.is_some();
+        let request = if ibug68 && !separate { serde_json::json!({ "paths": paths, "ibug68": true }).to_string() } else { list.clone() };
+        self.mediapipe.send(&request)?;
+        if separate {
+            self.ibug_send(&list)?;
+        }
+        let mut faces: Vec<Option<Face2d>> = self.mediapipe.results(images.len())?;
+        for f in faces.iter().flatten() {
+            if f.points.len() != MEDIAPIPE_POINTS {
+                return Err(self.mediapipe.died(&format!("a face with {} points, not {MEDIAPIPE_POINTS}", f.points.len())));
+            }
+        }
+        if separate {
+            let points = self.ibug_results(images.len())?;
+            for (face, p) in faces.iter_mut().zip(points) {
+                if let Some(face) = face {
+                    face.ibug68 = p;
+                }
+            }
+        }
+        for p in &paths {
+            let _ = std::fs::remove_file(p);
+        }
+        Ok(faces)
+    }
+
+    /// Sends a list of paths to the dlib process, first reading its ready line.
+    fn ibug_send(&mut self, list: &str) -> Result<(), RegisterError> {
+        if let Some(IbugServer::Starting(mut p)) = self.ibug.take() {
+            let ready: IbugReady = p.read("first line")?;
+            self.ibug = Some(if ready.dlib.is_some() { IbugServer::Ready(p) } else { IbugServer::Missing });
+        }
+        match &mut self.ibug {
+            Some(IbugServer::Ready(p)) => p.send(list),
+            _ => Ok(()),
+        }
+    }
+
+    fn ibug_results(&mut self, count: usize) -> Result<Vec<Option<Vec<[f32; 2]>>>, RegisterError> {
+        match &mut self.ibug {
+            Some(IbugServer::Ready(p)) => p.results(count),
+            _ => Ok(vec![None; count]),
+        }
     }
 }
 
@@ -386,6 +482,12 @@ impl<'a> Surface<'a> {
         let radius = triangles.iter().flatten().map(|&i| (positions[i as usize] - center).length()).fold(0.0f32, f32::max);
         let uvs = uvs.filter(|u| u.len() == triangles.len());
         Surface { bvh, triangles, normals, uvs, albedo: albedo.filter(|_| uvs.is_some()), center, radius }
+    }
+
+    /// Whether [`Surface::new`] with these would render the albedo (a texture coordinate
+    /// triple for every triangle, and an albedo), known before the surface is built.
+    pub fn would_be_textured(triangles: &[[u32; 3]], uvs: Option<&[[Vec2; 3]]>, albedo: Option<&Texture>) -> bool {
+        albedo.is_some() && uvs.is_some_and(|u| u.len() == triangles.len())
     }
 
     pub fn textured(&self) -> bool {
@@ -628,9 +730,14 @@ impl Default for DetectOptions {
 /// Seconds per stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Timings {
+    /// The scan's BVH and normals (beside the detector's start).
     pub setup: f64,
+    /// Spawn to the detector's ready line.
     pub detector_start: f64,
+    /// The search round's renders (beside the detector's start).
     pub search_render: f64,
+    /// Waiting for the detector to be ready after those.
+    pub detector_wait: f64,
     pub search_detect: f64,
     pub closeup_render: f64,
     pub closeup_detect: f64,
@@ -677,6 +784,21 @@ const PAIR_GATE_CM: f32 = 0.8;
 /// of MediaPipe's brow-contour points (a sanity gate: a brow's tail reaches about a
 /// centimetre past MediaPipe's contour).
 pub const BROW_GATE_CM: f32 = 1.5;
+
+/// The search round's cameras: the whole scan from every direction of a Fibonacci sphere,
+/// each at evenly spaced in-plane rolls.
+fn search_cameras(surface: &Surface, options: &DetectOptions) -> Vec<Camera> {
+    let rolls = options.rolls.max(1);
+    let mut cams = Vec::with_capacity(options.directions * rolls);
+    for d in sphere_directions(options.directions) {
+        let up0 = d.any_orthonormal_vector();
+        for r in 0..rolls {
+            let q = Quat::from_axis_angle(d, r as f32 * std::f32::consts::TAU / rolls as f32);
+            cams.push(surface.camera(d, q * up0, options.search_size));
+        }
+    }
+    cams
+}
 
 /// A view's face fitted by the template map: pose and how well the lifted points agree.
 struct ViewFit {
@@ -790,28 +912,25 @@ pub fn detect_landmarks_with(
         *slot += clock.elapsed().as_secs_f64();
         clock = Instant::now();
     };
-    // Start Python first: its imports overlap the BVH build and the renders.
-    let session = std::thread::scope(|s| {
-        let starting = s.spawn(|| detector.start());
+    // Start Python first: its start (interpreter, imports, MediaPipe's models: about 2 s)
+    // needs nothing from here, so the BVH build and the whole search round's renders run
+    // beside it, and the search round is sent the moment the detector is ready.
+    // dlib runs on textured renders only (brows are hair): then in its own process beside
+    // MediaPipe's, on the other core.
+    let textured = Surface::would_be_textured(triangles, uvs, albedo);
+    let (session, surface, cams, images) = std::thread::scope(|s| {
+        let starting = s.spawn(|| if textured { detector.start_with_ibug68() } else { detector.start() });
         let surface = Surface::new(positions_cm, triangles, uvs, albedo);
-        (starting.join().expect("detector start thread"), surface)
+        lap(&mut timings.setup);
+        let cams = search_cameras(&surface, options);
+        let images: Vec<Image> = cams.iter().map(|c| surface.render(c)).collect();
+        lap(&mut timings.search_render);
+        let session = starting.join().expect("detector start thread");
+        lap(&mut timings.detector_wait);
+        (session, surface, cams, images)
     });
-    let (session, surface) = session;
-    lap(&mut timings.setup);
     let mut session = session?;
     timings.detector_start = session.startup_seconds;
-
-    // The search round: the whole scan from every direction and roll.
-    let mut cams = Vec::new();
-    for d in sphere_directions(options.directions) {
-        let up0 = d.any_orthonormal_vector();
-        for r in 0..options.rolls.max(1) {
-            let q = Quat::from_axis_angle(d, r as f32 * std::f32::consts::TAU / options.rolls.max(1) as f32);
-            cams.push(surface.camera(d, q * up0, options.search_size));
-        }
-    }
-    let images: Vec<Image> = cams.iter().map(|c| surface.render(c)).collect();
-    lap(&mut timings.search_render);
     let faces = session.detect(&images)?;
     lap(&mut timings.search_detect);
     let found_search = faces.iter().flatten().count();
@@ -942,6 +1061,9 @@ pub fn detect_landmarks_with(
         }
     }
     lap(&mut timings.lift_and_fit);
+    if std::env::var_os("FACERIG_REGISTER_PROFILE").is_some() {
+        eprintln!("detection: {:.2} s, {timings:?}", t_all.elapsed().as_secs_f64());
+    }
     let forward = pose.rotate(TEMPLATE_FORWARD).normalize();
     Ok(Some(Detected {
         correspondences,

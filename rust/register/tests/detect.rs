@@ -7,12 +7,12 @@
 
 use facerig_core::mesh::read_mesh;
 use facerig_core::{LoadOptions, Silent, Template};
-use facerig_register::detect::{detect_landmarks, Detected, Detector, TemplateMap, MISSING_DETECTOR};
+use facerig_register::detect::{detect_landmarks, Detected, Detector, Surface, TemplateMap, MISSING_DETECTOR};
 use facerig_register::synthetic::{make_scan, motion, random_rotation, truth_neutral, ScanOptions};
 use facerig_register::{landmarks, Scan, Units};
 use facerig_textures::io::read_texture;
 use facerig_textures::Texture;
-use glam::{DMat3, DVec3, Mat3, Vec3};
+use glam::{DMat3, DVec3, Mat3, Quat, Vec3};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -182,6 +182,33 @@ fn synthetic_identity_correspondences_are_within_millimetres() {
     // The truth is the template's size up to its identity (a similarity, not exactly 1).
     let scale = det.template_to_input.scale / (s.raw_from_truth.scale * 0.1);
     assert!((scale - 1.0).abs() < 0.05, "scale {scale}");
+}
+
+/// dlib in its own process beside MediaPipe's (how `detect_landmarks` runs it on textured
+/// scans) gives exactly the points that the MediaPipe process gives when it runs dlib
+/// itself: the same images, the same model, the same numbers to the last bit.
+#[test]
+fn dlib_beside_mediapipe_gives_the_in_process_points() {
+    let Some(d) = detector() else { return };
+    let j = james();
+    let surface = Surface::new(&j.positions, &j.scan.triangles, j.scan.triangle_uvs.as_deref(), Some(&j.albedo));
+    assert!(surface.textured());
+    // james looks along +Z: frontal, and turned 15° either way.
+    let images: Vec<_> = [0.0f32, -15.0, 15.0]
+        .iter()
+        .map(|&yaw| surface.render(&surface.camera(Quat::from_rotation_y(yaw.to_radians()) * -Vec3::Z, Vec3::Y, 400)))
+        .collect();
+    let alone = d.start().expect("MediaPipe process").detect_with(&images, true).expect("detection with dlib in the MediaPipe process");
+    let beside = d.start_with_ibug68().expect("MediaPipe and dlib processes").detect_with(&images, true).expect("detection with dlib beside");
+    let mut with_dlib = 0;
+    for (k, (a, b)) in alone.iter().zip(&beside).enumerate() {
+        let (a, b) = (a.as_ref().unwrap_or_else(|| panic!("view {k}: no face")), b.as_ref().expect("the same faces"));
+        assert_eq!(a.score.to_bits(), b.score.to_bits(), "view {k}: detector score");
+        assert_eq!(a.points, b.points, "view {k}: MediaPipe's points");
+        assert_eq!(a.ibug68, b.ibug68, "view {k}: dlib's points");
+        with_dlib += a.ibug68.is_some() as usize;
+    }
+    assert!(with_dlib >= 2, "dlib found james on {with_dlib} of 3 views (dlib missing from .venv-landmarks?)");
 }
 
 /// No face on a sphere: `Ok(None)`, not an error or a made-up face.
