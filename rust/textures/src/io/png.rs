@@ -212,11 +212,16 @@ pub fn decode_png(bytes: &[u8], path: &Path) -> Result<(Texture, PngInfo), Textu
         _ => (BitDepth::Eight, 1),
     };
     let max = depth.max_code();
+    // Every code's value, computed once by `decode_value` (colour and alpha): a table read
+    // per sample is the same number as the call, without a `powf` per sample (a 4K sRGB
+    // albedo has 50M samples).
+    let codes = max as usize + 1;
+    let table: Vec<[f32; 2]> = (0..codes).map(|code| [false, true].map(|alpha| decode_value(code as u16, space, alpha, max))).collect();
     let mut data = Vec::with_capacity(width * height * channels);
     for row in buf[..frame.buffer_size()].chunks_exact(frame.line_size) {
         for (k, s) in row[..width * channels * bytes_per].chunks_exact(bytes_per).enumerate() {
             let code = if bytes_per == 2 { u16::from_be_bytes([s[0], s[1]]) } else { s[0] as u16 };
-            data.push(decode_value(code, space, is_alpha(channels, k % channels), max));
+            data.push(table[code as usize][is_alpha(channels, k % channels) as usize]);
         }
     }
     if data.len() != width * height * channels {
