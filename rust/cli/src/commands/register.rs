@@ -12,6 +12,7 @@ use facerig_pipeline::register::{read_scan, register_scan, Registered};
 use facerig_pipeline::spec::{parse_axis, parse_units, RegistrationOptions};
 use facerig_register::{landmarks, Axis, Registration, Units};
 use facerig_textures::io::{write_png, PngCompression, PngOptions};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -113,17 +114,23 @@ impl From<DetectMode> for facerig_pipeline::spec::DetectMode {
 pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
     let out = prepare_out(&a.out, a.force)?;
-    // Inputs are all read and checked before the (long) registration starts.
-    let albedo = match &a.albedo {
-        Some(p) => Some(std::sync::Arc::new(facerig_textures::io::read_albedo(p)?)),
-        None => None,
-    };
-    if a.texture_size < 16 || a.texture_size > 8192 {
-        bail!("--texture-size {}: expected 16 to 8192", a.texture_size);
-    }
-    let reference = a.check_landmarks.as_deref().map(landmarks::read_reference).transpose()?;
-    let template = t.load()?;
-    let (mesh, _) = read_scan(&a.scan)?;
+    // Inputs are all read and checked before the (long) registration starts; the albedo's
+    // decode (a 4K PNG: seconds) beside the template's and the scan's.
+    let (albedo, inputs) = std::thread::scope(|s| {
+        let albedo = s.spawn(|| a.albedo.as_deref().map(facerig_textures::io::read_albedo).transpose());
+        let inputs = || -> Result<_> {
+            if a.texture_size < 16 || a.texture_size > 8192 {
+                bail!("--texture-size {}: expected 16 to 8192", a.texture_size);
+            }
+            let reference = a.check_landmarks.as_deref().map(landmarks::read_reference).transpose()?;
+            let template = t.load()?;
+            let (mesh, _) = read_scan(&a.scan)?;
+            Ok((reference, template, mesh))
+        };
+        (albedo.join().expect("albedo reader thread"), inputs())
+    });
+    let albedo = albedo?.map(std::sync::Arc::new);
+    let (reference, template, mesh) = inputs?;
     let bar = crate::progress::Bar::default();
     let Registered { registration: reg, mut report } = register_scan(&template, &mesh, &a.scan, a.landmarks.as_deref(), albedo.clone(), &a.options.options(), &bar)?;
     if let (Some(reference), Some(path)) = (&reference, &a.check_landmarks) {
@@ -138,15 +145,17 @@ pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
         let bar = crate::progress::Bar::default();
         let (tiles, albedo_report) = transfer_albedo(&template, &reg, tex, a.texture_size, &bar)
             .with_context(|| format!("{}: albedo transfer", path.display()))?;
+        let mask = PngOptions::LINEAR16.with_compression(PngCompression::Fast);
+        let mut pngs: Vec<(String, &facerig_textures::Texture, PngOptions)> = Vec::new();
         for tile in &tiles {
-            write_png(&dir.join(format!("albedo.{}.png", tile.udim)), &tile.albedo, PngOptions::SRGB8)?;
-            write_png(&dir.join(format!("albedo_mask.{}.png", tile.udim)), &tile.mask, PngOptions::LINEAR16.with_compression(PngCompression::Fast))?;
-            files.push(format!("albedo.{}.png", tile.udim));
-            files.push(format!("albedo_mask.{}.png", tile.udim));
+            pngs.push((format!("albedo.{}.png", tile.udim), &tile.albedo, PngOptions::SRGB8));
+            pngs.push((format!("albedo_mask.{}.png", tile.udim), &tile.mask, mask));
         }
         // albedo.png: the face tile (1001), the file `generate --albedo` takes.
-        write_png(&dir.join("albedo.png"), &tiles[0].albedo, PngOptions::SRGB8)?;
-        files.push("albedo.png".into());
+        pngs.push(("albedo.png".into(), &tiles[0].albedo, PngOptions::SRGB8));
+        // Encoded side by side (each file is one deflate stream on one core).
+        pngs.par_iter().try_for_each(|(name, texture, options)| write_png(&dir.join(name), texture, *options))?;
+        files.extend(pngs.into_iter().map(|p| p.0));
         report["albedo"] = serde_json::json!({ "file": path, "transfer": albedo_report });
     }
     let heat = residual_heatmap(&template, &reg.vertex_residual_mm, 512);
