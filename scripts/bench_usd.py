@@ -45,7 +45,12 @@ def generate(out, fmt):
     if p.returncode != 0:
         sys.exit(p.stderr)
     rep = json.loads((Path(out) / "report.json").read_text())
-    return rep["timings"]["usd_s"], wall, (Path(out) / f"rig.{fmt}").stat().st_size, rep
+    t = rep["timings"]
+    if "usd_author_s" not in t or "usd_save_s" not in t:
+        sys.exit(f"{BINARY}: report.json has no usd_author_s / usd_save_s (a binary older than the split timings)")
+    # The writer's author + save, what the pxr side does; usd_s also holds the generated
+    # textures' PNG encoding and skin.mtlx, which have no counterpart there.
+    return t["usd_author_s"] + t["usd_save_s"], t["usd_s"], wall, (Path(out) / f"rig.{fmt}").stat().st_size, rep
 
 
 def open_time(path, read_all):
@@ -147,12 +152,13 @@ def main():
     rows = {}
     ours = {}
     for fmt in ["usdc", "usda"]:
-        usd_s, walls, sizes = [], [], []
+        author_save, usd_s, walls, sizes = [], [], [], []
         for k in range(args.runs):
-            u, w, s, rep = generate(tmp / f"ours-{fmt}-{k}", fmt)
-            usd_s.append(u), walls.append(w), sizes.append(s)
+            a, u, w, s, rep = generate(tmp / f"ours-{fmt}-{k}", fmt)
+            author_save.append(a), usd_s.append(u), walls.append(w), sizes.append(s)
         ours[fmt] = tmp / f"ours-{fmt}-0" / f"rig.{fmt}"
-        rows[fmt] = {"rust_write_s": median(usd_s), "rust_generate_wall_s": median(walls), "rust_bytes": sizes[0]}
+        rows[fmt] = {"rust_write_s": median(author_save), "rust_usd_s": median(usd_s),
+                     "rust_generate_wall_s": median(walls), "rust_bytes": sizes[0]}
     counts = rep["counts"]
 
     captured = capture(ours["usdc"])
@@ -191,6 +197,8 @@ def main():
         "| | usdc | usda |",
         "|---|---:|---:|",
         "| facerig-usd: author + save (s) | {:.3f} | {:.3f} |".format(rows["usdc"]["rust_write_s"], rows["usda"]["rust_write_s"]),
+        "| facerig-usd: whole write, with textures and skin.mtlx (`usd_s`) (s) | {:.3f} | {:.3f} |".format(
+            rows["usdc"]["rust_usd_s"], rows["usda"]["rust_usd_s"]),
         "| pxr Python: author (s) | {:.3f} | {:.3f} |".format(rows["usdc"]["pxr_author_s"], rows["usda"]["pxr_author_s"]),
         "| pxr Python: save (s) | {:.3f} | {:.3f} |".format(rows["usdc"]["pxr_save_s"], rows["usda"]["pxr_save_s"]),
         "| pxr Python: author + save (s) | {:.3f} | {:.3f} |".format(

@@ -9,7 +9,7 @@ use crate::subject::Subject;
 use crate::util::{hex, GENERATOR, VERSION};
 use anyhow::{bail, Context, Result};
 use facerig_core::fsutil::OutputDir;
-use facerig_usd_writer::{textures, write_rig_with, Format, LayerInfo, ShapeNames, WriteOptions};
+use facerig_usd_writer::{textures, write_rig_timed, Format, LayerInfo, ShapeNames, WriteOptions};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -67,7 +67,12 @@ pub fn write_output(
     let t0 = Instant::now();
     let info = LayerInfo { generator: GENERATOR.into(), version: VERSION.into(), inputs };
     let options = WriteOptions { shape_names, ..WriteOptions::default() };
-    write_rig_with(&subject.rig, &info, &out.path().join(&rig_name), &options)?;
+    let steps = write_rig_timed(&subject.rig, &info, &out.path().join(&rig_name), &options)?;
+    // The writer's own steps too: its author + save is what scripts/bench_usd.py sets
+    // against usd-core's (docs/usd.md).
+    subject.timings.insert("usd_author_s", steps.author_s);
+    subject.timings.insert("usd_textures_s", steps.textures_s);
+    subject.timings.insert("usd_save_s", steps.save_s);
     // The dynamic skin's network as MaterialX too (skin.mtlx; nothing without a dynamic skin).
     facerig_usd_writer::write_skin_mtlx_with(&subject.rig, out.path(), &options)?;
     subject.timings.insert("usd_s", t0.elapsed().as_secs_f64());

@@ -206,14 +206,36 @@ pub fn write_rig(rig: &Rig, info: &LayerInfo, path: &Path) -> Result<(), WriteEr
 
 /// [`write_rig`] with options.
 pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteOptions) -> Result<(), WriteError> {
+    write_rig_timed(rig, info, path, options).map(|_| ())
+}
+
+/// Seconds each step of [`write_rig_timed`] took (`report.json`'s `usd_author_s`,
+/// `usd_textures_s`, `usd_save_s`): the stage's authoring and its save are what
+/// scripts/bench_usd.py sets against usd-core's, the textures' PNG encoding has no
+/// counterpart there.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WriteTimings {
+    /// The rig as an openusd stage in memory ([`build_stage_with`]).
+    pub author_s: f64,
+    /// The generated textures ([`write_rig_textures`]).
+    pub textures_s: f64,
+    /// The layer to its file (a usdz: the crate layer, then the package).
+    pub save_s: f64,
+}
+
+/// [`write_rig_with`], returning how long its steps took.
+pub fn write_rig_timed(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteOptions) -> Result<WriteTimings, WriteError> {
     let format = Format::from_path(path)?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("rig.usdc");
     let write_err = |message: String| WriteError::Write { path: path.to_owned(), message };
     // The stage first (a rig that cannot be written writes nothing), then the generated
     // textures it references (a usdz packs them), then the layer.
+    let t0 = std::time::Instant::now();
     let stage = build_stage_with(rig, info, name, options)?;
+    let t1 = std::time::Instant::now();
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     write_rig_textures(rig, dir)?;
+    let t2 = std::time::Instant::now();
     match format {
         Format::Usda | Format::Usdc => {
             let target = path.to_str().ok_or_else(|| write_err("the path is not valid UTF-8".into()))?;
@@ -243,7 +265,11 @@ pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteO
             tmp.close().map_err(|e| write_err(e.to_string()))?;
         }
     }
-    Ok(())
+    Ok(WriteTimings {
+        author_s: (t1 - t0).as_secs_f64(),
+        textures_s: (t2 - t1).as_secs_f64(),
+        save_s: t2.elapsed().as_secs_f64(),
+    })
 }
 
 /// Writes the rig's generated textures ([`Rig::textures`]: eyes, lashes) as PNGs under
@@ -324,19 +350,19 @@ fn author_skeleton(stage: &usd::Stage, rig: &Rig) -> Result<(), BoxError> {
     let sk = &rig.skeleton;
     let skeleton = skel::Skeleton::define(stage, SKELETON)?;
     let joints: Vec<&str> = sk.joints.iter().map(|j| j.path.as_str()).collect();
-    skeleton.create_joints_attr()?.set(Value::token_vec(joints.iter().copied()))?;
-    skeleton.create_joint_names_attr()?.set(Value::token_vec(sk.joint_names()))?;
-    skeleton.create_bind_transforms_attr()?.set(Value::Matrix4dVec(sk.joints.iter().map(|j| m4(j.bind_world)).collect()))?;
-    skeleton.create_rest_transforms_attr()?.set(Value::Matrix4dVec(sk.joints.iter().map(|j| m4(j.rest_local)).collect()))?;
+    skeleton.joints_attr_builder().set(Value::token_vec(joints.iter().copied())).build()?;
+    skeleton.joint_names_attr_builder().set(Value::token_vec(sk.joint_names())).build()?;
+    skeleton.bind_transforms_attr_builder().set(Value::Matrix4dVec(sk.joints.iter().map(|j| m4(j.bind_world)).collect())).build()?;
+    skeleton.rest_transforms_attr_builder().set(Value::Matrix4dVec(sk.joints.iter().map(|j| m4(j.rest_local)).collect())).build()?;
     skel::BindingAPI::apply(skeleton.prim())?.animation_source_rel_builder().set_targets([ANIMATION]).build()?;
 
     let a = &rig.animation;
     let anim = skel::Animation::define(stage, ANIMATION)?;
-    anim.create_joints_attr()?.set(Value::token_vec(joints.iter().copied()))?;
-    anim.create_translations_attr()?.set(Value::Vec3fVec(a.translations.iter().map(|&t| v3(t)).collect()))?;
+    anim.joints_attr_builder().set(Value::token_vec(joints.iter().copied())).build()?;
+    anim.translations_attr_builder().set(Value::Vec3fVec(a.translations.iter().map(|&t| v3(t)).collect())).build()?;
     let one = gf::f16::from_f32(1.0);
-    anim.create_scales_attr()?.set(Value::Vec3hVec(vec![gf::vec3h(one, one, one); sk.joints.len()]))?;
-    anim.create_blend_shapes_attr()?.set(Value::token_vec(rig.blendshape_names.iter().map(String::as_str)))?;
+    anim.scales_attr_builder().set(Value::Vec3hVec(vec![gf::vec3h(one, one, one); sk.joints.len()])).build()?;
+    anim.blend_shapes_attr_builder().set(Value::token_vec(rig.blendshape_names.iter().map(String::as_str))).build()?;
     let mut weights = anim.create_blend_shape_weights_attr()?;
     let mut rotations = anim.create_rotations_attr()?;
     for (k, &t) in a.times.iter().enumerate() {
@@ -594,23 +620,22 @@ fn author_mx_node(
 fn author_mesh(stage: &usd::Stage, rig: &Rig, m: &RigMesh) -> Result<(), BoxError> {
     let path = format!("{ROOT}/{}", m.name);
     let mesh = geom::Mesh::define(stage, path.as_str())?;
-    let points: Vec<gf::Vec3f> = m.points.iter().map(|&p| v3(p)).collect();
     let (lo, hi) = bounds(&m.points);
-    mesh.create_points_attr()?.set(Value::Vec3fVec(points))?;
-    mesh.create_extent_attr()?.set(Value::Vec3fVec(vec![v3(lo), v3(hi)]))?;
-    mesh.create_face_vertex_counts_attr()?.set(Value::IntVec(ints(&m.face_vertex_counts)))?;
-    mesh.create_face_vertex_indices_attr()?.set(Value::IntVec(ints(&m.face_vertex_indices)))?;
+    mesh.points_attr_builder().set(Value::Vec3fVec(vec3fs(&m.points))).build()?;
+    mesh.extent_attr_builder().set(Value::Vec3fVec(vec![v3(lo), v3(hi)])).build()?;
+    mesh.face_vertex_counts_attr_builder().set(Value::IntVec(ints(&m.face_vertex_counts))).build()?;
+    mesh.face_vertex_indices_attr_builder().set(Value::IntVec(ints(&m.face_vertex_indices))).build()?;
     // Deforming skin: no authored normals (they would go stale under blendshapes);
     // renderers compute smooth normals from the deformed points.
-    mesh.create_subdivision_scheme_attr()?.set(Value::token("none"))?;
+    mesh.subdivision_scheme_attr_builder().set(Value::token("none")).build()?;
     if m.double_sided {
-        mesh.create_double_sided_attr()?.set(Value::Bool(true))?;
+        mesh.double_sided_attr_builder().set(Value::Bool(true)).build()?;
     }
     let primvars = geom::PrimvarsAPI::from_prim_unchecked(mesh.prim().clone());
     primvars
         .primvar_builder("st", "texCoord2f[]")
         .interpolation(Interpolation::FaceVarying)
-        .set(Value::Vec2fVec(m.uvs.iter().map(|u| gf::vec2f(u.x, u.y)).collect()))
+        .set(Value::Vec2fVec(bytemuck::cast_slice(&m.uvs).to_vec()))
         .indices(ints(&m.uv_indices))
         .build()?;
 
@@ -629,10 +654,10 @@ fn author_mesh(stage: &usd::Stage, rig: &Rig, m: &RigMesh) -> Result<(), BoxErro
         .element_size(1)
         .set(Value::FloatVec(vec![1.0]))
         .build()?;
-    binding.create_geom_bind_transform_attr()?.set(Value::Matrix4d(gf::Matrix4d::IDENTITY))?;
+    binding.geom_bind_transform_attr_builder().set(Value::Matrix4d(gf::Matrix4d::IDENTITY)).build()?;
     if !m.shapes.is_empty() {
         let names: Vec<&str> = m.shapes.iter().map(|s| rig.blendshape_names[s.blendshape].as_str()).collect();
-        binding.create_blend_shapes_attr()?.set(Value::token_vec(names.iter().copied()))?;
+        binding.blend_shapes_attr_builder().set(Value::token_vec(names.iter().copied())).build()?;
         let targets: Vec<String> = names.iter().map(|n| format!("{path}/{n}")).collect();
         binding.blend_shape_targets_rel_builder().set_targets(targets.iter().map(String::as_str)).build()?;
     }
@@ -653,21 +678,28 @@ fn author_mesh(stage: &usd::Stage, rig: &Rig, m: &RigMesh) -> Result<(), BoxErro
     for s in &m.shapes {
         let name = &rig.blendshape_names[s.blendshape];
         let shape = skel::BlendShape::define(stage, format!("{path}/{name}").as_str())?;
-        shape.create_offsets_attr()?.set(Value::Vec3fVec(s.offsets.iter().map(|&d| v3(d)).collect()))?;
-        shape.create_point_indices_attr()?.set(Value::IntVec(ints(&s.point_indices)))?;
+        shape.offsets_attr_builder().set(Value::Vec3fVec(vec3fs(&s.offsets))).build()?;
+        shape.point_indices_attr_builder().set(Value::IntVec(ints(&s.point_indices))).build()?;
     }
     for sub in &m.subsets {
         let subset = geom::Subset::define(stage, format!("{path}/{}", sub.name).as_str())?;
-        subset.create_element_type_attr()?.set(Value::token("face"))?;
-        subset.create_family_name_attr()?.set(Value::token("materialBind"))?;
-        subset.create_indices_attr()?.set(Value::IntVec(ints(&sub.faces)))?;
+        subset.element_type_attr_builder().set(Value::token("face")).build()?;
+        subset.family_name_attr_builder().set(Value::token("materialBind")).build()?;
+        subset.indices_attr_builder().set(Value::IntVec(ints(&sub.faces))).build()?;
         shade::MaterialBindingAPI::apply(subset.prim())?.bind(format!("{LOOKS}/{}", sub.material).as_str())?;
     }
     Ok(())
 }
 
+/// The same bits as `i as i32` for each, copied in bulk.
 fn ints(v: &[u32]) -> Vec<i32> {
-    v.iter().map(|&i| i as i32).collect()
+    bytemuck::cast_slice(v).to_vec()
+}
+
+/// glam's `Vec3` and `gf::Vec3f` are both three `f32`s (`repr(C)`): one copy of the
+/// bytes rather than a conversion per point (the rig's blendshapes alone have 592,926).
+fn vec3fs(v: &[Vec3]) -> Vec<gf::Vec3f> {
+    bytemuck::cast_slice(v).to_vec()
 }
 
 fn v3(v: Vec3) -> gf::Vec3f {

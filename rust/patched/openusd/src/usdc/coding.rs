@@ -176,15 +176,30 @@ where
     out
 }
 
+/// The deltas [`most_common`] counts in an array rather than a map: the
+/// deltas of index arrays (point indices, face vertex indices, fieldsets) are
+/// nearly all small, and a map entry per delta was most of their encoding.
+const DENSE_DELTAS: std::ops::Range<i64> = -128..128;
+
 fn most_common(deltas: &[i64]) -> i64 {
+    let mut dense = [0_usize; (DENSE_DELTAS.end - DENSE_DELTAS.start) as usize];
     let mut counts: HashMap<i64, usize> = HashMap::new();
     for &d in deltas {
-        *counts.entry(d).or_insert(0) += 1;
+        if DENSE_DELTAS.contains(&d) {
+            dense[(d - DENSE_DELTAS.start) as usize] += 1;
+        } else {
+            *counts.entry(d).or_insert(0) += 1;
+        }
     }
+    let dense = dense
+        .iter()
+        .enumerate()
+        .filter(|&(_, &count)| count > 0)
+        .map(|(i, &count)| (i as i64 + DENSE_DELTAS.start, count));
     // Tie-break by smallest value so the output is byte-deterministic across
     // runs regardless of `HashMap` iteration order.
     let mut best: Option<(i64, usize)> = None;
-    for (value, count) in counts {
+    for (value, count) in counts.into_iter().chain(dense) {
         match best {
             None => best = Some((value, count)),
             Some((bv, bc)) if count > bc || (count == bc && value < bv) => {
@@ -260,6 +275,29 @@ mod tests {
         // Sanity: round-trip still works.
         let decoded = decode_ints::<i32>(&a, values.len()).unwrap();
         assert_eq!(decoded, values);
+    }
+
+    #[test]
+    fn most_common_matches_a_plain_count() {
+        // Deltas inside and outside the densely counted range, with ties
+        // across the two: the answer is the plain count's (most frequent,
+        // smallest on a tie).
+        let cases: &[&[i64]] = &[
+            &[1, 1, 1, 500, 500, 500, -3],
+            &[500, 500, 1, 1, -200, -200],
+            &[-128, -128, 127, 127, 128, 128, -129, -129],
+            &[i64::MIN, i64::MIN, i64::MAX, 0],
+            &[7],
+        ];
+        for deltas in cases {
+            let mut counts: HashMap<i64, usize> = HashMap::new();
+            for &d in *deltas {
+                *counts.entry(d).or_insert(0) += 1;
+            }
+            let top = counts.values().copied().max().unwrap();
+            let expected = counts.iter().filter(|&(_, &c)| c == top).map(|(&v, _)| v).min().unwrap();
+            assert_eq!(most_common(deltas), expected, "{deltas:?}");
+        }
     }
 
     #[test]

@@ -46,10 +46,21 @@ impl CrateWriter {
     }
 
     /// Write the layer to any seekable writer.
+    ///
+    /// The file is packed in memory and handed to `out` in one write: the
+    /// packer writes value by value (a count, then each item) and asks for
+    /// its position before each value, which on an unbuffered file is a
+    /// `write` or `lseek` system call each (most of the save time of a
+    /// layer with large arrays). A `BufWriter` would not do, as every seek
+    /// flushes it. The bytes are the same: the packer addresses the file
+    /// from its start, as it did `out`.
     pub fn write<W: Write + Seek>(data: &dyn AbstractData, out: &mut W) -> Result<(), FormatError> {
-        let mut packer = Packer::new(out);
+        let mut buffer = Cursor::new(Vec::new());
+        let mut packer = Packer::new(&mut buffer);
         packer.pack(data)?;
         packer.finish()?;
+        out.seek(SeekFrom::Start(0))?;
+        out.write_all(buffer.get_ref())?;
         Ok(())
     }
 
@@ -163,14 +174,16 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
             let fieldset_idx = self.fieldsets.len() as u32;
             if let Some(field_names) = data.list_fields(path) {
                 for name in field_names {
-                    let value = data.get_field(path, &name)?.into_owned();
+                    // Borrowed, not `into_owned`: a copy of every array in
+                    // the layer is only ever read once, here.
+                    let value = data.get_field(path, &name)?;
                     let rep = self.write_field_value(&name, &value)?;
                     let token = if name == sdf::ChildrenKey::PropertyChildren.as_str() {
-                        super::CRATE_PROPERTY_CHILDREN.to_owned()
+                        super::CRATE_PROPERTY_CHILDREN
                     } else {
-                        name
+                        name.as_str()
                     };
-                    let token_idx = self.tokens.intern(token);
+                    let token_idx = self.tokens.intern_str(token);
                     let field_idx = self.fields.intern((token_idx, rep.0));
                     self.fieldsets.push(Some(field_idx));
                 }
@@ -545,11 +558,11 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
             Value::Variability(v) => Ok(rep_inline(Type::Variability, *v as u32 as u64)),
 
             Value::Token(s) => {
-                let idx = self.tokens.intern(s.to_string());
+                let idx = self.tokens.intern_str(s.as_str());
                 Ok(rep_inline(Type::Token, idx as u64))
             }
             Value::AssetPath(s) => {
-                let idx = self.tokens.intern(s.authored_path.clone());
+                let idx = self.tokens.intern_str(&s.authored_path);
                 Ok(rep_inline(Type::AssetPath, idx as u64))
             }
             Value::String(s) => self.write_string_rep(s),
@@ -610,7 +623,7 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
             Value::Uint64Vec(v) => self.write_array_ints::<u64>(Type::Uint64, v),
             Value::HalfVec(v) => self.write_array_le_half(v),
             Value::FloatVec(v) => self.write_array_f32(v),
-            Value::DoubleVec(v) => self.write_array_f64_type(Type::Double, v.len(), v.iter().copied()),
+            Value::DoubleVec(v) => self.write_array(Type::Double, v.len(), v),
 
             Value::Vec2hVec(v) => self.write_array(Type::Vec2h, v.len(), v),
             Value::Vec3hVec(v) => self.write_array(Type::Vec3h, v.len(), v),
@@ -649,7 +662,7 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
             Value::TokenListOp(op) => self.write_listop(Type::TokenListOp, op, |w, items| {
                 w.write_count(items.len() as u64)?;
                 for t in items {
-                    let idx = w.tokens.intern(t.as_str().to_string());
+                    let idx = w.tokens.intern_str(t.as_str());
                     w.write_pod(&idx)?;
                 }
                 Ok(())
@@ -749,7 +762,7 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
     // -----------------------------------------------------------------
 
     fn intern_string(&mut self, s: &str) -> u32 {
-        let tok = self.tokens.intern(s.to_owned());
+        let tok = self.tokens.intern_str(s);
         self.strings.intern(tok)
     }
 
@@ -784,9 +797,7 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
             self.write_lz4_compressed(&encoded)?;
             Ok(rep_heap_compressed(ty, off))
         } else {
-            for item in v {
-                self.write_pod(item)?;
-            }
+            self.write_bytes(bytemuck::cast_slice(v))?;
             Ok(rep_heap(ty, off, true))
         }
     }
@@ -794,18 +805,15 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
     fn write_array_le_half(&mut self, v: &[f16]) -> Result<ValueRep, FormatError> {
         let off = self.pos()?;
         self.write_count(v.len() as u64)?;
-        for h in v {
-            self.write_pod(&h.to_bits())?;
-        }
+        // `f16` is its bits: the same bytes as writing each `to_bits()`.
+        self.write_bytes(bytemuck::cast_slice(v))?;
         Ok(rep_heap(Type::Half, off, true))
     }
 
     fn write_array_f32(&mut self, v: &[f32]) -> Result<ValueRep, FormatError> {
         let off = self.pos()?;
         self.write_count(v.len() as u64)?;
-        for f in v {
-            self.write_pod(f)?;
-        }
+        self.write_bytes(bytemuck::cast_slice(v))?;
         Ok(rep_heap(Type::Float, off, true))
     }
 
@@ -872,7 +880,7 @@ impl<'w, W: Write + Seek> Packer<'w, W> {
         let off = self.pos()?;
         self.write_count(v.len() as u64)?;
         for t in v {
-            let idx = self.tokens.intern(t.to_string());
+            let idx = self.tokens.intern_str(t.as_str());
             self.write_pod(&idx)?;
         }
         Ok(rep_heap(ty, off, array))
@@ -1210,6 +1218,18 @@ impl<T: Clone + Eq + std::hash::Hash> Interner<T> {
         self.index.insert(v.clone(), i);
         self.items.push(v);
         i
+    }
+}
+
+impl Interner<String> {
+    /// [`intern`](Self::intern) by reference: a token already in the table
+    /// (most are: every property name, type name and token value recurs) is
+    /// found without allocating its text.
+    fn intern_str(&mut self, v: &str) -> u32 {
+        match self.index.get(v) {
+            Some(&i) => i,
+            None => self.intern(v.to_owned()),
+        }
     }
 }
 
