@@ -70,6 +70,9 @@ impl FaceView<'_> {
 /// landmark vertices and the template → scan rotation. `Err` says why the scan's shape
 /// gave none (a hole at the tip, no concavity between tip and brows).
 pub(crate) fn nose_line(frame: &ScanFrame, face_rotation: &DMat3, registered: &[Vec3], landmark_vertices: &[u32]) -> Result<[(usize, Vec3); 4], String> {
+    if landmark_vertices.len() < 68 {
+        return Err(format!("the template has {} landmark vertices, not the iBUG 68", landmark_vertices.len()));
+    }
     let axis = |v: glam::DVec3| (*face_rotation * v).as_vec3().normalize();
     let view = FaceView {
         frame,

@@ -1258,6 +1258,36 @@ mod tests {
         ScanFrame { positions, normals, bvh, scan, from_raw: Similarity::IDENTITY }
     }
 
+    /// The nose line on the template itself (its face frame is the identity): the tip at
+    /// the depth of the template's most anterior nose vertex, the nasion at the depth of
+    /// the deepest midline vertex between the tip and the brows, the bridge points between
+    /// them in order, all on the surface.
+    #[test]
+    fn nose_line_follows_the_profile() {
+        let template = Template::load(&LoadOptions::default(), &Silent).unwrap();
+        let region = Region::new(&template);
+        let frame = template_frame(&template);
+        let y: Vec<Vec3> = template.neutral.positions[..region.count].to_vec();
+        let lm = template.landmarks();
+        let line = crate::features::nose_line(&frame, &DMat3::IDENTITY, &y, lm).unwrap();
+        assert_eq!(line.map(|l| l.0), [27, 28, 29, 30]);
+        let tip = y[lm[30] as usize];
+        let front = (0..region.count).filter(|&i| (y[i] - tip).truncate().length() < 1.0).map(|i| y[i].z).fold(f32::MIN, f32::max);
+        assert!((line[3].1.z - front).abs() < 0.03, "tip depth {} against the most anterior vertex's {front}", line[3].1.z);
+        assert!((line[3].1 - tip).truncate().length() < 0.5, "tip {:?} far from the tip vertex {tip:?}", line[3].1);
+        let brow_y = lm[17..27].iter().map(|&v| y[v as usize].y).sum::<f32>() / 10.0;
+        let deepest = (0..region.count)
+            .filter(|&i| (y[i].x - line[3].1.x).abs() < 0.1 && y[i].y > tip.y + 1.0 && y[i].y < brow_y && y[i].z > tip.z - 4.0)
+            .map(|i| y[i].z)
+            .fold(f32::MAX, f32::min);
+        assert!((line[0].1.z - deepest).abs() < 0.05, "nasion depth {} against the deepest midline vertex's {deepest}", line[0].1.z);
+        assert!(line[0].1.y > line[1].1.y && line[1].1.y > line[2].1.y && line[2].1.y > line[3].1.y, "{line:?}");
+        for (i, p) in line {
+            let d = frame.closest(p, 1.0).map(|m| m.distance * 10.0);
+            assert!(d.is_some_and(|d| d < 0.3), "{i} is {d:?} mm off the surface");
+        }
+    }
+
     /// The brow pass on the template itself: brow targets 3 mm below each brow landmark
     /// vertex, on the surface. The brows reach them, the lids stay, no triangle folds.
     #[test]

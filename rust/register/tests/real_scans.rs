@@ -58,13 +58,42 @@ fn james_registers_without_landmarks() {
     let groups = reg.landmark_errors(template(), &reference);
     let mean = mean_without_jaw(&groups);
     eprintln!("james landmark error (set-matched, no jaw): {mean:.2} mm {groups:?}");
-    // Measured 3.27 mm (docs/real-scans.md); a wrong registration is 40+ mm.
-    assert!(mean < 3.6, "{mean:.2} mm: {groups:?}");
+    // Measured 2.96 mm with the nose line from the profile (3.27 before it; geometry only:
+    // no detector here, docs/real-scans.md); a wrong registration is 40+ mm.
+    assert!(mean < 3.2, "{mean:.2} mm: {groups:?}");
+    let nose = groups.iter().find(|g| g.group == "nose").unwrap();
+    assert!(nose.mean < 2.0, "{nose:?}");
     for g in &groups {
         if g.group != "jaw" {
             assert!(g.mean < 7.0, "{g:?}");
         }
     }
+}
+
+/// james as `register` runs by default (the detector on renders with the albedo, no
+/// landmarks): the landmark error the target is stated for, set-matched within each iBUG
+/// group without the jaw line, < 2.5 mm (docs/real-scans.md). Needs the detector
+/// (`bash scripts/landmarks-env.sh`): without it this fails rather than skips.
+#[test]
+fn james_with_the_detector_is_within_the_landmark_target() {
+    let detector = facerig_register::detect::Detector::find().unwrap_or_else(|| panic!("{}", facerig_register::detect::MISSING_DETECTOR));
+    let albedo = facerig_textures::io::read_albedo(&real("james/james_albedo.png")).unwrap();
+    let options = Options { detector: Some(detector), albedo: Some(std::sync::Arc::new(albedo)), ..Options::default() };
+    let mesh = read("james/james.obj");
+    let scan = Scan::from_mesh(&mesh, Path::new("james.obj")).unwrap();
+    let reg = register(template(), scan, None, &options, &Silent).unwrap();
+    assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
+    assert_eq!(reg.detection.status, "used", "{:?}", reg.detection.status);
+    assert!(reg.detection.nose.starts_with("profile"), "{}", reg.detection.nose);
+    let lm = landmarks::read(&real("james/james.ljson")).unwrap();
+    let reference = landmarks::resolve(&lm, &mesh.positions, Path::new("james.ljson")).unwrap();
+    let groups = reg.landmark_errors(template(), &reference);
+    let mean = mean_without_jaw(&groups);
+    eprintln!("james with the detector (set-matched, no jaw): {mean:.2} mm {groups:?}");
+    // Measured 2.22 mm (nose 1.25: the nose line from the profile; 2.94 without it).
+    assert!(mean < 2.5, "{mean:.2} mm: {groups:?}");
+    let nose = groups.iter().find(|g| g.group == "nose").unwrap();
+    assert!(nose.mean < 2.0, "{nose:?}");
 }
 
 /// Each real scan turned by a random rotation, in other units (a DCC export at 4.3 cm
