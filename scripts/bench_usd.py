@@ -4,7 +4,7 @@
 open times for each file. Prints a Markdown table; `--write docs/usd.md` also updates the
 table in that file (between the BENCHMARK markers).
 
-    .venv/bin/python scripts/bench_usd.py [--runs 5] [--write docs/usd.md]
+    .venv/bin/python scripts/bench_usd.py [--runs 5] [--write docs/usd.md] [--bin FACERIG_USD]
 
 "Same rig": the pxr side re-authors, prim by prim and property by property, the stage our
 writer produced (read into memory first, untimed): the same prims, types, API schemas,
@@ -144,7 +144,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--write", type=Path, help="update the table in this Markdown file")
+    ap.add_argument("--bin", type=Path, help="the facerig-usd binary (default: target/release/facerig-usd)")
     args = ap.parse_args()
+    global BINARY
+    BINARY = args.bin or BINARY
     if not BINARY.exists():
         sys.exit(f"{BINARY} missing: cargo build --release --ignore-rust-version")
 
