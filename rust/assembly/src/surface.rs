@@ -496,21 +496,7 @@ mod tests {
     /// exactly where all are beyond the radius.
     #[test]
     fn skipping_far_triangles_keeps_the_nearest() {
-        let n = 12;
-        let pts: Vec<Vec3> = (0..n * n)
-            .map(|k| {
-                let (i, j) = ((k % n) as f32, (k / n) as f32);
-                Vec3::new(0.1 * i, 0.1 * j, 0.03 * (1.7 * i).sin() * (1.3 * j).cos())
-            })
-            .collect();
-        let mut tris = Vec::new();
-        for j in 0..n - 1 {
-            for i in 0..n - 1 {
-                let a = (j * n + i) as u32;
-                tris.push([a, a + 1, a + n as u32 + 1]);
-                tris.push([a, a + n as u32 + 1, a + n as u32]);
-            }
-        }
+        let (pts, tris) = bumpy_sheet(12);
         let patch = Patch::new(&tris);
         let (cell, radius) = (0.07, 0.12);
         let at = patch.at(&pts, cell, radius);
@@ -537,6 +523,25 @@ mod tests {
         assert!(found > 500, "{found} queries near the patch");
     }
 
+    /// An n × n grid of vertices 1 mm apart, gently bumped, as two triangles per cell.
+    fn bumpy_sheet(n: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+        let pts = (0..n * n)
+            .map(|k| {
+                let (i, j) = ((k % n) as f32, (k / n) as f32);
+                Vec3::new(0.1 * i, 0.1 * j, 0.03 * (1.7 * i).sin() * (1.3 * j).cos())
+            })
+            .collect();
+        let mut tris = Vec::new();
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let a = (j * n + i) as u32;
+                tris.push([a, a + 1, a + n as u32 + 1]);
+                tris.push([a, a + n as u32 + 1, a + n as u32]);
+            }
+        }
+        (pts, tris)
+    }
+
     fn same(a: &Option<Closest>, b: &Option<Closest>) -> bool {
         match (a, b) {
             (None, None) => true,
@@ -553,27 +558,13 @@ mod tests {
     /// a few query points moved, over many rounds, each measured from the one before.
     #[test]
     fn answers_from_an_earlier_pose_are_a_fresh_search() {
-        let n = 24;
-        let mut pts: Vec<Vec3> = (0..n * n)
-            .map(|k| {
-                let (i, j) = ((k % n) as f32, (k / n) as f32);
-                Vec3::new(0.1 * i, 0.1 * j, 0.03 * (1.7 * i).sin() * (1.3 * j).cos())
-            })
-            .collect();
-        let mut tris = Vec::new();
-        for j in 0..n - 1 {
-            for i in 0..n - 1 {
-                let a = (j * n + i) as u32;
-                tris.push([a, a + 1, a + n as u32 + 1]);
-                tris.push([a, a + n as u32 + 1, a + n as u32]);
-            }
-        }
+        let (mut pts, tris) = bumpy_sheet(24);
         let patch = Patch::new(&tris);
         let (cell, radius) = (0.07, 0.12);
         let h = |q: u32, k: u32| ((q.wrapping_mul(2654435761).wrapping_add(k * 40503)) % 10007) as f32 / 10007.0;
         let mut queries: Vec<Vec3> = (0..1500u32).map(|q| Vec3::new(2.6 * h(q, 1) - 0.15, 2.6 * h(q, 2) - 0.15, 0.4 * h(q, 3) - 0.2)).collect();
         // Exact ties: queries right above vertices, whose fans share that closest point.
-        queries.extend((0..n * n).step_by(7).map(|k| pts[k] + Vec3::new(0.0, 0.0, 0.05)));
+        queries.extend((0..pts.len()).step_by(7).map(|k| pts[k] + Vec3::new(0.0, 0.0, 0.05)));
         let mut answers = patch.at(&pts, cell, radius).closest_all(&queries, radius, None);
         let (mut kept_somewhere, mut searched_somewhere, mut fewer) = (false, false, 0);
         for round in 0..12u32 {
