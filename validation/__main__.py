@@ -75,12 +75,11 @@ def main(argv=None):
                 print(f"{a.out / (v + '.png')} ({out.seconds[v]:.2f} s, {R.VARIANT})")
             return 0
         if a.cmd == "sheet":
-            import numpy as np
             from PIL import Image, ImageDraw
 
             from . import render as R
             from . import scene as S
-            from .run import static_maps
+            from .run import static_maps, to_u8
             from .usdrig import open_rig, posed_parts
 
             rig = open_rig(a.rig)
@@ -89,7 +88,7 @@ def main(argv=None):
             for pose in a.shapes.split(","):
                 weights = {} if pose == "neutral" else {name: 1.0 for name in pose.split("+")}
                 img = S.render_views(posed_parts(rig, weights), maps, camera, [a.view], a.res, a.spp, a.seed)
-                tile = Image.fromarray((np.clip(R.to_srgb(img.images[a.view])[0], 0, 1) * 255 + 0.5).astype(np.uint8))
+                tile = Image.fromarray(to_u8(R.to_srgb(img.images[a.view])[0]))
                 ImageDraw.Draw(tile).text((6, 4), pose, fill=(235, 235, 235))
                 tiles.append(tile)
             sheet = Image.new("RGB", (a.res * len(tiles), a.res))

@@ -108,13 +108,18 @@ def reference_parts(rig, ds, subject, expression, ids):
     return {n: p.with_points(e[ids[n]]) for n, p in rig.parts.items()}
 
 
+def to_u8(rgb):
+    """A display image in [0, 1] as 8-bit, rounded."""
+    return (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
 def save_png(path, rgb):
     from PIL import Image
 
     path.parent.mkdir(parents=True, exist_ok=True)
     # Level 1: these are review pictures, rewritten every run; on 60 of the reduced run's
     # pictures the default level 6 took 2.5x as long for files 3.6 % smaller.
-    Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path, compress_level=1)
+    Image.fromarray(to_u8(rgb)).save(path, compress_level=1)
 
 
 TRUTH_SHAPE = "truth-shape"
