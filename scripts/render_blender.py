@@ -4,7 +4,7 @@ docs' contact sheets (docs/real-scans.md).
 
     .venv-blender/bin/python scripts/render_blender.py RIG.usdc OUT.png \
         [--shapes neutral,jawOpen,mouthSmile_L+mouthSmile_R,eyeBlink_L+eyeBlink_R] \
-        [--size 320] [--samples 24] [--albedo TEX.png]
+        [--size 320] [--samples 24] [--albedo TEX.png] [--clay]
 
 With --shapes, one image per entry is rendered side by side (a '+'-joined entry sets
 several shape keys to 1; 'neutral' sets none). An OBJ is rendered as it is (with
@@ -33,27 +33,43 @@ def parse():
     p.add_argument("--samples", type=int, default=24)
     p.add_argument("--albedo")
     p.add_argument("--view", default="three-quarter", choices=["front", "three-quarter", "side"])
+    p.add_argument("--clay", action="store_true", help="a rig: a plain clay material on the skin instead of its textures (to judge the geometry)")
     p.add_argument("--matrix", help="a JSON file with a row-major 4×4 'matrix' (e.g. a registration report's outputFromScan) that places an OBJ in the template's frame")
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
     return p.parse_args(argv)
+
+
+def surface_material(albedo):
+    """A Principled BSDF with ALBEDO (a PNG read through the mesh's UVs) as its base colour,
+    or a plain clay colour without one."""
+    mat = bpy.data.materials.new("scan")
+    mat.use_nodes = True
+    bsdf = mat.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Roughness"].default_value = 0.55
+    if albedo:
+        tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+        tex.image = bpy.data.images.load(os.path.abspath(albedo))
+        mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    else:
+        bsdf.inputs["Base Color"].default_value = (0.62, 0.52, 0.46, 1.0)
+    return mat
 
 
 def load(args):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if args.input.endswith((".usd", ".usda", ".usdc", ".usdz")):
         bpy.ops.wm.usd_import(filepath=os.path.abspath(args.input))
+        if args.clay:
+            # The rig's own textures (albedo seams, stubble) hide the shape of the surface;
+            # a plain material on the skin (the largest mesh) shows only its geometry. The
+            # other parts keep theirs: the transparent ones (eye occlusion, tear lines)
+            # would cast shadows on the face if made opaque.
+            skin = max((o for o in bpy.data.objects if o.type == "MESH"), key=lambda o: len(o.data.vertices))
+            skin.data.materials.clear()
+            skin.data.materials.append(surface_material(None))
     else:
         bpy.ops.wm.obj_import(filepath=os.path.abspath(args.input), forward_axis="NEGATIVE_Z", up_axis="Y")
-        mat = bpy.data.materials.new("scan")
-        mat.use_nodes = True
-        bsdf = mat.node_tree.nodes["Principled BSDF"]
-        bsdf.inputs["Roughness"].default_value = 0.55
-        if args.albedo:
-            tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
-            tex.image = bpy.data.images.load(os.path.abspath(args.albedo))
-            mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-        else:
-            bsdf.inputs["Base Color"].default_value = (0.62, 0.52, 0.46, 1.0)
+        mat = surface_material(args.albedo)
         if args.matrix:
             import json
 
