@@ -19,7 +19,8 @@
 //! Each is compared with the template on its generic neutral (the reference).
 
 use crate::parts::{SCLERA, TEETH_LOWER, TEETH_UPPER};
-use crate::surface::{Front, Patch};
+use crate::surface::{Closest, Front, Patch};
+use facerig_core::triangle::closest_on_triangle;
 use facerig_core::rig::{fit_sphere, gaze_rotations};
 use facerig_core::template::Blendshape;
 use facerig_core::Template;
@@ -483,11 +484,9 @@ impl Checker {
             }
         }
         let moves: Vec<u8> = shapes.iter().map(|s| s.indices.iter().fold(0u8, |m, &v| m | touches.get(v as usize).copied().unwrap_or(0))).collect();
-        let teeth_at = |p: &[Vec3]| -> (f32, usize) {
-            let lips = self.lips.at(p, GRID_CELL_CM, QUERY_RADIUS_CM);
-            penetration(self.teeth.iter().map(|&i| p[i as usize]), |x| lips.closest(x, QUERY_RADIUS_CM))
-        };
         let rest = neutral;
+        let rest_answers = self.teeth_in_lips(rest, None);
+        let teeth_at = |p: &[Vec3]| -> (f32, usize) { deepest(&self.teeth_depths(rest, &rest_answers.closest, p, &self.teeth_in_lips(p, None).closest)) };
         let rest_teeth = teeth_at(rest);
         let rest_eyes = self.eyes.each_ref().map(|eye| eye_at(eye, rest));
         let poses: Vec<PoseMeasure> = self
@@ -573,22 +572,64 @@ fn eye_at(eye: &Eye, p: &[Vec3]) -> EyeMeasure {
     m
 }
 
-/// Deepest penetration (cm) and the number of points deeper than the tolerance.
-fn penetration(points: impl Iterator<Item = Vec3>, closest: impl Fn(Vec3) -> Option<crate::surface::Closest>) -> (f32, usize) {
-    let tol = PENETRATION_TOL_MM / 10.0;
-    let mut max: f32 = 0.0;
-    let mut n = 0;
-    for x in points {
-        if let Some(c) = closest(x) {
-            if c.signed < 0.0 && !c.on_boundary {
-                max = max.max(-c.signed);
-                if -c.signed > tol {
-                    n += 1;
-                }
-            }
-        }
+impl Checker {
+    /// How deep (cm, 0 outside) each tooth vertex is in the lips at pose `p`, from the
+    /// closest lip points at `p` and at the neutral `rest`. A tooth that is not inside at
+    /// the neutral is inside at the pose only where the lips can have reached it on the
+    /// way ([`Checker::lips_reach`]).
+    pub(crate) fn teeth_depths(&self, rest: &[Vec3], at_rest: &[Option<Closest>], p: &[Vec3], at_pose: &[Option<Closest>]) -> Vec<f32> {
+        at_pose
+            .iter()
+            .enumerate()
+            .map(|(k, c)| match depth_inside(c) {
+                Some(d) if depth_inside(&at_rest[k]).is_some() || self.lips_reach(rest, p, k, c.as_ref().map(|c| c.local)) => d,
+                _ => 0.0,
+            })
+            .collect()
     }
-    (max, n)
+
+    /// Whether the lips can have passed through tooth vertex `tooth` (an index into
+    /// `self.teeth`) on the way from the neutral `rest` to the pose `p`. A pose is the
+    /// neutral plus offsets, reached along the straight line between them, and a point
+    /// of a lip triangle moves (relative to the tooth) no farther than the farthest of
+    /// its corners: a triangle whose corners all move less than its distance from the
+    /// tooth at the neutral never touches it. Where no triangle can, the tooth is on the
+    /// side of the lips it was on at the neutral, whatever the sign at its closest point
+    /// says: the lip surface folded over itself at a pose (its interpolated normal turned
+    /// over) can make a tooth millimetres inside the mouth read as millimetres inside the
+    /// flesh (fran's `mouthPress_L`: 4.5 mm "deep" behind an inner lip that moved 1.6 mm
+    /// and was 5 mm clear of it). `first`: a triangle (the patch's local index) to try
+    /// first, the pose's closest one, which for a tooth truly in the flesh crossed it.
+    pub(crate) fn lips_reach(&self, rest: &[Vec3], p: &[Vec3], tooth: usize, first: Option<u32>) -> bool {
+        let t = self.teeth[tooth] as usize;
+        let (x, tooth_motion) = (rest[t], p[t] - rest[t]);
+        let patch = &self.lips;
+        let reaches = |triangle: &[u32; 3]| -> bool {
+            let v = triangle.map(|i| patch.vertices[i as usize] as usize);
+            let motion = v.iter().map(|&i| (p[i] - rest[i] - tooth_motion).length()).fold(0.0, f32::max);
+            let corners = v.map(|i| rest[i]);
+            // Every point of the triangle lies within its longest edge of each corner.
+            let nearest = corners.iter().map(|c| c.distance(x)).fold(f32::INFINITY, f32::min);
+            let span = corners[0].distance(corners[1]).max(corners[1].distance(corners[2])).max(corners[2].distance(corners[0]));
+            if motion < nearest - span {
+                return false;
+            }
+            motion >= closest_on_triangle(x, &corners).0.distance(x)
+        };
+        first.is_some_and(|f| reaches(&patch.triangles[f as usize])) || patch.triangles.iter().any(reaches)
+    }
+}
+
+/// The deepest of the depths (cm) and how many are deeper than the tolerance.
+fn deepest(depths: &[f32]) -> (f32, usize) {
+    let tol = PENETRATION_TOL_MM / 10.0;
+    (depths.iter().copied().fold(0.0, f32::max), depths.iter().filter(|&&d| d > tol).count())
+}
+
+/// How deep (cm) a closest point says its query is inside the flesh; none outside, on
+/// the patch's boundary (no meaningful sign) or beyond the query radius.
+pub(crate) fn depth_inside(c: &Option<Closest>) -> Option<f32> {
+    c.as_ref().filter(|c| c.signed < 0.0 && !c.on_boundary).map(|c| -c.signed)
 }
 
 /// The opening between the lids seen from the front (cm): along vertical lines x = x₀

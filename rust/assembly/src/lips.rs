@@ -25,7 +25,7 @@
 //! so its shapes are left exactly as they are.
 
 use crate::blink::{add_offsets, posed};
-use crate::checks::{Checker, GRID_CELL_CM, PENETRATION_TOL_MM, QUERY_RADIUS_CM};
+use crate::checks::{depth_inside, Checker, GRID_CELL_CM, PENETRATION_TOL_MM, QUERY_RADIUS_CM};
 use crate::surface::Answers;
 use facerig_core::template::Blendshape;
 use facerig_core::Template;
@@ -62,6 +62,20 @@ const JAW_SHARE_STEPS: usize = 10;
 pub(crate) const LINING_SIGMA_CM: f32 = 0.3;
 /// … and around the contacts it is taken at: a Gaussian of this radius (cm).
 const LINING_REACH_CM: f32 = 0.5;
+
+/// What each tooth vertex may be in the lips at one pose: the deeper of the template's
+/// depth there and the subject's neutral's (the scan's lips are the scan's), and whether
+/// it is in them at the neutral at all.
+pub(crate) struct Allowed {
+    depth: Vec<f32>,
+    inside_at_rest: Vec<bool>,
+}
+
+impl Allowed {
+    fn new(template: &[f32], at_rest: &[f32]) -> Allowed {
+        Allowed { depth: template.iter().zip(at_rest).map(|(a, b)| a.max(*b)).collect(), inside_at_rest: at_rest.iter().map(|&d| d > 0.0).collect() }
+    }
+}
 
 /// A tooth vertex deeper in the lips than allowed: the closest lip point, two ways out
 /// for the lip there, and by how much (cm).
@@ -156,14 +170,7 @@ pub struct ToothDepths {
 
 /// Each tooth vertex's depth inside the lips (cm, 0 outside) from its closest lip point.
 fn depths(answers: &Answers) -> Vec<f32> {
-    answers
-        .closest
-        .iter()
-        .map(|c| match c {
-            Some(c) if c.signed < 0.0 && !c.on_boundary => -c.signed,
-            _ => 0.0,
-        })
-        .collect()
+    answers.closest.iter().map(|c| depth_inside(c).unwrap_or(0.0)).collect()
 }
 
 /// The rig at blendshape weights `w`.
@@ -212,9 +219,10 @@ impl Checker {
     /// The depth of every tooth vertex inside the lips at each shape at weight 1 and at
     /// each FACS combination.
     pub fn tooth_depths(&self, neutral: &[Vec3], shapes: &[Blendshape]) -> ToothDepths {
+        let rest = self.teeth_in_lips(neutral, None);
         ToothDepths {
-            shapes: shapes.par_iter().map(|s| self.depths_at(&posed(neutral, s))).collect(),
-            combinations: self.combinations(shapes.len()).par_iter().map(|c| self.depths_at(&weighted(neutral, shapes, &c.weights))).collect(),
+            shapes: shapes.par_iter().map(|s| self.depths_from(neutral, &rest, &posed(neutral, s))).collect(),
+            combinations: self.combinations(shapes.len()).par_iter().map(|c| self.depths_from(neutral, &rest, &weighted(neutral, shapes, &c.weights))).collect(),
         }
     }
 
@@ -223,9 +231,17 @@ impl Checker {
         &self.poses[shapes.min(self.poses.len())..]
     }
 
-    /// The depth (cm, 0 outside) of every tooth vertex inside the lips at a pose.
+    /// The depth (cm, 0 outside) of every tooth vertex inside the lips at a pose, as its
+    /// own neutral.
     pub(crate) fn depths_at(&self, p: &[Vec3]) -> Vec<f32> {
         depths(&self.teeth_in_lips(p, None))
+    }
+
+    /// The depth (cm, 0 outside) of every tooth vertex inside the lips at pose `p` of the
+    /// rig whose neutral is `neutral` (its teeth's lip points `rest`), as the checks
+    /// count it ([`Checker::teeth_depths`]).
+    fn depths_from(&self, neutral: &[Vec3], rest: &Answers, p: &[Vec3]) -> Vec<f32> {
+        self.teeth_depths(neutral, &rest.closest, p, &self.teeth_in_lips(p, None).closest)
     }
 
     /// Every tooth vertex's closest point on the lips at pose `p`; given the answers at
@@ -255,7 +271,7 @@ impl Checker {
             .zip(allowed.shapes.par_iter())
             .filter(|(shape, _)| shape.indices.iter().any(|&v| mouth[v as usize]))
             .filter_map(|(shape, allowed)| {
-                let allowed: Vec<f32> = allowed.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect();
+                let allowed = Allowed::new(allowed, &at_rest);
                 self.clear_shape(neutral, shape, &allowed, &rest)
             })
             .collect()
@@ -275,7 +291,7 @@ impl Checker {
     pub fn clear_combinations(&self, neutral: &[Vec3], shapes: &mut [Blendshape], allowed: &ToothDepths) -> Vec<LipClearance> {
         let rest = self.teeth_in_lips(neutral, None);
         let at_rest = depths(&rest);
-        let with_rest = |a: &[f32]| -> Vec<f32> { a.iter().zip(&at_rest).map(|(a, b)| a.max(*b)).collect() };
+        let with_rest = |a: &[f32]| Allowed::new(a, &at_rest);
         let mut out = Vec::new();
         for (pose, allow) in self.combinations(shapes.len()).iter().zip(&allowed.combinations) {
             let allow = with_rest(allow);
@@ -355,7 +371,7 @@ impl Checker {
         out
     }
 
-    fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &[f32], rest: &Answers) -> Option<LipClearance> {
+    fn clear_shape(&self, neutral: &[Vec3], shape: &mut Blendshape, allowed: &Allowed, rest: &Answers) -> Option<LipClearance> {
         let base = posed(neutral, shape);
         let (contacts, answers) = self.contacts(neutral, &base, allowed, Some(rest));
         if contacts.is_empty() {
@@ -472,7 +488,7 @@ impl Checker {
     /// Pushes the lips of the pose `base` off the teeth, pass by pass, re-measured each time.
     /// `start`: the contacts at `base` and the teeth's lip points they come from; each
     /// pass is measured from the one before (it moved only lip vertices near contacts).
-    fn push_off(&self, neutral: &[Vec3], base: &[Vec3], allowed: &[f32], start: (Vec<Contact>, Answers)) -> Push {
+    fn push_off(&self, neutral: &[Vec3], base: &[Vec3], allowed: &Allowed, start: (Vec<Contact>, Answers)) -> Push {
         let (mut contacts, mut answers) = start;
         let at = |pushed: &BTreeMap<u32, Vec3>| {
             let mut p = base.to_vec();
@@ -537,24 +553,30 @@ impl Checker {
     /// and the teeth's closest lip points they come from ([`Checker::teeth_in_lips`],
     /// searched again from `before` where given: a pose that moved the lips only near a
     /// few contacts).
-    fn contacts(&self, neutral: &[Vec3], p: &[Vec3], allowed: &[f32], before: Option<&Answers>) -> (Vec<Contact>, Answers) {
+    fn contacts(&self, neutral: &[Vec3], p: &[Vec3], allowed: &Allowed, before: Option<&Answers>) -> (Vec<Contact>, Answers) {
         let answers = self.teeth_in_lips(p, before);
         (self.contacts_of(neutral, p, allowed, &answers), answers)
     }
 
-    fn contacts_of(&self, neutral: &[Vec3], p: &[Vec3], allowed: &[f32], answers: &Answers) -> Vec<Contact> {
+    fn contacts_of(&self, neutral: &[Vec3], p: &[Vec3], allowed: &Allowed, answers: &Answers) -> Vec<Contact> {
         let tol = PENETRATION_TOL_MM / 10.0;
         let normals = self.teeth_normals(p);
         let first = self.teeth[0];
         let motion = |v: u32| p[v as usize] - neutral[v as usize];
         self.teeth
             .iter()
-            .zip(allowed)
+            .zip(&allowed.depth)
             .zip(&answers.closest)
-            .filter_map(|((&v, &allow), c)| {
+            .enumerate()
+            .filter_map(|(k, ((&v, &allow), c))| {
                 let c = (*c)?;
                 let excess = -c.signed - allow.max(tol);
                 if c.signed >= 0.0 || c.on_boundary || excess <= SLACK_CM {
+                    return None;
+                }
+                // As the checks count it: a tooth clear of the lips at the neutral is in
+                // them only where they can have reached it (not a fold's turned sign).
+                if !allowed.inside_at_rest[k] && !self.lips_reach(neutral, p, k, Some(c.local)) {
                     return None;
                 }
                 let lip_motion: Vec3 = c.triangle.iter().zip(c.bary).map(|(&i, w)| w * motion(i)).sum();

@@ -1,17 +1,21 @@
 //! A real scan's default rig passes every assembly check (docs/assembly.md, "Real
-//! scans"): james (menpo3d, BSD-3; tests/data/README.md), registered to the template.
-//! Before the eyes and the mouth were seated on the scan, its rig failed three checks:
-//! the eyeballs through the lids at 68 poses (4.42 mm, 3.2 mm at the neutral), the
-//! lashes off the lids at 77 (1.83 mm) and the teeth through the lips at 2 (4.99 mm).
+//! scans"): james (menpo3d, BSD-3) and fran (VTK, BSD-3), each registered to the
+//! template (tests/data/README.md). Before the eyes and the mouth were seated on the
+//! scan, james's rig failed three checks: the eyeballs through the lids at 68 poses
+//! (4.42 mm, 3.2 mm at the neutral), the lashes off the lids at 77 (1.83 mm) and the teeth
+//! through the lips at 2 (4.99 mm). Fran's failed the teeth through the lips at
+//! `mouthPress_L` with the 64-hidden compact network (one tooth vertex 4.4 mm deeper than
+//! the template's, which no push of the lips lowered).
 
 use facerig_core::{LoadOptions, Silent, Template};
 use glam::Vec3;
 
-/// The registered neutral: the fixture's skin, the template's secondary parts (assembly
-/// reads the skin only).
-fn james(template: &Template) -> Vec<Vec3> {
-    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/james_skin.f32")).expect("tests/data/james_skin.f32");
-    assert_eq!(bytes.len(), 11_248 * 12, "james_skin.f32: 11,248 vertices of 3 f32");
+/// A registered neutral: the fixture's skin (tests/data/<name>_skin.f32), the template's
+/// secondary parts (assembly reads the skin only).
+fn registered(template: &Template, name: &str) -> Vec<Vec3> {
+    let path = format!("{}/tests/data/{name}_skin.f32", env!("CARGO_MANIFEST_DIR"));
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    assert_eq!(bytes.len(), 11_248 * 12, "{path}: 11,248 vertices of 3 f32");
     let f: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
     let mut p = template.neutral.positions.clone();
     for (k, x) in f.chunks_exact(3).enumerate() {
@@ -20,19 +24,33 @@ fn james(template: &Template) -> Vec<Vec3> {
     p
 }
 
-#[test]
-fn a_real_scans_default_rig_passes_every_assembly_check() {
-    let template = Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template");
-    let neutral = james(&template);
+/// The default rig's assembly (the compact network's shapes, as `generate` makes them),
+/// asserted to pass every check.
+fn default_rig_passes(template: &Template, neutral: &[Vec3]) -> facerig_assembly::Assembled {
     let dir = facerig_nets::models_dir(None).expect("models/");
-    let predictor = facerig_nets::Predictor::load(&template, &dir).expect("blendshape networks");
-    let shapes = predictor.predict(&template, &neutral, facerig_nets::Stage::Compact).expect("blendshapes");
-    let a = facerig_assembly::assemble_and_check(&template, &neutral, &shapes).expect("assembly");
+    let predictor = facerig_nets::Predictor::load(template, &dir).expect("blendshape networks");
+    let shapes = predictor.predict(template, neutral, facerig_nets::Stage::Compact).expect("blendshapes");
+    let a = facerig_assembly::assemble_and_check(template, neutral, &shapes).expect("assembly");
     let c = &a.report["checks"];
     for k in ["teeth_through_lips", "eyeballs_through_lids", "lid_gap_at_blink", "lash_to_lid", "lid_eyeball_contact"] {
         assert_eq!(c[k]["pass"], true, "{k}: {} mm at {}, failing at {}", c[k]["value_mm"], c[k]["worst_pose"], c[k]["failing_poses"]);
     }
     assert_eq!(c["pass"], true);
+    a
+}
+
+#[test]
+fn a_laser_scanned_faces_default_rig_passes_every_assembly_check() {
+    let template = Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template");
+    let neutral = registered(&template, "fran");
+    default_rig_passes(&template, &neutral);
+}
+
+#[test]
+fn a_real_scans_default_rig_passes_every_assembly_check() {
+    let template = Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template");
+    let neutral = registered(&template, "james");
+    let a = default_rig_passes(&template, &neutral);
     // The eyes at the neutral as the template has them: nothing in front of the lids,
     // the lashes on them, the margins on the eyeballs.
     let checker = facerig_assembly::Checker::new(&template).expect("checker");
