@@ -216,6 +216,13 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
         for k, m in modules.items():
             m.load_state_dict(state["modules"][k])
         optim.load_state_dict(state["optim"])
+        # The checkpoint's optimizer state carries the rate it ran at; the command's rate
+        # wins, so a resume can continue at a lower one (a decayed fine-tune).
+        saved_lr = {g["lr"] for g in optim.param_groups}
+        if saved_lr != {o.lr}:
+            print(f"{name}: learning rate {', '.join(f'{r:g}' for r in sorted(saved_lr))} -> {o.lr:g} from iteration {state['iteration']}")
+        for g in optim.param_groups:
+            g["lr"] = o.lr
         batches.restore(state["batches"])
         torch.set_rng_state(state["torch_rng"])
         start, elapsed, running = state["iteration"], state["elapsed"], state.get("running")

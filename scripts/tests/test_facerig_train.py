@@ -220,3 +220,20 @@ def test_compact_label_share_mixes_the_loss_at_the_labels_into_the_solved_one():
         C.default_config(p, 2, 3, "labels", 0.5)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         C.default_config(p, 2, 3, "solved", 1.5)
+
+
+def test_a_resume_continues_at_the_commands_learning_rate(tmp_path):
+    p = tiny_pack()
+    o = T.StageOptions(iterations=20, lr=1e-2, batch=4, seed=0, val_every=20, checkpoint_every=20, weight_decay=0.1)
+    T.train_compact(p, tmp_path / "c", o, "cpu", rank=2, bottleneck=3)
+    saved = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
+    assert {g["lr"] for g in saved["optim"]["param_groups"]} == {1e-2}
+    # The same stage resumed for 10 more steps at a tenth of the rate: the optimizer's state
+    # (moments, step counts) carries over, the rate is the command's.
+    lower = T.StageOptions(iterations=30, lr=1e-3, batch=4, seed=0, val_every=30, checkpoint_every=30, weight_decay=0.1)
+    _, s = T.train_compact(p, tmp_path / "c", lower, "cpu", rank=2, bottleneck=3)
+    assert s["iterations"] == 30
+    resumed = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
+    assert {g["lr"] for g in resumed["optim"]["param_groups"]} == {1e-3}
+    steps = [st["step"] for st in resumed["optim"]["state"].values()]
+    assert all(float(x) == 30 for x in steps), steps
