@@ -290,6 +290,15 @@ pub struct CheckSummary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reference_points: Option<usize>,
     pub worst_pose: String,
+    /// At the worst pose (a failing one where any fails): the value and the reference's
+    /// there (mm), and for the penetration checks the points, which a pose is judged by
+    /// too.
+    pub worst_pose_mm: f32,
+    pub worst_pose_reference_mm: f32,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub worst_pose_points: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub worst_pose_reference_points: Option<usize>,
     /// Poses that fail the threshold.
     pub failing_poses: Vec<String>,
     pub threshold: String,
@@ -701,7 +710,9 @@ impl Measures {
     /// The checks against the reference (the template on its generic neutral).
     pub fn compare(&self, reference: &Measures) -> CheckReport {
         let pen = |value: &dyn Fn(&PoseMeasure) -> (f32, usize), what: &str, margin: f32, extra: usize| -> CheckSummary {
-            let mut worst = (f32::NEG_INFINITY, String::new(), 0usize, 0.0f32, 0usize);
+            // The worst pose: the largest depth over the reference's, among the failing
+            // poses where any fails.
+            let mut worst: Option<(bool, f32, &str, f32, usize, f32, usize)> = None;
             let mut failing = Vec::new();
             let mut max_points = 0;
             let mut ref_points = 0;
@@ -710,13 +721,15 @@ impl Measures {
                 let (rv, rn) = value(r);
                 max_points = max_points.max(n);
                 ref_points = ref_points.max(rn);
-                if v - rv > worst.0 - worst.3 || worst.1.is_empty() {
-                    worst = (v, m.name.clone(), n, rv, rn);
-                }
-                if v > rv + margin || n > rn + extra {
+                let fails = v > rv + margin || n > rn + extra;
+                if fails {
                     failing.push(m.name.clone());
                 }
+                if worst.is_none_or(|w| (fails, v - rv) > (w.0, w.1)) {
+                    worst = Some((fails, v - rv, &m.name, v, n, rv, rn));
+                }
             }
+            let (_, _, worst_pose, wv, wn, wrv, wrn) = worst.unwrap_or((false, 0.0, "", 0.0, 0, 0.0, 0));
             let value_mm = self.poses.iter().map(|m| value(m).0).fold(0.0, f32::max);
             let reference_mm = reference.poses.iter().map(|m| value(m).0).fold(0.0, f32::max);
             CheckSummary {
@@ -724,7 +737,11 @@ impl Measures {
                 reference_mm,
                 points: Some(max_points),
                 reference_points: Some(ref_points),
-                worst_pose: worst.1,
+                worst_pose: worst_pose.to_string(),
+                worst_pose_mm: wv,
+                worst_pose_reference_mm: wrv,
+                worst_pose_points: Some(wn),
+                worst_pose_reference_points: Some(wrn),
                 pass: failing.is_empty(),
                 failing_poses: failing,
                 threshold: format!(
@@ -744,12 +761,17 @@ impl Measures {
             .map(|(n, _)| n.to_string())
             .collect();
         let gap_value = self.lid_gap_mm[0].max(self.lid_gap_mm[1]);
+        let gap_eye = if self.lid_gap_mm[0] >= self.lid_gap_mm[1] { 0 } else { 1 };
         let gap = CheckSummary {
             value_mm: gap_value,
             reference_mm: reference.lid_gap_mm[0].max(reference.lid_gap_mm[1]),
             points: None,
             reference_points: None,
-            worst_pose: if self.lid_gap_mm[0] >= self.lid_gap_mm[1] { "eyeBlink_L" } else { "eyeBlink_R" }.into(),
+            worst_pose: ["eyeBlink_L", "eyeBlink_R"][gap_eye].into(),
+            worst_pose_mm: self.lid_gap_mm[gap_eye],
+            worst_pose_reference_mm: reference.lid_gap_mm[gap_eye],
+            worst_pose_points: None,
+            worst_pose_reference_points: None,
             pass: gap_fail.is_empty(),
             failing_poses: gap_fail,
             threshold: format!(
@@ -759,11 +781,11 @@ impl Measures {
         };
 
         let mut lash_fail = Vec::new();
-        let mut lash_worst = (f32::NEG_INFINITY, String::new());
+        let mut lash_worst = (f32::NEG_INFINITY, String::new(), 0.0, 0.0);
         for (m, r) in self.poses.iter().zip(&reference.poses) {
             let excess = m.lash_lid_max_mm - r.lash_lid_max_mm;
             if excess > lash_worst.0 {
-                lash_worst = (excess, m.name.clone());
+                lash_worst = (excess, m.name.clone(), m.lash_lid_max_mm, r.lash_lid_max_mm);
             }
             if excess > LASH_MARGIN_MM {
                 lash_fail.push(m.name.clone());
@@ -775,6 +797,10 @@ impl Measures {
             points: None,
             reference_points: None,
             worst_pose: lash_worst.1,
+            worst_pose_mm: lash_worst.2,
+            worst_pose_reference_mm: lash_worst.3,
+            worst_pose_points: None,
+            worst_pose_reference_points: None,
             pass: lash_fail.is_empty(),
             failing_poses: lash_fail,
             threshold: format!("largest lash-root-to-lid distance ≤ reference + {LASH_MARGIN_MM} mm at every pose"),
@@ -792,6 +818,10 @@ impl Measures {
             points: None,
             reference_points: None,
             worst_pose: ["neutral (left eye)", "neutral (right eye)"][worst_eye].into(),
+            worst_pose_mm: self.lid_eyeball_mm[worst_eye],
+            worst_pose_reference_mm: reference.lid_eyeball_mm[worst_eye],
+            worst_pose_points: None,
+            worst_pose_reference_points: None,
             pass: contact_fail.is_empty(),
             failing_poses: contact_fail,
             threshold: format!("mean lid-margin-to-eyeball distance at the neutral within ±{CONTACT_MARGIN_MM} mm of the reference"),

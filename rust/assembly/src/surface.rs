@@ -30,11 +30,18 @@ pub struct PatchAt<'a> {
     dims: [i32; 3],
     starts: Vec<u32>,
     items: Vec<u32>,
-    /// Per triangle: its corners, and a sphere holding it (centre, radius), so a query
+    /// Per entry of `items`: its triangle's bounding sphere (centre, radius), so a query
     /// skips a triangle that cannot be nearer than the best so far without computing its
-    /// closest point (most of a query's triangles: [`PatchAt::closest`]).
+    /// closest point (most of a query's triangles: [`PatchAt::closest`]), reading a
+    /// cell's spheres in a row.
+    item_spheres: Vec<(Vec3, f32)>,
+    /// Per triangle: its corners, its bounding sphere, and the grid cells it is listed in
+    /// (lowest and highest, inclusive).
     corners: Vec<[Vec3; 3]>,
     spheres: Vec<(Vec3, f32)>,
+    ranges: Vec<([i32; 3], [i32; 3])>,
+    /// Per triangle: the query that last computed its closest point (one that spans
+    /// several cells is computed once per query).
     stamp: RefCell<(u32, Vec<u32>)>,
 }
 
@@ -58,6 +65,10 @@ pub struct Closest {
     pub bary: [f32; 3],
     /// The triangle's index in the patch.
     pub(crate) local: u32,
+    /// Another triangle of the patch is exactly as near (a shared vertex or edge): which
+    /// one is the answer then depends on the order the search meets them in, i.e. on the
+    /// grid ([`PatchAt::closest_all`] keeps only untied answers across grids).
+    pub(crate) tied: bool,
 }
 
 /// The closest points of a set of query points on a patch at one pose
@@ -179,34 +190,26 @@ impl Patch {
             }
         }
         let corners: Vec<[Vec3; 3]> = self.triangles.iter().map(|t| t.map(|i| pts[i as usize])).collect();
-        let spheres = corners
+        let spheres: Vec<(Vec3, f32)> = corners
             .iter()
             .map(|t| {
                 let centre = (t[0] + t[1] + t[2]) / 3.0;
                 (centre, t.iter().map(|p| p.distance(centre)).fold(0.0, f32::max) + SPHERE_SLACK_CM)
             })
             .collect();
-        PatchAt {
-            patch: self,
-            corners,
-            spheres,
-            normals,
-            origin,
-            cell,
-            dims,
-            starts: counts,
-            items,
-            stamp: RefCell::new((0, vec![0; self.triangles.len()])),
-        }
+        let item_spheres = items.iter().map(|&t| spheres[t as usize]).collect();
+        let stamp = RefCell::new((0, vec![0; self.triangles.len()]));
+        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, stamp }
     }
 }
 
-/// Calls `visit` with the flat index (x fastest, then y, then z) of every cell of a
-/// `dims` grid on the shell at Chebyshev distance `r` from cell `home`, z outermost: the
-/// ring order both grid searches of this crate (closest triangle here, k-nearest skin
-/// vertices in assemble.rs) visit cells in, so their answers, ties included, do not
-/// depend on who walks the rings. `home` may lie outside the grid.
-pub(crate) fn for_each_cell_on_ring(home: [i32; 3], r: i32, dims: [i32; 3], mut visit: impl FnMut(usize)) {
+/// Calls `visit` with the flat index (x fastest, then y, then z) and the coordinates of
+/// every cell of a `dims` grid on the shell at Chebyshev distance `r` from cell `home`,
+/// in the order of (dz, dy, dx) from `home`, z outermost: the ring order both grid
+/// searches of this crate (closest triangle here, k-nearest skin vertices in assemble.rs)
+/// visit cells in, so their answers, ties included, do not depend on who walks the rings
+/// ([`walk_rank`] gives a cell's place in it). `home` may lie outside the grid.
+pub(crate) fn for_each_cell_on_ring(home: [i32; 3], r: i32, dims: [i32; 3], mut visit: impl FnMut(usize, [i32; 3])) {
     for dz in -r..=r {
         for dy in -r..=r {
             for dx in -r..=r {
@@ -217,10 +220,17 @@ pub(crate) fn for_each_cell_on_ring(home: [i32; 3], r: i32, dims: [i32; 3], mut 
                 if (0..3).any(|k| c[k] < 0 || c[k] >= dims[k]) {
                     continue;
                 }
-                visit(((c[2] * dims[1] + c[1]) * dims[0] + c[0]) as usize);
+                visit(((c[2] * dims[1] + c[1]) * dims[0] + c[0]) as usize, c);
             }
         }
     }
+}
+
+/// Where cell `c` comes in the ring walk from `home` ([`for_each_cell_on_ring`], rings
+/// in increasing order): ordered like the walk, earlier first.
+fn walk_rank(home: [i32; 3], c: [i32; 3]) -> (i32, i32, i32, i32) {
+    let d = [c[0] - home[0], c[1] - home[1], c[2] - home[2]];
+    (d[0].abs().max(d[1].abs()).max(d[2].abs()), d[2], d[1], d[0])
 }
 
 /// Points in a uniform grid (CSR cells): exact k-nearest queries (the residual carriers
@@ -281,7 +291,7 @@ impl PointGrid {
         let home = self.home(p);
         let max_ring = self.dims.iter().copied().max().unwrap_or(1);
         for r in 0..=max_ring {
-            for_each_cell_on_ring(home, r, self.dims, |f| {
+            for_each_cell_on_ring(home, r, self.dims, |f, _| {
                 for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
                     let cand = (p.distance_squared(pts[i as usize]), i);
                     if found.len() < k || by_distance(&cand, &found[k - 1]).is_lt() {
@@ -343,28 +353,69 @@ impl PatchAt<'_> {
         }
         let id = stamp.0;
         let mut best: Option<(f32, usize, [f32; 3], Vec3)> = None; // (d², triangle, bary, point)
-        // A triangle whose sphere lies farther than the best so far (or than the radius,
-        // which nothing beyond can be returned for) is skipped: its closest point cannot
-        // win the strict `<` below, so the triangles compared, in the same order, and the
-        // result are what the exhaustive search gives (ties included).
+        // The answer is the triangle nearest `x`, and of equally near ones the one the
+        // ring walk meets first (each cell's triangles in index order, a triangle met in
+        // its first cell): what visiting every triangle of the walked rings in that order
+        // and keeping the first strictly nearer gives. The rings are walked in order (the
+        // stop after a ring below is the same); within them what cannot be nearer than
+        // the best so far (or than the radius, which nothing beyond can be returned for)
+        // is skipped: a cell whose box is farther (a triangle listed only in such cells
+        // lies in them), a triangle whose bounding sphere is (by the spheres' slack, far
+        // above the rounding, so its computed distance could not have been smaller), so
+        // the order the rest are met in only matters for a tie, which goes by the walk.
         let mut bound = radius * radius;
+        let mut reach = radius; // √bound
+        let mut tied_at = f32::NAN; // the distance² two triangles last tied at
+        let first_cell = |t: usize| {
+            let (l, h) = self.ranges[t];
+            let mut first = (i32::MAX, 0, 0, 0);
+            for z in l[2]..=h[2] {
+                for y in l[1]..=h[1] {
+                    for x in l[0]..=h[0] {
+                        first = first.min(walk_rank(home, [x, y, z]));
+                    }
+                }
+            }
+            first
+        };
         for r in 0..=rings {
-            for_each_cell_on_ring(home, r, self.dims, |f| {
-                for &t in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
-                    if stamp.1[t as usize] == id {
+            for_each_cell_on_ring(home, r, self.dims, |f, cell| {
+                let lo = self.origin + Vec3::new(cell[0] as f32, cell[1] as f32, cell[2] as f32) * c;
+                let gap = (lo - x).max(x - (lo + Vec3::splat(c))).max(Vec3::ZERO);
+                let limit = reach + SPHERE_SLACK_CM;
+                if gap.length_squared() > limit * limit {
+                    return;
+                }
+                let (from, to) = (self.starts[f] as usize, self.starts[f + 1] as usize);
+                for (&t, &(centre, r_t)) in self.items[from..to].iter().zip(&self.item_spheres[from..to]) {
+                    // Farther than r_t + √bound from the sphere's centre: out of reach.
+                    let limit = r_t + reach;
+                    if x.distance_squared(centre) > limit * limit {
                         continue;
                     }
-                    stamp.1[t as usize] = id;
-                    let (centre, r_t) = self.spheres[t as usize];
-                    let gap = x.distance(centre) - r_t;
-                    if gap > 0.0 && gap * gap > bound {
+                    // Met in an earlier cell (the bound only shrinks, so one out of reach
+                    // there is out of reach here: only those within are stamped).
+                    let t = t as usize;
+                    if std::mem::replace(&mut stamp.1[t], id) == id {
                         continue;
                     }
-                    let (q, bary, _) = closest_on_triangle(x, &self.corners[t as usize]);
+                    let (q, bary, _) = closest_on_triangle(x, &self.corners[t]);
                     let d2 = x.distance_squared(q);
-                    if best.is_none_or(|(bd, ..)| d2 < bd) {
-                        best = Some((d2, t as usize, bary, q));
-                        bound = bound.min(d2);
+                    let better = match best {
+                        None => true,
+                        Some((bd, bt, ..)) => {
+                            if d2 == bd {
+                                tied_at = d2;
+                            }
+                            d2 < bd || (d2 == bd && (first_cell(t), t) < (first_cell(bt), bt))
+                        }
+                    };
+                    if better {
+                        best = Some((d2, t, bary, q));
+                        if d2 < bound {
+                            bound = d2;
+                            reach = d2.sqrt();
+                        }
                     }
                 }
             });
@@ -391,6 +442,7 @@ impl PatchAt<'_> {
             triangle: tri.map(|i| self.patch.vertices[i as usize]),
             bary,
             local: t as u32,
+            tied: tied_at == d2,
         })
     }
 
@@ -401,14 +453,19 @@ impl PatchAt<'_> {
     /// that a moved triangle now comes as near as its answer (or the radius, where it
     /// had none). Every other point keeps its answer, which the search would give again:
     /// its triangles and their normals are as they were, every moved one is farther than
-    /// the answer (by the bounding spheres' slack, far above the rounding), and with the
-    /// grid's origin and cell the same the unmoved triangles are visited in the same order,
-    /// so a tie goes the same way. A push pass moves the lips near a few contacts only
-    /// (lips.rs), so most teeth keep theirs.
+    /// the answer (by the bounding spheres' slack, far above the rounding), and a tie goes
+    /// by the ring walk's order, which the grid decides: with the grid's origin and cell
+    /// the same it is the same; where the origin moved (a push moved the lips' bounding
+    /// box), a tied answer is searched again and an untied one, the only nearest, is what
+    /// any order finds. A push pass moves the lips near a few contacts only (lips.rs), so
+    /// most teeth keep theirs.
     pub fn closest_all(self, points: &[Vec3], radius: f32, before: Option<&Answers>) -> Answers {
         let before = before.filter(|b| {
-            b.origin == self.origin && b.cell == self.cell && b.radius == radius && b.points.len() == points.len() && b.corners.len() == self.corners.len()
+            b.cell == self.cell && b.radius == radius && b.points.len() == points.len() && b.corners.len() == self.corners.len()
         });
+        // With the grid moved (the lips' bounding box did), a tie may go another way, so
+        // only an answer no other triangle was as near to is kept.
+        let regridded = before.is_some_and(|b| b.origin != self.origin);
         let mut search = vec![true; points.len()];
         if let Some(b) = before {
             let moved: Vec<bool> = self.corners.iter().zip(&b.corners).map(|(n, o)| n.map(bits) != o.map(bits)).collect();
@@ -420,7 +477,7 @@ impl PatchAt<'_> {
                 for (i, (x, old)) in points.iter().zip(&b.points).enumerate() {
                     search[i] = bits(*x) != bits(*old)
                         || b.closest[i].is_some_and(|c| {
-                            moved[c.local as usize] || self.patch.triangles[c.local as usize].iter().any(|&k| turned[k as usize])
+                            (regridded && c.tied) || moved[c.local as usize] || self.patch.triangles[c.local as usize].iter().any(|&k| turned[k as usize])
                         });
                     if let Some(c) = &b.closest[i] {
                         reach[i] = c.distance;
@@ -523,6 +580,63 @@ mod tests {
         assert!(found > 500, "{found} queries near the patch");
     }
 
+    /// The search's answers are the plain ring walk's, field for field, ties included:
+    /// every triangle of each ring visited in the walk's order (a triangle in the first
+    /// cell it is met in), the first strictly nearer kept, the same stop after a ring.
+    #[test]
+    fn answers_are_the_plain_ring_walks_ties_included() {
+        let (pts, tris) = bumpy_sheet(16);
+        let patch = Patch::new(&tris);
+        let (cell, radius) = (0.07, 0.12);
+        let at = patch.at(&pts, cell, radius);
+        let walk = |x: Vec3| -> Option<usize> {
+            let rel = (x - at.origin) / cell;
+            let home = [rel.x.floor() as i32, rel.y.floor() as i32, rel.z.floor() as i32];
+            let rings = (radius / cell).floor() as i32 + 1;
+            if (0..3).any(|k| home[k] < -rings || home[k] >= at.dims[k] + rings) {
+                return None;
+            }
+            let mut seen = vec![false; patch.triangles.len()];
+            let mut best: Option<(f32, usize)> = None;
+            for r in 0..=rings {
+                for_each_cell_on_ring(home, r, at.dims, |f, _| {
+                    for &t in &at.items[at.starts[f] as usize..at.starts[f + 1] as usize] {
+                        if !std::mem::replace(&mut seen[t as usize], true) {
+                            let (q, _, _) = closest_on_triangle(x, &at.corners[t as usize]);
+                            let d2 = x.distance_squared(q);
+                            if best.is_none_or(|(bd, _)| d2 < bd) {
+                                best = Some((d2, t as usize));
+                            }
+                        }
+                    }
+                });
+                if best.is_some_and(|(d2, _)| d2 <= (r as f32 * cell).powi(2)) {
+                    break;
+                }
+            }
+            best.filter(|(d2, _)| *d2 <= radius * radius).map(|(_, t)| t)
+        };
+        let h = |q: u32, k: u32| ((q.wrapping_mul(2654435761).wrapping_add(k * 40503)) % 10007) as f32 / 10007.0;
+        let mut queries: Vec<Vec3> = (0..1500u32).map(|q| Vec3::new(1.8 * h(q, 1) - 0.15, 1.8 * h(q, 2) - 0.15, 0.4 * h(q, 3) - 0.2)).collect();
+        // Exact ties: right above vertices (the fan around one shares its closest point)
+        // and above edge midpoints (two triangles share it).
+        queries.extend(pts.iter().map(|p| *p + Vec3::new(0.0, 0.0, 0.04)));
+        queries.extend(tris.iter().map(|t| (pts[t[0] as usize] + pts[t[1] as usize]) / 2.0 + Vec3::new(0.0, 0.0, 0.03)));
+        let (mut found, mut ties) = (0, 0);
+        for (i, &x) in queries.iter().enumerate() {
+            let c = at.closest(x, radius);
+            assert_eq!(c.map(|c| c.local as usize), walk(x), "query {i} at {x}");
+            if let Some(c) = c {
+                found += 1;
+                let d2 = x.distance_squared(c.point);
+                let tied = (0..tris.len()).any(|t| t != c.local as usize && x.distance_squared(closest_on_triangle(x, &at.corners[t]).0) == d2);
+                assert_eq!(c.tied, tied, "query {i} at {x}: tied");
+                ties += tied as usize;
+            }
+        }
+        assert!(found > 1000 && ties > 200, "{found} answers, {ties} of them tied");
+    }
+
     /// An n × n grid of vertices 1 mm apart, gently bumped, as two triangles per cell.
     fn bumpy_sheet(n: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
         let pts = (0..n * n)
@@ -566,15 +680,18 @@ mod tests {
         // Exact ties: queries right above vertices, whose fans share that closest point.
         queries.extend((0..pts.len()).step_by(7).map(|k| pts[k] + Vec3::new(0.0, 0.0, 0.05)));
         let mut answers = patch.at(&pts, cell, radius).closest_all(&queries, radius, None);
-        let (mut kept_somewhere, mut searched_somewhere, mut fewer) = (false, false, 0);
+        let (mut kept_somewhere, mut searched_somewhere, mut fewer, mut regridded) = (false, false, 0, 0);
         for round in 0..12u32 {
-            // Push the vertices within 0.25 of two spots (the corner vertex stays: the
-            // grid's origin does not move).
+            // Push the vertices within 0.25 of two spots; every other round the corner
+            // vertex too, which moves the bounding box, so the grid's origin.
             let spots = [Vec3::new(2.3 * h(round, 4), 2.3 * h(round, 5), 0.0), Vec3::new(2.3 * h(round, 6), 2.3 * h(round, 7), 0.0)];
             for (k, p) in pts.iter_mut().enumerate().skip(1) {
                 if spots.iter().any(|s| p.truncate().distance(s.truncate()) < 0.25) {
                     *p += Vec3::new(0.0, 0.0, 0.02 * (h(round, k as u32) - 0.3));
                 }
+            }
+            if round % 2 == 1 {
+                pts[0].x -= 0.004;
             }
             for q in queries.iter_mut().step_by(97) {
                 *q += Vec3::new(0.01, -0.02, 0.005);
@@ -584,6 +701,7 @@ mod tests {
                 queries.iter().map(|&x| at.closest(x, radius)).collect()
             };
             let next = patch.at(&pts, cell, radius).closest_all(&queries, radius, Some(&answers));
+            regridded += (next.origin != answers.origin) as usize;
             for (i, (a, b)) in next.closest.iter().zip(&fresh).enumerate() {
                 assert!(same(a, b), "round {round}, query {i} at {}: {a:?} against {b:?}", queries[i]);
                 let was = &answers.closest[i];
@@ -594,7 +712,8 @@ mod tests {
             answers = next;
         }
         assert!(kept_somewhere && searched_somewhere, "the rounds must both keep answers and change some");
-        assert!(fewer >= 6, "only {fewer} of 12 rounds searched fewer than half the points again");
+        assert!(fewer >= 10, "only {fewer} of 12 rounds searched fewer than half the points again");
+        assert!(regridded >= 6, "{regridded} of 12 rounds on a moved grid");
     }
 }
 
