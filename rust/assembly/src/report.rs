@@ -127,9 +127,19 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
             "lash_to_lid" => &checks.lash_to_lid,
             _ => &checks.lid_eyeball_contact,
         };
+        let points = |p: Option<usize>| p.map(|p| format!(", {p} points")).unwrap_or_default();
+        let at = match c.failing_poses.as_slice() {
+            [one] => one.clone(),
+            many => format!("{} poses ({}{})", many.len(), many[..many.len().min(3)].join(", "), if many.len() > 3 { ", …" } else { "" }),
+        };
         warnings.push(format!(
-            "assembly check {name} fails: {:.2} mm (template reference {:.2} mm) at {}; {}",
-            c.value_mm, c.reference_mm, c.worst_pose, c.threshold
+            "assembly check {name} fails at {at}, worst {}: {:.2} mm{} (the template's rig there: {:.2} mm{}); {}",
+            c.worst_pose,
+            c.worst_pose_mm,
+            points(c.worst_pose_points),
+            c.worst_pose_reference_mm,
+            points(c.worst_pose_reference_points),
+            c.threshold
         ));
     }
     let mut report = serde_json::json!({
