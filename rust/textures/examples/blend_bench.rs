@@ -1,10 +1,12 @@
 //! Run-time blend benchmark (docs/dynamic-textures.md): the template's 55 blendshapes'
 //! real influence maps at each resolution given, random neutral/compress/stretch maps
-//! (albedo RGB, specular, displacement), every weight 0.5. Per resolution it prints one
-//! JSON line with each shape's bounding box (rows, columns), which `scripts/bench_blend.py`
-//! gives the NumPy version of the same equation so both do the same work; then, for each
-//! line `blend` on stdin, it blends once and prints the milliseconds, and `next` moves on
-//! to the next resolution. The script alternates Rust and NumPy runs, so both see the
+//! (albedo RGB, specular, displacement). Per resolution it prints one JSON line with the
+//! shapes' names, each shape's bounding box (rows, columns), which `scripts/bench_blend.py`
+//! gives the NumPy version of the same equation so both do the same work, and the
+//! influence's layout ([`Blender::layout`]); then, for each line `fresh W,W,…` (a blend
+//! into fresh memory, [`Blender::blend`]) or `reuse W,W,…` (into one output kept for the
+//! whole run, [`Blender::blend_into`]) on stdin, it blends once at those weights and
+//! prints the milliseconds, and `next` moves on to the next resolution. The script alternates Rust and NumPy runs, so both see the
 //! same machine load (this machine is shared and noisy).
 //!
 //! .venv/bin/python scripts/bench_blend.py 1024 4096
@@ -47,27 +49,36 @@ fn main() {
         let extents: Vec<[usize; 4]> = shapes.iter().map(|s| [s.row0, s.row0 + s.rows, s.col0, s.col0 + s.cols]).collect();
         let blender = Blender::new(maps, shapes);
         let setup_s = t0.elapsed().as_secs_f64();
-        let weights = vec![0.5f32; blender.shapes.len()];
         let line = serde_json::json!({
             "resolution": res,
             "shapes": blender.shapes.len(),
+            "names": blender.shapes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
             "threads": rayon::current_num_threads(),
             "setup_s": setup_s,
             "extents": extents,
+            "layout": blender.layout(),
         });
         println!("{line}");
         std::io::stdout().flush().unwrap();
+        let mut kept = blender.output();
         for command in std::io::stdin().lock().lines() {
-            match command.expect("stdin").trim() {
-                "blend" => {
-                    let t = Instant::now();
-                    let out = blender.blend(&weights);
-                    println!("{}", t.elapsed().as_secs_f64() * 1e3);
-                    std::io::stdout().flush().unwrap();
-                    std::hint::black_box(out);
+            let command = command.expect("stdin");
+            let Some((how, weights)) = command.trim().split_once(' ') else { break };
+            let weights: Vec<f32> = weights.split(',').map(|w| w.parse().expect("a weight")).collect();
+            let t = Instant::now();
+            // A fresh output is freed after the clock stops, as NumPy's is.
+            let fresh = match how {
+                "fresh" => Some(blender.blend(&weights)),
+                "reuse" => {
+                    blender.blend_into(&weights, &mut kept);
+                    None
                 }
-                _ => break,
-            }
+                _ => panic!("unknown command {how:?}"),
+            };
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            std::hint::black_box((fresh, kept.maps()));
+            println!("{ms}");
+            std::io::stdout().flush().unwrap();
         }
     }
 }

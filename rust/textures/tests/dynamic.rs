@@ -146,12 +146,13 @@ fn blend_with_zero_weights_is_the_neutral_and_matches_the_equation() {
 
 /// The blend against the per-texel equation in the same factored form and order
 /// (`a = Σ_i (α_i / 65535) code_i`, then `T_N + (a_c ΔT_C + a_s ΔT_S)`, `T_N` where
-/// `a = 0`): equal bit for bit, at a size that is no multiple of the tiling and with
+/// `a = 0`): equal bit for bit, at a size that is no multiple of the tiling (1024 columns) and with
 /// influence that has holes inside its boxes (whole zero tiles), negative and zero weights.
 #[test]
 fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
     let mut seed = 23;
-    let (w, n) = (301usize, 12usize);
+    // Two tile columns, the last a partial one.
+    let (w, n) = (1100usize, 12usize);
     let mut b = random_blender(w, n, &mut seed);
     // Punch holes: zero codes in stripes of rows and columns, so some tiles of a box are empty.
     for (k, s) in b.shapes.iter_mut().enumerate() {
@@ -188,6 +189,38 @@ fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
             }
         }
     }
+}
+
+/// A sequence of blends into one kept output (which writes only what the active shapes
+/// reach and restores the neutral over what the last blend wrote) equals a fresh blend at
+/// each step, bit for bit: sparse weights that move between shapes, all weights zero,
+/// dense weights, and an output last written by another blender.
+#[test]
+fn blending_into_a_kept_output_equals_a_fresh_blend_bit_for_bit() {
+    let mut seed = 31;
+    let (w, n) = (1100usize, 12usize);
+    let b = random_blender(w, n, &mut seed);
+    let other = random_blender(w, n, &mut seed);
+    let sparse = |on: &[usize], seed: &mut u64| -> Vec<f32> { (0..n).map(|i| if on.contains(&i) { 2.0 * lcg(seed) - 1.0 } else { 0.0 }).collect() };
+    let frames = [
+        sparse(&[0, 5], &mut seed),
+        sparse(&[7], &mut seed),
+        vec![0.0; n],
+        sparse(&[1, 2, 11], &mut seed),
+        (0..n).map(|_| lcg(&mut seed)).collect(),
+        sparse(&[3], &mut seed),
+    ];
+    let same_bits = |a: &[Texture], b: &[Texture]| a.iter().zip(b).all(|(t, u)| t.data.iter().zip(&u.data).all(|(x, y)| x.to_bits() == y.to_bits()));
+    let mut kept = b.output();
+    for (f, weights) in frames.iter().enumerate() {
+        b.blend_into(weights, &mut kept);
+        assert!(same_bits(kept.maps(), &b.blend(weights)), "frame {f}: the kept output differs from a fresh blend");
+    }
+    // Another blender's output: its neutral is not this one's, so all of it is rewritten.
+    let mut foreign = other.output();
+    other.blend_into(&frames[4], &mut foreign);
+    b.blend_into(&frames[5], &mut foreign);
+    assert!(same_bits(foreign.maps(), &b.blend(&frames[5])), "an output of another blender is rewritten in full");
 }
 
 #[test]

@@ -121,20 +121,52 @@ impl BlendMap {
 /// Rows per band (one parallel task) and columns per tile of the blend. A tile's
 /// accumulator (`BAND × TILE × 2` f32, 16 KiB) stays in L1 while every shape reaching it
 /// is added, and is applied to the maps right away, so the accumulated influence never
-/// goes through memory.
-const BAND: usize = 16;
-const TILE: usize = 128;
+/// goes through memory. Wide and short rather than square: the blend streams nine map
+/// arrays and three outputs, and long runs of each row keep the prefetchers ahead (at 4K,
+/// side by side: 2 × 1024 1.12× faster than 4 × 512 with all weights on, which was 1.19×
+/// faster than 16 × 128 with few; docs/performance.md).
+const BAND: usize = 2;
+const TILE: usize = 1024;
 
-/// The part of one shape's influence inside one tile that is not all zero: full-map
-/// rows `y0..y1`, columns `x0..x1` (tight around the tile's non-zero codes).
-#[derive(Clone, Copy, Debug)]
-struct Patch {
-    shape: usize,
+/// Full-map rows `y0..y1`, columns `x0..x1` (empty when either range is).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Rect {
     y0: usize,
     y1: usize,
     x0: usize,
     x1: usize,
 }
+
+impl Rect {
+    const EMPTY: Rect = Rect { y0: usize::MAX, y1: 0, x0: usize::MAX, x1: 0 };
+
+    fn is_empty(self) -> bool {
+        self.y0 >= self.y1 || self.x0 >= self.x1
+    }
+
+    fn union(self, o: Rect) -> Rect {
+        Rect { y0: self.y0.min(o.y0), y1: self.y1.max(o.y1), x0: self.x0.min(o.x0), x1: self.x1.max(o.x1) }
+    }
+
+    fn texels(self) -> usize {
+        if self.is_empty() {
+            0
+        } else {
+            (self.y1 - self.y0) * (self.x1 - self.x0)
+        }
+    }
+}
+
+/// The part of one shape's influence inside one tile that is not all zero (tight around
+/// the tile's non-zero codes).
+#[derive(Clone, Copy, Debug)]
+struct Patch {
+    shape: usize,
+    rect: Rect,
+}
+
+/// Tells each [`Blended`] which blender's neutral maps its untouched texels hold.
+static NEXT_BLENDER_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
 /// Everything the run-time blend reads.
 #[derive(Clone, Debug)]
@@ -148,6 +180,50 @@ pub struct Blender {
     /// bounding box is zero (its strain is a few patches of the face): the blend reads
     /// only these.
     patches: Vec<Vec<Vec<Patch>>>,
+    id: u64,
+}
+
+/// Blended maps kept between blends, so that a sequence of blends (an animation) writes
+/// into the same pages instead of fresh ones (a fresh 4K output is 335 MB of page faults
+/// and kernel zeroing), and so that a blend writes only what changed from the neutral:
+/// per tile it records the rectangle that may differ from the neutral maps; everything
+/// outside it holds the neutral bit for bit. A blend computes the rectangle its active
+/// shapes reach and copies the neutral back over the rest of the last one, so tiles that
+/// no active shape touches, then or now, are not read or written at all.
+#[derive(Clone, Debug)]
+pub struct Blended {
+    maps: Vec<Texture>,
+    /// Per band, per tile, as in [`Blender`]'s patches.
+    written: Vec<Vec<Rect>>,
+    /// The [`Blender`] whose neutral the texels outside `written` hold (0: none).
+    blender: u64,
+}
+
+impl Blended {
+    /// The blended maps, in the blender's map order.
+    pub fn maps(&self) -> &[Texture] {
+        &self.maps
+    }
+
+    pub fn into_maps(self) -> Vec<Texture> {
+        self.maps
+    }
+}
+
+/// How the influence of a [`Blender`] is laid out (what one blend at all weights ≠ 0 reads).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BlendLayout {
+    pub texels: usize,
+    /// Texels of the shapes' bounding boxes, summed over shapes.
+    pub box_texels: usize,
+    /// Texels of the per-tile patches the blend reads, summed over shapes.
+    pub patch_texels: usize,
+    /// Texels where a shape's codes are not both zero, summed over shapes.
+    pub nonzero_texels: usize,
+    /// Texels with non-zero influence of at least one shape.
+    pub touched_texels: usize,
+    /// `histogram[k]`: texels where exactly `k` shapes have non-zero influence.
+    pub histogram: Vec<usize>,
 }
 
 impl Blender {
@@ -176,25 +252,69 @@ impl Blender {
                         if x0 >= x1 {
                             continue;
                         }
-                        let mut p = Patch { shape: k, y0: usize::MAX, y1: 0, x0: usize::MAX, x1: 0 };
+                        let mut rect = Rect::EMPTY;
                         for y in y0..y1 {
                             let row = &s.data[2 * ((y - s.row0) * s.cols + x0 - s.col0)..2 * ((y - s.row0) * s.cols + x1 - s.col0)];
                             let first = row.chunks_exact(2).position(|v| v != [0, 0]);
                             if let Some(first) = first {
                                 let last = row.chunks_exact(2).rposition(|v| v != [0, 0]).unwrap();
-                                (p.y0, p.y1) = (p.y0.min(y), y + 1);
-                                (p.x0, p.x1) = (p.x0.min(x0 + first), p.x1.max(x0 + last + 1));
+                                rect = rect.union(Rect { y0: y, y1: y + 1, x0: x0 + first, x1: x0 + last + 1 });
                             }
                         }
-                        if p.y0 != usize::MAX {
-                            tile.push(p);
+                        if !rect.is_empty() {
+                            tile.push(Patch { shape: k, rect });
                         }
                     }
                 }
                 band
             })
             .collect();
-        Blender { width, height, maps, shapes, patches }
+        let id = NEXT_BLENDER_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Blender { width, height, maps, shapes, patches, id }
+    }
+
+    /// What the influence holds and what a blend reads of it (for the benchmark and docs).
+    pub fn layout(&self) -> BlendLayout {
+        let w = self.width;
+        let mut count = vec![0u8; w * self.height];
+        let mut nonzero_texels = 0;
+        for s in &self.shapes {
+            for y in 0..s.rows {
+                for (x, v) in s.data[2 * y * s.cols..2 * (y + 1) * s.cols].chunks_exact(2).enumerate() {
+                    if v != [0, 0] {
+                        nonzero_texels += 1;
+                        count[(s.row0 + y) * w + s.col0 + x] += 1;
+                    }
+                }
+            }
+        }
+        let mut histogram = vec![0; self.shapes.len() + 1];
+        for &k in &count {
+            histogram[k as usize] += 1;
+        }
+        BlendLayout {
+            texels: w * self.height,
+            box_texels: self.shapes.iter().map(|s| s.rows * s.cols).sum(),
+            patch_texels: self.patches.iter().flatten().flatten().map(|p| p.rect.texels()).sum(),
+            nonzero_texels,
+            touched_texels: count.len() - histogram[0],
+            histogram,
+        }
+    }
+
+    /// An output to [`Blender::blend_into`]: zero-filled maps (untouched pages, whose
+    /// contents the first blend writes in full).
+    pub fn output(&self) -> Blended {
+        let maps = self.maps.iter().map(|m| Texture::filled(self.width, self.height, m.neutral.channels, 0.0)).collect();
+        Blended { maps, written: self.full_tiles(), blender: 0 }
+    }
+
+    /// Every tile's whole rectangle (its contents unknown).
+    fn full_tiles(&self) -> Vec<Vec<Rect>> {
+        let (w, h) = (self.width, self.height);
+        (0..self.patches.len())
+            .map(|b| (0..w.div_ceil(TILE)).map(|c| Rect { y0: b * BAND, y1: ((b + 1) * BAND).min(h), x0: c * TILE, x1: ((c + 1) * TILE).min(w) }).collect())
+            .collect()
     }
 
     /// [`Blender::blend`] on weights as a user gave them: one per shape, each finite and
@@ -211,92 +331,123 @@ impl Blender {
         Ok(self.blend(&w))
     }
 
-    /// The blended maps for one weight per shape (in `shapes` order).
+    /// The blended maps for one weight per shape (in `shapes` order), in fresh memory;
+    /// [`Blender::blend_into`] for a sequence of blends.
+    pub fn blend(&self, weights: &[f32]) -> Vec<Texture> {
+        let mut out = self.output();
+        self.blend_into(weights, &mut out);
+        out.into_maps()
+    }
+
+    /// The blended maps for one weight per shape (in `shapes` order), written into `out`
+    /// (from [`Blender::output`]; one made by another blender is rewritten in full).
     ///
     /// Per texel, in `f32`: `a = Σ_i (α_i / 65535) code_i` over the shapes in order
     /// (shapes at weight 0 and patches of zero codes skipped: adding `±0` changes no
-    /// sum), then `T = T_N + (a_c ΔT_C + a_s ΔT_S)`, or `T_N` itself where `a = 0`. No
-    /// reassociation and no fused multiply-add, so the result is the same bit for bit
-    /// whatever the tiling or thread count (tested against the per-texel equation).
-    pub fn blend(&self, weights: &[f32]) -> Vec<Texture> {
+    /// sum), then `T = T_N + (a_c ΔT_C + a_s ΔT_S)`, or `T_N` itself where `a = 0`
+    /// (which is every texel outside the active shapes' patches). No reassociation and
+    /// no fused multiply-add, so the result is the same bit for bit whatever the tiling,
+    /// thread count or earlier contents of `out` (tested against the per-texel equation).
+    pub fn blend_into(&self, weights: &[f32], out: &mut Blended) {
         assert_eq!(weights.len(), self.shapes.len(), "one weight per blendshape");
         let w = self.width;
+        let fits = out.maps.len() == self.maps.len()
+            && out.maps.iter().zip(&self.maps).all(|(o, m)| (o.width, o.height, o.channels) == (w, self.height, m.neutral.channels));
+        assert!(fits, "the output was made for maps of another size (Blender::output)");
+        if out.blender != self.id {
+            out.written = self.full_tiles();
+            out.blender = self.id;
+        }
         // Weights scaled to the 16-bit codes, so the inner loop is one multiply-add.
         let scaled: Vec<f32> = weights.iter().map(|&a| a * CODE_SCALE).collect();
-        // Zero-filled allocations are fresh pages, first touched by the band that writes them.
-        let mut out: Vec<Vec<f32>> = self.maps.iter().map(|m| vec![0.0; m.neutral.data.len()]).collect();
-        let mut bands: Vec<Vec<&mut [f32]>> = (0..self.patches.len()).map(|_| Vec::with_capacity(out.len())).collect();
-        for (m, o) in self.maps.iter().zip(out.iter_mut()) {
-            for (band, chunk) in bands.iter_mut().zip(o.chunks_mut(BAND * w * m.neutral.channels)) {
+        let mut bands: Vec<Vec<&mut [f32]>> = (0..self.patches.len()).map(|_| Vec::with_capacity(out.maps.len())).collect();
+        for (m, o) in self.maps.iter().zip(out.maps.iter_mut()) {
+            for (band, chunk) in bands.iter_mut().zip(o.data.chunks_mut(BAND * w * m.neutral.channels)) {
                 band.push(chunk);
             }
         }
-        bands.into_par_iter().enumerate().for_each(|(b, mut dst)| {
+        bands.into_par_iter().zip(out.written.par_iter_mut()).enumerate().for_each(|(b, (mut dst, written))| {
             // The same code compiled for AVX2 where the CPU has it (8 lanes instead of
             // SSE2's 4; no FMA, which would change the rounding).
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU was just checked to have AVX2.
-                return unsafe { self.blend_band_avx2(b, &mut dst, &scaled) };
+                return unsafe { self.blend_band_avx2(b, &mut dst, written, &scaled) };
             }
-            self.blend_band(b, &mut dst, &scaled);
+            self.blend_band(b, &mut dst, written, &scaled);
         });
-        self.maps.iter().zip(out).map(|(m, data)| Texture::from_data(w, self.height, m.neutral.channels, data)).collect()
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn blend_band_avx2(&self, b: usize, dst: &mut [&mut [f32]], scaled: &[f32]) {
-        self.blend_band(b, dst, scaled)
+    unsafe fn blend_band_avx2(&self, b: usize, dst: &mut [&mut [f32]], written: &mut [Rect], scaled: &[f32]) {
+        self.blend_band(b, dst, written, scaled)
     }
 
-    /// Band `b` of every map into `dst` (that band's rows of each output).
+    /// Band `b` of every map into `dst` (that band's rows of each output); `written`:
+    /// the band's tiles' rectangles that may differ from the neutral, updated.
     #[inline(always)]
-    fn blend_band(&self, b: usize, dst: &mut [&mut [f32]], scaled: &[f32]) {
+    fn blend_band(&self, b: usize, dst: &mut [&mut [f32]], written: &mut [Rect], scaled: &[f32]) {
         let w = self.width;
         let y0 = b * BAND;
-        let rows = dst[0].len() / (w * self.maps[0].neutral.channels);
         let mut acc = [0.0f32; BAND * TILE * 2];
-        for (c, patches) in self.patches[b].iter().enumerate() {
-            let (x0, x1) = (c * TILE, ((c + 1) * TILE).min(w));
-            let tw = x1 - x0;
-            let mut any = false;
-            for p in patches {
-                let a = scaled[p.shape];
-                if a == 0.0 {
-                    continue;
+        for (patches, old) in self.patches[b].iter().zip(written.iter_mut()) {
+            // The active shapes' rectangle: the only texels that can differ from the neutral.
+            let u = patches.iter().filter(|p| scaled[p.shape] != 0.0).fold(Rect::EMPTY, |u, p| u.union(p.rect));
+            if !u.is_empty() {
+                let uw = u.x1 - u.x0;
+                acc[..2 * (u.y1 - u.y0) * uw].fill(0.0);
+                for p in patches {
+                    let a = scaled[p.shape];
+                    if a == 0.0 {
+                        continue;
+                    }
+                    let (s, r) = (&self.shapes[p.shape], p.rect);
+                    let n = 2 * (r.x1 - r.x0);
+                    for y in r.y0..r.y1 {
+                        let from = 2 * ((y - s.row0) * s.cols + r.x0 - s.col0);
+                        let to = 2 * ((y - u.y0) * uw + r.x0 - u.x0);
+                        accumulate(&mut acc[to..to + n], &s.data[from..from + n], a);
+                    }
                 }
-                if !any {
-                    acc[..2 * rows * tw].fill(0.0);
-                    any = true;
-                }
-                let s = &self.shapes[p.shape];
-                let n = 2 * (p.x1 - p.x0);
-                for y in p.y0..p.y1 {
-                    let from = 2 * ((y - s.row0) * s.cols + p.x0 - s.col0);
-                    let to = 2 * ((y - y0) * tw + p.x0 - x0);
-                    accumulate(&mut acc[to..to + n], &s.data[from..from + n], a);
-                }
-            }
-            for (m, d) in self.maps.iter().zip(dst.iter_mut()) {
-                let ch = m.neutral.channels;
-                for r in 0..rows {
-                    let i = ((y0 + r) * w + x0) * ch;
-                    let (o, n) = (&mut d[(r * w + x0) * ch..(r * w + x1) * ch], &m.neutral.data[i..i + tw * ch]);
-                    if any {
-                        let (dc, ds) = (&m.compress.data[i..i + tw * ch], &m.stretch.data[i..i + tw * ch]);
-                        let a = &acc[2 * r * tw..2 * (r + 1) * tw];
+                for (m, d) in self.maps.iter().zip(dst.iter_mut()) {
+                    let ch = m.neutral.channels;
+                    for y in u.y0..u.y1 {
+                        let i = (y * w + u.x0) * ch;
+                        let o = &mut d[((y - y0) * w + u.x0) * ch..((y - y0) * w + u.x1) * ch];
+                        let span = i..i + uw * ch;
+                        let (n, dc, ds) = (&m.neutral.data[span.clone()], &m.compress.data[span.clone()], &m.stretch.data[span]);
+                        let a = &acc[2 * (y - u.y0) * uw..2 * (y - u.y0 + 1) * uw];
                         // Constant channel counts, so each call is unrolled for its maps.
                         match ch {
                             1 => apply(o, n, dc, ds, a, 1),
                             3 => apply(o, n, dc, ds, a, 3),
                             _ => apply(o, n, dc, ds, a, ch),
                         }
-                    } else {
-                        o.copy_from_slice(n);
                     }
                 }
             }
+            // The neutral back over what the last blend wrote and this one did not.
+            if !old.is_empty() {
+                for (m, d) in self.maps.iter().zip(dst.iter_mut()) {
+                    let ch = m.neutral.channels;
+                    let mut restore = |y: usize, x0: usize, x1: usize| {
+                        if x0 < x1 {
+                            let o = ((y - y0) * w + x0) * ch..((y - y0) * w + x1) * ch;
+                            d[o].copy_from_slice(&m.neutral.data[(y * w + x0) * ch..(y * w + x1) * ch]);
+                        }
+                    };
+                    for y in old.y0..old.y1 {
+                        if (u.y0..u.y1).contains(&y) {
+                            restore(y, old.x0, old.x1.min(u.x0));
+                            restore(y, old.x0.max(u.x1), old.x1);
+                        } else {
+                            restore(y, old.x0, old.x1);
+                        }
+                    }
+                }
+            }
+            *old = u;
         }
     }
 }
