@@ -22,10 +22,12 @@
 //! so the lashes stay on the lid; the blendshapes' lash offsets are the drive's, applied
 //! to the turned lashes.
 
-use crate::checks::Eye;
+use crate::checks::{Eye, GRID_CELL_CM, QUERY_RADIUS_CM};
 use crate::parts::SCLERA;
+use facerig_core::template::Blendshape;
 use facerig_core::Template;
 use glam::{Quat, Vec2, Vec3};
+use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
 use std::ops::Range;
 
@@ -66,6 +68,23 @@ pub struct LashLift {
     pub strands_turned: usize,
     pub strands: usize,
     pub largest_turn_deg: f32,
+}
+
+/// A lash root follows its lid point only where the drive left it this far off (cm): the
+/// drive carries the lashes with the skin near them and is exact within µm on the
+/// template's own rig.
+const FOLLOW_TOL_CM: f32 = 0.005;
+
+/// What keeping one eye's lash roots on the lid at every shape did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct LashFollow {
+    /// Strands whose root has a lid point at the neutral (of all).
+    pub strands_on_lid: usize,
+    pub strands: usize,
+    /// Shapes where a strand was moved, and the largest move (mm) with its shape.
+    pub shapes_changed: usize,
+    pub largest_move_mm: f32,
+    pub largest_move_shape: String,
 }
 
 /// The texture coordinate of each vertex of `faces` (its first corner's).
@@ -161,6 +180,52 @@ impl EyeLashes {
     }
 
     /// Turns the strands of `points` out of the pupil's opening (see the module docs).
+    /// Keeps each strand's root on the lid at every shape, as at the neutral. The drive
+    /// carries a lash with the skin near it, so where a shape moves the lid margin far
+    /// (a blink that assembly lengthened to close the lids: `crate::blink`) the roots lag
+    /// behind it, up to 1.4 mm off the lid at seed 2's right blink. Each root's closest
+    /// lid point at the neutral (a triangle and its barycentric weights) is where it is
+    /// held: where a shape moves the root otherwise than that point, by more than
+    /// [`FOLLOW_TOL_CM`], the whole strand is moved by the difference, so the root moves
+    /// exactly as the lid point and the strand keeps the drive's shape. The move is
+    /// linear in the shape's offsets, so any mix of shapes keeps the roots on the lid
+    /// too: no farther from the lid point than at the neutral (within the tolerance).
+    pub(crate) fn keep_on_lid(&self, eye: &Eye, neutral: &[Vec3], shapes: &mut [Blendshape]) -> LashFollow {
+        let lid = eye.lid.at(neutral, GRID_CELL_CM, QUERY_RADIUS_CM);
+        let held: Vec<(&Strand, [u32; 3], [f32; 3])> =
+            self.strands.iter().filter_map(|s| lid.closest(neutral[s.vertices[0] as usize], QUERY_RADIUS_CM).map(|c| (s, c.triangle, c.bary))).collect();
+        let moved: Vec<(f32, bool)> = shapes
+            .par_iter_mut()
+            .map(|shape| {
+                let delta: HashMap<u32, Vec3> = shape.indices.iter().copied().zip(shape.deltas.iter().copied()).collect();
+                let at = |v: u32| delta.get(&v).copied().unwrap_or(Vec3::ZERO);
+                let mut add = Vec::new();
+                let mut largest: f32 = 0.0;
+                for (strand, triangle, bary) in &held {
+                    let lid_motion: Vec3 = triangle.iter().zip(bary).map(|(&v, w)| *w * at(v)).sum();
+                    let lag = lid_motion - at(strand.vertices[0]);
+                    if lag.length() > FOLLOW_TOL_CM {
+                        largest = largest.max(lag.length());
+                        add.extend(strand.vertices.iter().map(|&v| (v, lag)));
+                    }
+                }
+                let changed = !add.is_empty();
+                if changed {
+                    crate::blink::add_offsets(shape, add);
+                }
+                (largest, changed)
+            })
+            .collect();
+        let (k, largest) = moved.iter().enumerate().map(|(k, m)| (k, m.0)).max_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, 0.0));
+        LashFollow {
+            strands_on_lid: held.len(),
+            strands: self.strands.len(),
+            shapes_changed: moved.iter().filter(|m| m.1).count(),
+            largest_move_mm: 10.0 * largest,
+            largest_move_shape: if largest > 0.0 { shapes[k].name.clone() } else { String::new() },
+        }
+    }
+
     pub(crate) fn lift(&self, points: &mut [Vec3]) -> LashLift {
         let (moved, mut report) = self.turns(points);
         for (v, p) in moved {

@@ -20,7 +20,7 @@ pub use assemble::{unassembled, Assembler, Assembly, DriveReport, NeutralFit, Ne
 pub use blink::BlinkClosure;
 pub use checks::{CheckReport, Checker, Measures};
 pub use iris::Iris;
-pub use lashes::LashLift;
+pub use lashes::{LashFollow, LashLift};
 pub use lids::{LidClearances, LidCorrection};
 pub use lips::{LipClearance, ToothDepths};
 pub use report::{assemble_and_check, Assembled};

@@ -111,6 +111,8 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
     let lips = checker.clear_teeth(&fit.positions, &mut shapes, &tooth_depths);
     let combinations = checker.clear_combinations(&fit.positions, &mut shapes, &tooth_depths);
     let lips_s = t0.elapsed().as_secs_f64();
+    // The lashes on the lids as the shapes finally move them.
+    let lash_follow = assembler.keep_lashes_on_lids(&fit.positions, &mut shapes);
     let t0 = Instant::now();
     let checks = checker.measure(&fit.positions, &shapes).compare(&reference);
     let checks_s = t0.elapsed().as_secs_f64();
@@ -149,6 +151,7 @@ pub fn assemble_and_check(template: &Template, neutral: &[Vec3], shapes: &[Blend
         "lids_over_eyeballs": &lids,
         "lip_clearance": &lips,
         "combination_clearance": &combinations,
+        "lashes_on_lids": &lash_follow,
         "drive": &drive,
         "checks": &checks,
         "preparation": preparation,

@@ -37,6 +37,7 @@
 use crate::checks::{Checker, Eye, EyeSurface, Eyeball, PENETRATION_TOL_MM};
 use crate::linalg::{fit_similarity, Similarity};
 use crate::parts::SCLERA;
+use facerig_core::template::Blendshape;
 use facerig_core::Template;
 use glam::{Mat3, Vec3};
 use std::ops::Range;
@@ -421,6 +422,11 @@ impl Seating {
         let jaw = checker.jaw_parts.clone();
         let lashes = [crate::lashes::EyeLashes::new(template, &checker.eyes[0], 0)?, crate::lashes::EyeLashes::new(template, &checker.eyes[1], 1)?];
         Ok(Seating { eyes: [e0, e1], lashes, checker, jaw, scale_sd: var.sqrt() })
+    }
+
+    /// Each eye's lash roots kept on its lid at every shape ([`crate::lashes::EyeLashes::keep_on_lid`]).
+    pub(crate) fn keep_lashes_on_lids(&self, neutral: &[Vec3], shapes: &mut [Blendshape]) -> [crate::lashes::LashFollow; 2] {
+        [0, 1].map(|k| self.lashes[k].keep_on_lid(&self.checker.eyes[k], neutral, shapes))
     }
 
     /// The plausible eyeball scales (relative to the template's).
