@@ -205,6 +205,15 @@ pub(crate) struct Match {
 }
 
 impl ScanFrame {
+    /// The scan moved by `from_raw` (raw → scan frame), its vertex normals there and its
+    /// search structure.
+    pub fn new(scan: Scan, from_raw: Similarity) -> ScanFrame {
+        let positions: Vec<Vec3> = scan.raw_positions.iter().map(|&p| from_raw.apply(p)).collect();
+        let normals = scan.vertex_normals(&positions);
+        let bvh = Bvh::new(&positions, &scan.triangles);
+        ScanFrame { positions, normals, bvh, scan, from_raw }
+    }
+
     /// Closest point with the scan's interpolated normal; `None` beyond `max_distance` or on
     /// the boundary.
     pub fn closest(&self, q: Vec3, max_distance: f32) -> Option<Match> {
@@ -337,18 +346,15 @@ pub fn register(
     let axes = axes_rotation(options.up, options.front)?;
     let centroid = scan.centroid();
     let from_raw = Similarity { scale: prior_cm, rotation: axes, translation: -(prior_cm * (axes * centroid)) };
-    let positions: Vec<Vec3> = scan.raw_positions.iter().map(|&p| from_raw.apply(p)).collect();
-    let mut normals = scan.vertex_normals(&positions);
+    let degenerate_triangles = scan.degenerate_triangles;
     progress.start("register: scan BVH", 1);
-    let bvh = Bvh::new(&positions, &scan.triangles);
+    let mut frame = ScanFrame::new(scan, from_raw);
     progress.advance(1);
     progress.finish();
     let lm_raw = match landmarks {
-        Some((l, path)) => Some(landmarks::resolve(l, &scan.raw_positions, path)?),
+        Some((l, path)) => Some(landmarks::resolve(l, &frame.scan.raw_positions, path)?),
         None => None,
     };
-    let degenerate_triangles = scan.degenerate_triangles;
-    let mut frame = ScanFrame { positions, normals: normals.clone(), bvh, scan, from_raw };
     let lm_vertices: Vec<u32> = template.landmarks().to_vec();
     if lm_raw.is_some() && lm_vertices.len() != landmarks::COUNT {
         return Err(RegisterError::Failed(format!("the template has {} landmarks, not {}", lm_vertices.len(), landmarks::COUNT)));
@@ -471,10 +477,9 @@ pub fn register(
         let m = match_all(&frame, &pts, &nrm, -1.0, 3.0, 0.2 * u, 1.0 * u);
         let agree: f32 = m.iter().zip(&nrm).filter_map(|(m, n)| m.map(|m| m.normal.dot(*n).signum())).sum();
         if agree < 0.0 {
-            for v in &mut normals {
+            for v in &mut frame.normals {
                 *v = -*v;
             }
-            frame.normals = normals;
         }
     }
     let init_sim = sim;
@@ -1251,11 +1256,7 @@ mod tests {
                 seed: 1,
             },
         );
-        let scan = Scan::from_mesh(&s.mesh, Path::new("template.obj")).unwrap();
-        let positions = scan.raw_positions.clone();
-        let normals = scan.vertex_normals(&positions);
-        let bvh = Bvh::new(&positions, &scan.triangles);
-        ScanFrame { positions, normals, bvh, scan, from_raw: Similarity::IDENTITY }
+        ScanFrame::new(Scan::from_mesh(&s.mesh, Path::new("template.obj")).unwrap(), Similarity::IDENTITY)
     }
 
     /// The nose line on the template itself (its face frame is the identity): the tip at
