@@ -114,23 +114,21 @@ pub fn write_output(
 /// next one starts in that folder).
 pub struct Output {
     dir: OutputDir,
+    /// What is moved into place, for the commit's error ("the finished rig").
+    what: &'static str,
 }
 
 impl Output {
     /// `--out DIR`: an existing DIR is replaced only if it is empty or an earlier output
     /// (or `force`). `cmd` names the temporary folder (`.facerig-<cmd>-<pid>-…`).
     pub fn prepare(dest: &Path, force: bool, cmd: &str) -> Result<Output> {
-        if dest.exists() {
-            if !dest.is_dir() {
-                bail!("{}: --out exists and is not a folder", dest.display());
-            }
-            if !force && !replaceable(dest) {
-                bail!(
-                    "{}: --out exists and is neither empty nor an earlier facerig-usd output; \
-                     choose another folder, remove it, or pass --force",
-                    dest.display()
-                );
-            }
+        check_folder(dest)?;
+        if dest.exists() && !force && !replaceable(dest) {
+            bail!(
+                "{}: --out exists and is neither empty nor an earlier facerig-usd output; \
+                 choose another folder, remove it, or pass --force",
+                dest.display()
+            );
         }
         let parent = match dest.parent() {
             Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
@@ -140,7 +138,22 @@ impl Output {
             bail!("{}: cannot create it: {} is not a folder", dest.display(), parent.display());
         }
         let dir = OutputDir::create(dest, cmd).with_context(|| format!("{}: cannot write in {}", dest.display(), parent.display()))?;
-        Ok(Output { dir })
+        Ok(Output { dir, what: "the finished rig" })
+    }
+
+    /// `register --out DIR`: an existing DIR is replaced only if it is empty or holds a
+    /// report.json (an earlier registration's, whose generator is `facerig-usd <version>`,
+    /// not a rig's), or `force`.
+    pub fn prepare_registration(dest: &Path, force: bool) -> Result<Output> {
+        check_folder(dest)?;
+        if dest.exists() {
+            let empty = std::fs::read_dir(dest).map(|mut d| d.next().is_none()).unwrap_or(false);
+            if !empty && !force && !dest.join(REPORT).is_file() {
+                bail!("{}: --out exists and is neither empty nor an earlier output; pass --force to replace it", dest.display());
+            }
+        }
+        let dir = OutputDir::create(dest, "register").with_context(|| format!("{}: cannot prepare the output folder", dest.display()))?;
+        Ok(Output { dir, what: "the output" })
     }
 
     /// The temporary folder being filled.
@@ -149,10 +162,19 @@ impl Output {
     }
 
     /// Moves the finished folder into place (replacing an earlier output).
-    fn commit(self) -> Result<PathBuf> {
+    pub(crate) fn commit(self) -> Result<PathBuf> {
         let dest = self.dir.dest().to_owned();
-        self.dir.commit().with_context(|| format!("{}: cannot move the finished rig into place", dest.display()))
+        let what = self.what;
+        self.dir.commit().with_context(|| format!("{}: cannot move {what} into place", dest.display()))
     }
+}
+
+/// An existing `--out` must be a folder.
+fn check_folder(dest: &Path) -> Result<()> {
+    if dest.exists() && !dest.is_dir() {
+        bail!("{}: --out exists and is not a folder", dest.display());
+    }
+    Ok(())
 }
 
 /// An empty folder, or one holding an earlier facerig-usd report.
@@ -191,4 +213,52 @@ pub fn inputs_digest(inputs: &BTreeMap<String, String>) -> String {
         h.update([0]);
     }
     hex(&h.finalize())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The two policies side by side: `generate` replaces only an earlier rig (its report's
+    /// generator is exactly `facerig-usd`), `register` any folder with a report.json; both
+    /// refuse a foreign folder (unless `force`) and a file, and leave the destination
+    /// untouched until commit.
+    #[test]
+    fn what_an_output_may_replace() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = |name: &str, files: &[(&str, &str)]| {
+            let d = root.path().join(name);
+            std::fs::create_dir(&d).unwrap();
+            for (f, body) in files {
+                std::fs::write(d.join(f), body).unwrap();
+            }
+            d
+        };
+        let foreign = dir("foreign", &[("notes.txt", "mine")]);
+        let registration = dir("registration", &[(REPORT, r#"{"generator": "facerig-usd 0.1.0"}"#)]);
+        let rig = dir("rig", &[(REPORT, r#"{"generator": "facerig-usd"}"#)]);
+        let empty = dir("empty", &[]);
+        let file = root.path().join("file");
+        std::fs::write(&file, "x").unwrap();
+        let err = |r: Result<Output>| r.err().map(|e| format!("{e:#}")).unwrap_or_default();
+
+        let e = err(Output::prepare_registration(&foreign, false));
+        assert!(e.contains("--out exists and is neither empty nor an earlier output; pass --force"), "{e}");
+        let e = err(Output::prepare(&foreign, false, "generate"));
+        assert!(e.contains("neither empty nor an earlier facerig-usd output"), "{e}");
+        assert!(err(Output::prepare(&registration, false, "generate")).contains("earlier facerig-usd output"));
+        for e in [err(Output::prepare_registration(&file, true)), err(Output::prepare(&file, true, "generate"))] {
+            assert!(e.contains("--out exists and is not a folder"), "{e}");
+        }
+        drop(Output::prepare(&rig, false, "generate").unwrap());
+        for d in [&registration, &rig, &empty, &foreign] {
+            let force = d == &foreign;
+            let out = Output::prepare_registration(d, force).unwrap();
+            std::fs::write(out.path().join(REPORT), "{}").unwrap();
+            assert!(!d.join(REPORT).is_file() || std::fs::read_to_string(d.join(REPORT)).unwrap() != "{}", "written before the commit");
+            assert_eq!(&out.commit().unwrap(), d);
+            assert_eq!(std::fs::read_to_string(d.join(REPORT)).unwrap(), "{}");
+            assert!(!d.join("notes.txt").exists(), "the earlier folder is replaced whole");
+        }
+    }
 }

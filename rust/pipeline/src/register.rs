@@ -1,18 +1,27 @@
 //! Stage 1, the scan: read it once, and register it into the template's topology when
 //! it is a raw scan (docs/registration.md). `facerig-usd register` and `generate` on a
-//! raw scan run the same [`register_scan`].
+//! raw scan run the same [`register_scan`]; `register`'s output folder (the neutral,
+//! the albedo in the template's tiles, the residual map, the report) is
+//! [`register_to_folder`].
 
+use crate::output::{Output, REPORT};
 use crate::spec::{DetectMode, RegisterMode, RegistrationOptions};
-use crate::util::hex;
+use crate::util::{hex, GENERATOR, VERSION};
 use anyhow::{bail, Context, Result};
-use facerig_core::mesh::{parse_mesh, Mesh};
+use facerig_core::mesh::{parse_mesh, write_mesh, Mesh};
 use facerig_core::{Progress, Template};
+use facerig_register::albedo::{residual_heatmap, transfer_albedo};
 use facerig_register::rigid::SimilarityJson;
 use facerig_register::{landmarks, register, Options, Registration, Scan};
+use facerig_textures::io::{write_png, PngCompression, PngOptions};
+use facerig_textures::Texture;
 use glam::Vec3;
+use rayon::prelude::*;
 use sha2::{Digest, Sha256};
+use std::borrow::Borrow;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// A registration with what the report says of it.
@@ -120,4 +129,126 @@ pub fn read_neutral(
     }
     let checks = facerig_register::quality::check_template_topology(template, &mesh.positions, path)?;
     Ok(Neutral { positions: mesh.positions, inputs, report: serde_json::json!({ "scan": { "file": path, "sha256": sha, "checks": checks } }) })
+}
+
+/// What `facerig-usd register` takes: a raw scan and what goes with it.
+#[derive(Clone, Debug)]
+pub struct RegisterRequest {
+    /// The raw scan (.obj or .ply), any topology.
+    pub scan: PathBuf,
+    /// Its albedo (PNG or EXR) in the scan's own UV layout: transferred into the
+    /// template's tiles.
+    pub albedo: Option<PathBuf>,
+    /// Landmarks on the scan, used by the fit.
+    pub landmarks: Option<PathBuf>,
+    /// Reference landmarks the result is measured against (report.json's
+    /// `landmarkCheck`), not used by the fit.
+    pub check_landmarks: Option<PathBuf>,
+    /// Side of the transferred albedo tiles.
+    pub texture_size: usize,
+    pub options: RegistrationOptions,
+}
+
+/// What [`register_to_folder`] wrote.
+pub struct RegisteredFolder {
+    /// The output folder, in place.
+    pub dir: PathBuf,
+    pub registration: Registration,
+    /// report.json as written.
+    pub report: serde_json::Value,
+}
+
+/// Registers a raw scan (with its albedo) and writes the output folder as one
+/// transaction: neutral.obj, albedo.<UDIM>.png, albedo_mask.<UDIM>.png, albedo.png (the
+/// face tile, what `generate --albedo` takes), residual.png, report.json. `template`
+/// is called once, beside the albedo's decode (a 4K PNG: seconds): a loaded template
+/// (`|| Ok(&template)`) or its loader. Every input is read and checked before the (long)
+/// registration starts, and nothing is left at `dest` on an error.
+pub fn register_to_folder<T: Borrow<Template>>(
+    request: &RegisterRequest,
+    template: impl FnOnce() -> Result<T>,
+    dest: &Path,
+    force: bool,
+    progress: &dyn Progress,
+) -> Result<RegisteredFolder> {
+    let started = Instant::now();
+    let out = Output::prepare_registration(dest, force)?;
+    let r = request;
+    let (albedo, inputs) = std::thread::scope(|s| {
+        let albedo = s.spawn(|| r.albedo.as_deref().map(facerig_textures::io::read_albedo).transpose());
+        let inputs = || -> Result<_> {
+            if r.texture_size < 16 || r.texture_size > 8192 {
+                bail!("--texture-size {}: expected 16 to 8192", r.texture_size);
+            }
+            let reference = r.check_landmarks.as_deref().map(landmarks::read_reference).transpose()?;
+            let template = template()?;
+            let (mesh, _) = read_scan(&r.scan)?;
+            Ok((reference, template, mesh))
+        };
+        (albedo.join().expect("albedo reader thread"), inputs())
+    });
+    let albedo = albedo?.map(Arc::new);
+    let (reference, template, mesh) = inputs?;
+    let template = template.borrow();
+    let Registered { registration: reg, mut report } = register_scan(template, &mesh, &r.scan, r.landmarks.as_deref(), albedo.clone(), &r.options, progress)?;
+    if let (Some(reference), Some(path)) = (&reference, &r.check_landmarks) {
+        report["landmarkCheck"] = landmark_check(template, &reg, reference, path)?;
+    }
+    let dir = out.path();
+    let mut neutral = template.neutral.clone();
+    neutral.positions = reg.positions.clone();
+    write_mesh(&neutral, &dir.join("neutral.obj"))?;
+    let mut files = vec!["neutral.obj".to_owned()];
+    if let (Some(tex), Some(path)) = (&albedo, &r.albedo) {
+        let (tiles, albedo_report) = transfer_albedo(template, &reg, tex, r.texture_size, progress)
+            .with_context(|| format!("{}: albedo transfer", path.display()))?;
+        let mask = PngOptions::LINEAR16.with_compression(PngCompression::Fast);
+        let mut pngs: Vec<(String, &Texture, PngOptions)> = Vec::new();
+        for tile in &tiles {
+            pngs.push((format!("albedo.{}.png", tile.udim), &tile.albedo, PngOptions::SRGB8));
+            pngs.push((format!("albedo_mask.{}.png", tile.udim), &tile.mask, mask));
+        }
+        // albedo.png: the face tile (1001), the file `generate --albedo` takes.
+        pngs.push(("albedo.png".into(), &tiles[0].albedo, PngOptions::SRGB8));
+        // Encoded side by side (each file is one deflate stream on one core).
+        pngs.par_iter().try_for_each(|(name, texture, options)| write_png(&dir.join(name), texture, *options))?;
+        files.extend(pngs.into_iter().map(|p| p.0));
+        report["albedo"] = serde_json::json!({ "file": path, "transfer": albedo_report });
+    }
+    let heat = residual_heatmap(template, &reg.vertex_residual_mm, 512);
+    write_png(&dir.join("residual.png"), &heat, PngOptions::SRGB8)?;
+    files.push("residual.png".into());
+    report["files"] = serde_json::json!(files);
+    report["generator"] = serde_json::json!(format!("{GENERATOR} {VERSION}"));
+    report["totalSeconds"] = serde_json::json!(started.elapsed().as_secs_f64());
+    let text = serde_json::to_string_pretty(&report)?;
+    std::fs::write(dir.join(REPORT), text + "\n").with_context(|| format!("{}: cannot write report.json", dir.display()))?;
+    let dir = out.commit()?;
+    Ok(RegisteredFolder { dir, registration: reg, report })
+}
+
+/// The registered face's 68 landmarks against reference ones, set-matched within each
+/// iBUG group, in mm (docs/real-scans.md states the target on the groups but the jaw).
+fn landmark_check(template: &Template, reg: &Registration, reference: &[landmarks::Landmark], path: &Path) -> Result<serde_json::Value> {
+    let raw = landmarks::resolve(reference, reg.raw_positions(), path)?;
+    let groups = reg.landmark_errors(template, &raw);
+    // The detector's own points against the same reference (what the fit was given).
+    let detected: Vec<(usize, Vec3)> = reg.detection.landmarks.iter().enumerate().filter_map(|(i, p)| p.map(|p| (i, Vec3::from(p)))).collect();
+    let detector_groups = if detected.is_empty() {
+        None
+    } else {
+        let to_cm = |p: Vec3| reg.output_from_scan.apply(p);
+        let full: Vec<Vec3> = (0..landmarks::COUNT).map(|i| detected.iter().find(|d| d.0 == i).map(|d| to_cm(d.1)).unwrap_or(Vec3::splat(f32::NAN))).collect();
+        let reference: Vec<(usize, Vec3)> = raw.iter().filter(|(i, _)| detected.iter().any(|d| d.0 == *i)).map(|&(i, p)| (i, to_cm(p))).collect();
+        Some(landmarks::set_matched_errors(&full, &reference).into_iter().map(|g| landmarks::GroupError { mean: g.mean * 10.0, ..g }).collect::<Vec<_>>())
+    };
+    let cm = |v: Vec3| v.to_array();
+    Ok(serde_json::json!({
+        "file": path,
+        "groupsMm": groups,
+        "meanWithoutJawMm": landmarks::mean_without_jaw(&groups),
+        "detectorGroupsMm": detector_groups,
+        "predictedCm": reg.landmarks(template).iter().map(|&p| cm(p)).collect::<Vec<_>>(),
+        "referenceCm": raw.iter().map(|&(i, p)| (i, cm(reg.output_from_scan.apply(p)))).collect::<Vec<_>>(),
+    }))
 }

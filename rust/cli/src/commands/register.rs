@@ -1,19 +1,17 @@
 //! `facerig-usd register`: a raw neutral scan (any topology, units, orientation) into the
 //! template's topology, with its albedo in the template's UV layout
 //! (docs/registration.md).
+//!
+//! Argument parsing and the closing line only: the registration and its output folder
+//! are `facerig_pipeline::register::register_to_folder`.
 
 use super::TemplateArgs;
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use clap::Args;
-use facerig_core::mesh::write_mesh;
-use facerig_core::Template;
-use facerig_register::albedo::{residual_heatmap, transfer_albedo};
-use facerig_pipeline::register::{read_scan, register_scan, Registered};
+use facerig_pipeline::register::{register_to_folder, RegisterRequest, RegisteredFolder};
 use facerig_pipeline::spec::{parse_axis, parse_units, RegistrationOptions};
-use facerig_register::{landmarks, Axis, Registration, Units};
-use facerig_textures::io::{write_png, PngCompression, PngOptions};
-use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use facerig_register::{Axis, Units};
+use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(Args, Debug)]
@@ -113,65 +111,21 @@ impl From<DetectMode> for facerig_pipeline::spec::DetectMode {
 
 pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
     let started = Instant::now();
-    let out = prepare_out(&a.out, a.force)?;
-    // Inputs are all read and checked before the (long) registration starts; the albedo's
-    // decode (a 4K PNG: seconds) beside the template's and the scan's.
-    let (albedo, inputs) = std::thread::scope(|s| {
-        let albedo = s.spawn(|| a.albedo.as_deref().map(facerig_textures::io::read_albedo).transpose());
-        let inputs = || -> Result<_> {
-            if a.texture_size < 16 || a.texture_size > 8192 {
-                bail!("--texture-size {}: expected 16 to 8192", a.texture_size);
-            }
-            let reference = a.check_landmarks.as_deref().map(landmarks::read_reference).transpose()?;
-            let template = t.load()?;
-            let (mesh, _) = read_scan(&a.scan)?;
-            Ok((reference, template, mesh))
-        };
-        (albedo.join().expect("albedo reader thread"), inputs())
-    });
-    let albedo = albedo?.map(std::sync::Arc::new);
-    let (reference, template, mesh) = inputs?;
+    let request = RegisterRequest {
+        scan: a.scan,
+        albedo: a.albedo,
+        landmarks: a.landmarks,
+        check_landmarks: a.check_landmarks,
+        texture_size: a.texture_size,
+        options: a.options.options(),
+    };
     let bar = crate::progress::Bar::default();
-    let Registered { registration: reg, mut report } = register_scan(&template, &mesh, &a.scan, a.landmarks.as_deref(), albedo.clone(), &a.options.options(), &bar)?;
-    if let (Some(reference), Some(path)) = (&reference, &a.check_landmarks) {
-        report["landmarkCheck"] = landmark_check(&template, &reg, reference, path)?;
-    }
-    let dir = out.path();
-    let mut neutral = template.neutral.clone();
-    neutral.positions = reg.positions.clone();
-    write_mesh(&neutral, &dir.join("neutral.obj"))?;
-    let mut files = vec!["neutral.obj".to_owned()];
-    if let (Some(tex), Some(path)) = (&albedo, &a.albedo) {
-        let bar = crate::progress::Bar::default();
-        let (tiles, albedo_report) = transfer_albedo(&template, &reg, tex, a.texture_size, &bar)
-            .with_context(|| format!("{}: albedo transfer", path.display()))?;
-        let mask = PngOptions::LINEAR16.with_compression(PngCompression::Fast);
-        let mut pngs: Vec<(String, &facerig_textures::Texture, PngOptions)> = Vec::new();
-        for tile in &tiles {
-            pngs.push((format!("albedo.{}.png", tile.udim), &tile.albedo, PngOptions::SRGB8));
-            pngs.push((format!("albedo_mask.{}.png", tile.udim), &tile.mask, mask));
-        }
-        // albedo.png: the face tile (1001), the file `generate --albedo` takes.
-        pngs.push(("albedo.png".into(), &tiles[0].albedo, PngOptions::SRGB8));
-        // Encoded side by side (each file is one deflate stream on one core).
-        pngs.par_iter().try_for_each(|(name, texture, options)| write_png(&dir.join(name), texture, *options))?;
-        files.extend(pngs.into_iter().map(|p| p.0));
-        report["albedo"] = serde_json::json!({ "file": path, "transfer": albedo_report });
-    }
-    let heat = residual_heatmap(&template, &reg.vertex_residual_mm, 512);
-    write_png(&dir.join("residual.png"), &heat, PngOptions::SRGB8)?;
-    files.push("residual.png".into());
-    report["files"] = serde_json::json!(files);
-    report["generator"] = serde_json::json!(format!("facerig-usd {}", env!("CARGO_PKG_VERSION")));
-    report["totalSeconds"] = serde_json::json!(started.elapsed().as_secs_f64());
-    let text = serde_json::to_string_pretty(&report)?;
-    std::fs::write(dir.join("report.json"), text + "\n").with_context(|| format!("{}: cannot write report.json", dir.display()))?;
-    let dest = out.commit()?;
+    let RegisteredFolder { dir, registration: reg, .. } = register_to_folder(&request, || t.load(), &a.out, a.force, &bar)?;
     let last = reg.stages.iter().rev().find(|s| s.mean_mm.is_finite());
     eprintln!(
         "registered {} → {} ({}, {:.4} cm per unit; up {}, front {}; scan distance mean {:.3} mm, p95 {:.3} mm; {:.1} s)",
-        a.scan.display(),
-        dest.display(),
+        request.scan.display(),
+        dir.display(),
         reg.scale.source,
         reg.scale.cm_per_unit,
         reg.up_axis,
@@ -181,60 +135,4 @@ pub fn run(a: RegisterArgs, t: &TemplateArgs) -> Result<()> {
         started.elapsed().as_secs_f64()
     );
     Ok(())
-}
-
-/// The registered face's 68 landmarks against reference ones, set-matched within each
-/// iBUG group, in mm (docs/real-scans.md states the target on the groups but the jaw).
-fn landmark_check(template: &Template, reg: &Registration, reference: &[landmarks::Landmark], path: &Path) -> Result<serde_json::Value> {
-    let raw = landmarks::resolve(reference, reg.raw_positions(), path)?;
-    let groups = reg.landmark_errors(template, &raw);
-    // The detector's own points against the same reference (what the fit was given).
-    let detected: Vec<(usize, glam::Vec3)> = reg.detection.landmarks.iter().enumerate().filter_map(|(i, p)| p.map(|p| (i, glam::Vec3::from(p)))).collect();
-    let detector_groups = if detected.is_empty() {
-        None
-    } else {
-        let to_cm = |p: glam::Vec3| reg.output_from_scan.apply(p);
-        let full: Vec<glam::Vec3> = (0..landmarks::COUNT).map(|i| detected.iter().find(|d| d.0 == i).map(|d| to_cm(d.1)).unwrap_or(glam::Vec3::splat(f32::NAN))).collect();
-        let reference: Vec<(usize, glam::Vec3)> = raw.iter().filter(|(i, _)| detected.iter().any(|d| d.0 == *i)).map(|&(i, p)| (i, to_cm(p))).collect();
-        Some(landmarks::set_matched_errors(&full, &reference).into_iter().map(|g| landmarks::GroupError { mean: g.mean * 10.0, ..g }).collect::<Vec<_>>())
-    };
-    let cm = |v: glam::Vec3| v.to_array();
-    Ok(serde_json::json!({
-        "file": path,
-        "groupsMm": groups,
-        "meanWithoutJawMm": landmarks::mean_without_jaw(&groups),
-        "detectorGroupsMm": detector_groups,
-        "predictedCm": reg.landmarks(template).iter().map(|&p| cm(p)).collect::<Vec<_>>(),
-        "referenceCm": raw.iter().map(|&(i, p)| (i, cm(reg.output_from_scan.apply(p)))).collect::<Vec<_>>(),
-    }))
-}
-
-/// The output folder, built beside `--out` and swapped in whole when everything is
-/// written (`facerig_core::fsutil::OutputDir`): a failure or a kill leaves no partial
-/// output, and an earlier output stays in place until the new one replaces it.
-struct Out(facerig_core::fsutil::OutputDir);
-
-fn prepare_out(dest: &Path, force: bool) -> Result<Out> {
-    if dest.exists() {
-        if !dest.is_dir() {
-            bail!("{}: --out exists and is not a folder", dest.display());
-        }
-        let empty = std::fs::read_dir(dest).map(|mut d| d.next().is_none()).unwrap_or(false);
-        if !empty && !force && !dest.join("report.json").is_file() {
-            bail!("{}: --out exists and is neither empty nor an earlier output; pass --force to replace it", dest.display());
-        }
-    }
-    let out = facerig_core::fsutil::OutputDir::create(dest, "register").with_context(|| format!("{}: cannot prepare the output folder", dest.display()))?;
-    Ok(Out(out))
-}
-
-impl Out {
-    fn path(&self) -> &Path {
-        self.0.path()
-    }
-
-    fn commit(self) -> Result<PathBuf> {
-        let dest = self.0.dest().to_owned();
-        self.0.commit().with_context(|| format!("{}: cannot move the output into place", dest.display()))
-    }
 }
