@@ -183,17 +183,34 @@ impl EyeLashes {
     /// Keeps each strand's root on the lid at every shape, as at the neutral. The drive
     /// carries a lash with the skin near it, so where a shape moves the lid margin far
     /// (a blink that assembly lengthened to close the lids: `crate::blink`) the roots lag
-    /// behind it, up to 1.4 mm off the lid at seed 2's right blink. Each root's closest
-    /// lid point at the neutral (a triangle and its barycentric weights) is where it is
-    /// held: where a shape moves the root otherwise than that point, by more than
-    /// [`FOLLOW_TOL_CM`], the whole strand is moved by the difference, so the root moves
-    /// exactly as the lid point and the strand keeps the drive's shape. The move is
-    /// linear in the shape's offsets, so any mix of shapes keeps the roots on the lid
-    /// too: no farther from the lid point than at the neutral (within the tolerance).
+    /// behind it, up to 1.5 mm off the lid at seed 2's right blink. Each of a strand's
+    /// vertices on the lid (the checks' lash roots: the root and most often the next one)
+    /// is held at its closest lid point of the neutral (a triangle and its barycentric
+    /// weights): where a shape moves one otherwise than that point, by more than
+    /// [`FOLLOW_TOL_CM`], each moves by its own difference and the rest of the strand by
+    /// the last one's, so those vertices move exactly as their lid points and the strand
+    /// keeps the drive's shape beyond them. The move is linear in the shape's offsets, so
+    /// any mix of shapes keeps them on the lid too: no farther from their lid points than
+    /// at the neutral (within the tolerance).
     pub(crate) fn keep_on_lid(&self, eye: &Eye, neutral: &[Vec3], shapes: &mut [Blendshape]) -> LashFollow {
         let lid = eye.lid.at(neutral, GRID_CELL_CM, QUERY_RADIUS_CM);
-        let held: Vec<(&Strand, [u32; 3], [f32; 3])> =
-            self.strands.iter().filter_map(|s| lid.closest(neutral[s.vertices[0] as usize], QUERY_RADIUS_CM).map(|c| (s, c.triangle, c.bary))).collect();
+        // Per strand, its vertices on the lid (the checks' lash roots: the root and, on
+        // most cards, the next vertex, within 1 mm of the lid) each with its lid point; a
+        // strand whose root has none is left to the drive.
+        let held: Vec<(&Strand, Vec<(usize, [u32; 3], [f32; 3])>)> = self
+            .strands
+            .iter()
+            .filter_map(|s| {
+                let on: Vec<(usize, [u32; 3], [f32; 3])> = s
+                    .vertices
+                    .iter()
+                    .enumerate()
+                    .take_while(|(i, v)| *i == 0 || eye.lash_roots.binary_search(v).is_ok())
+                    .map_while(|(i, &v)| lid.closest(neutral[v as usize], QUERY_RADIUS_CM).map(|c| (i, c.triangle, c.bary)))
+                    .collect();
+                (!on.is_empty()).then_some((s, on))
+            })
+            .collect();
         let moved: Vec<(f32, bool)> = shapes
             .par_iter_mut()
             .map(|shape| {
@@ -201,13 +218,19 @@ impl EyeLashes {
                 let at = |v: u32| delta.get(&v).copied().unwrap_or(Vec3::ZERO);
                 let mut add = Vec::new();
                 let mut largest: f32 = 0.0;
-                for (strand, triangle, bary) in &held {
-                    let lid_motion: Vec3 = triangle.iter().zip(bary).map(|(&v, w)| *w * at(v)).sum();
-                    let lag = lid_motion - at(strand.vertices[0]);
-                    if lag.length() > FOLLOW_TOL_CM {
-                        largest = largest.max(lag.length());
-                        add.extend(strand.vertices.iter().map(|&v| (v, lag)));
+                for (strand, on) in &held {
+                    // Each vertex on the lid follows its own lid point; the rest of the
+                    // strand moves with the last of them.
+                    let lags: Vec<Vec3> = on
+                        .iter()
+                        .map(|(i, triangle, bary)| triangle.iter().zip(bary).map(|(&v, w)| *w * at(v)).sum::<Vec3>() - at(strand.vertices[*i]))
+                        .collect();
+                    if lags.iter().all(|l| l.length() <= FOLLOW_TOL_CM) {
+                        continue;
                     }
+                    largest = lags.iter().map(|l| l.length()).fold(largest, f32::max);
+                    let last = *lags.last().expect("a vertex on the lid");
+                    add.extend(strand.vertices.iter().enumerate().map(|(i, &v)| (v, lags.get(i).copied().unwrap_or(last))));
                 }
                 let changed = !add.is_empty();
                 if changed {
@@ -300,3 +323,4 @@ impl EyeLashes {
         (moved, report)
     }
 }
+

@@ -79,3 +79,20 @@ fn a_real_scans_default_rig_passes_every_assembly_check() {
     let max = moved.iter().map(|&i| a.assembly.neutral.positions[i].distance(neutral[i])).fold(0.0, f32::max);
     assert!(!moved.is_empty() && moved.len() < 1500 && max < 0.3, "{} skin vertices moved, up to {} mm", moved.len(), 10.0 * max);
 }
+
+/// The sampled identity of `generate --seed 2`: the default network's right blink,
+/// lengthened to close its lids, left the lash roots behind the lid margin (1.53 mm at
+/// eyeBlink_R against the template's 0.90 mm), until the lashes were kept on the lids.
+#[test]
+fn a_lengthened_blink_keeps_the_lashes_on_the_lid() {
+    let template = Template::load(&LoadOptions::default(), &Silent).expect("ICT-FaceKit template");
+    let neutral = facerig_core::identity::sample_identity(&template, 2, 1.0).1.positions;
+    let a = default_rig_passes(&template, &neutral);
+    let follow = a.report["lashes_on_lids"].as_array().expect("lashes_on_lids");
+    assert_eq!(follow.len(), 2);
+    for eye in follow {
+        assert_eq!(eye["strands_on_lid"], eye["strands"], "{eye}");
+        assert!(eye["shapes_changed"].as_u64().unwrap() > 0, "{eye}");
+    }
+    assert!(a.report["checks"]["lash_to_lid"]["value_mm"].as_f64().unwrap() < 1.2);
+}
