@@ -395,14 +395,14 @@ impl Assembler {
         Ok(NeutralFit { positions, coefficients: c, bodies: body_fits, report })
     }
 
-    /// The blendshapes with their secondary-part offsets rebuilt from the face (the skin
-    /// offsets are kept as given; whatever the input had on secondary parts is replaced).
     /// Keeps the lash roots on the lids at every shape, after the drive (and anything
     /// else that moves the lids) gave the shapes their offsets.
     pub fn keep_lashes_on_lids(&self, neutral: &[Vec3], shapes: &mut [Blendshape]) -> [crate::lashes::LashFollow; 2] {
         self.seating.keep_lashes_on_lids(neutral, shapes)
     }
 
+    /// The blendshapes with their secondary-part offsets rebuilt from the face (the skin
+    /// offsets are kept as given; whatever the input had on secondary parts is replaced).
     pub fn drive(&self, template: &Template, fit: &NeutralFit, shapes: &[Blendshape]) -> Result<(Vec<Blendshape>, DriveReport), AssemblyError> {
         check_shapes(template, shapes)?;
         let n_shapes = template.blendshapes.len();

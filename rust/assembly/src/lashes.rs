@@ -78,7 +78,7 @@ const FOLLOW_TOL_CM: f32 = 0.005;
 /// What keeping one eye's lash roots on the lid at every shape did.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct LashFollow {
-    /// Strands whose root has a lid point at the neutral (of all).
+    /// Strands held (their root has a lid point at the neutral), of all.
     pub strands_on_lid: usize,
     pub strands: usize,
     /// Shapes where a strand was moved, and the largest move (mm) with its shape.
@@ -179,7 +179,6 @@ impl EyeLashes {
         if lifts == s.upper { q } else { q.inverse() }
     }
 
-    /// Turns the strands of `points` out of the pupil's opening (see the module docs).
     /// Keeps each strand's root on the lid at every shape, as at the neutral. The drive
     /// carries a lash with the skin near it, so where a shape moves the lid margin far
     /// (a blink that assembly lengthened to close the lids: `crate::blink`) the roots lag
@@ -249,6 +248,7 @@ impl EyeLashes {
         }
     }
 
+    /// Turns the strands of `points` out of the pupil's opening (see the module docs).
     pub(crate) fn lift(&self, points: &mut [Vec3]) -> LashLift {
         let (moved, mut report) = self.turns(points);
         for (v, p) in moved {
@@ -323,4 +323,3 @@ impl EyeLashes {
         (moved, report)
     }
 }
-
