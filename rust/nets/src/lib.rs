@@ -5,9 +5,11 @@
 //! - [`face`]: the face region's geometry images, sampling taps, branches, regularizer weights.
 //! - [`pack`]: the training pack (`facerig-usd train-data`).
 //! - [`model`]: the networks (candle), built from the config in each weight file.
+//! - [`conv`]: the networks' convolutions on the CPU (implicit GEMM over pixel-major maps).
 //! - [`predictor`]: a subject's learned blendshapes from its neutral.
 
 pub mod compact;
+pub mod conv;
 pub mod eval;
 pub mod face;
 pub mod model;

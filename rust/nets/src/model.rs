@@ -2,14 +2,18 @@
 //! names are the PyTorch state-dict names; the layout comes from the config JSON that the
 //! export stores in each safetensors file (`facerig_config`).
 //!
-//! Transposed 4×4 stride-2 convolutions run as four 2×2 convolutions (one per output
-//! phase) interleaved into the output, which uses candle's im2col + matrix-multiply
-//! convolution instead of its direct transposed-convolution loop
-//! ([`UpsampleImpl::Phases`]; `Native` keeps candle's `conv_transpose2d`, for comparison).
+//! The convolutions, instance norms and activations run on the project's own CPU
+//! convolutions (`crate::conv`: implicit GEMM over pixel-major maps, transposed
+//! convolutions as four 2×2 phase convolutions; [`UpsampleImpl::Phases`], the default);
+//! `Native` runs every layer in candle (`conv2d`, `conv_transpose2d`, `GroupNorm`), the
+//! reference the fast path is compared with. Linear layers and the generators' output
+//! bookkeeping are candle's in both.
 
+use crate::conv::{self, Act, Map};
 use crate::NetsError;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::VarBuilder;
+use rayon::prelude::*;
 use std::path::Path;
 
 pub const NORM_EPS: f64 = 1e-5;
@@ -46,11 +50,20 @@ pub struct WeightPredictorConfig {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum UpsampleImpl {
-    /// Four 2×2 convolutions, one per output phase (fast path).
+    /// `crate::conv` (fast path): transposed convolutions as four 2×2 convolutions, one per
+    /// output phase, every convolution an implicit GEMM.
     #[default]
     Phases,
-    /// candle's `conv_transpose2d`.
+    /// candle's own `conv2d`, `conv_transpose2d` and `GroupNorm`.
     Native,
+}
+
+fn values(t: &Tensor) -> candle_core::Result<Vec<f32>> {
+    t.flatten_all()?.to_vec1()
+}
+
+fn to_maps(x: &Tensor) -> Result<Vec<Map>, NetsError> {
+    Map::from_tensor(x)
 }
 
 pub(crate) struct Conv {
@@ -58,6 +71,7 @@ pub(crate) struct Conv {
     bias: Tensor,
     stride: usize,
     padding: usize,
+    fast: conv::Conv2d,
 }
 
 impl Conv {
@@ -71,16 +85,24 @@ impl Conv {
     ) -> candle_core::Result<Conv> {
         let weight = vb.get((c_out, c_in, k, k), "weight")?;
         let bias = vb.get(c_out, "bias")?.reshape((1, c_out, 1, 1))?;
+        let fast = conv::Conv2d::new(&values(&weight)?, &values(&bias)?, c_in, c_out, k, stride, padding)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         Ok(Conv {
             weight,
             bias,
             stride,
             padding,
+            fast,
         })
     }
+    /// candle's convolution (`UpsampleImpl::Native`).
     pub(crate) fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
             .broadcast_add(&self.bias)
+    }
+    /// The fast path, with its activation.
+    pub(crate) fn run(&self, x: &Map, act: Act) -> Result<Map, NetsError> {
+        self.fast.forward(x, act)
     }
 }
 
@@ -88,103 +110,71 @@ impl Conv {
 pub(crate) struct ConvT {
     /// PyTorch layout `[c_in, c_out, 4, 4]`.
     weight: Tensor,
-    /// Per output phase (py, px): a `[c_out, c_in, 2, 2]` convolution kernel.
-    phases: [Tensor; 4],
     bias: Tensor,
-    imp: UpsampleImpl,
+    fast: conv::ConvT2d,
 }
 
 impl ConvT {
-    pub(crate) fn load(
-        vb: VarBuilder,
-        c_in: usize,
-        c_out: usize,
-        imp: UpsampleImpl,
-    ) -> candle_core::Result<ConvT> {
+    pub(crate) fn load(vb: VarBuilder, c_in: usize, c_out: usize) -> candle_core::Result<ConvT> {
         let weight = vb.get((c_in, c_out, 4, 4), "weight")?;
         let bias = vb.get(c_out, "bias")?.reshape((1, c_out, 1, 1))?;
-        // Output row 2m + py reads input rows (m − 1, m) with kernel rows (3, 1) for py = 0,
-        // and (m, m + 1) with kernel rows (2, 0) for py = 1; likewise for columns.
-        let taps = |p: usize| -> [usize; 2] {
-            if p == 0 {
-                [3, 1]
-            } else {
-                [2, 0]
-            }
-        };
-        let wt = weight.transpose(0, 1)?.contiguous()?; // [c_out, c_in, 4, 4]
-        let mut phases = Vec::with_capacity(4);
-        for py in 0..2 {
-            for px in 0..2 {
-                let [a0, a1] = taps(py);
-                let [b0, b1] = taps(px);
-                let rows: Vec<Tensor> = [a0, a1]
-                    .iter()
-                    .map(|&ky| {
-                        let cols: Vec<Tensor> = [b0, b1]
-                            .iter()
-                            .map(|&kx| wt.narrow(2, ky, 1)?.narrow(3, kx, 1))
-                            .collect::<candle_core::Result<_>>()?;
-                        Tensor::cat(&cols, 3)
-                    })
-                    .collect::<candle_core::Result<_>>()?;
-                phases.push(Tensor::cat(&rows, 2)?.contiguous()?);
-            }
-        }
-        let phases: [Tensor; 4] = phases.try_into().expect("four phases");
-        Ok(ConvT {
-            weight,
-            phases,
-            bias,
-            imp,
-        })
+        let fast = conv::ConvT2d::new(&values(&weight)?, &values(&bias)?, c_in, c_out)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        Ok(ConvT { weight, bias, fast })
     }
 
+    /// candle's `conv_transpose2d` (`UpsampleImpl::Native`).
     pub(crate) fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match self.imp {
-            UpsampleImpl::Native => x
-                .conv_transpose2d(&self.weight, 1, 0, 2, 1)?
-                .broadcast_add(&self.bias),
-            UpsampleImpl::Phases => {
-                let (b, _, h, w) = x.dims4()?;
-                // Pad once on every side; phase (py, px) reads the window starting at (py, px).
-                let xp = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
-                let mut rows = Vec::with_capacity(2);
-                for py in 0..2 {
-                    let mut cols = Vec::with_capacity(2);
-                    for px in 0..2 {
-                        let win = xp.narrow(2, py, h + 1)?.narrow(3, px, w + 1)?;
-                        cols.push(win.conv2d(&self.phases[2 * py + px], 0, 1, 1, 1)?);
-                    }
-                    rows.push(Tensor::stack(&cols, 4)?); // [b, c, h, w, 2 (px)]
-                }
-                let y = Tensor::stack(&rows, 3)?; // [b, c, h, 2 (py), w, 2 (px)]
-                let c = y.dim(1)?;
-                y.reshape((b, c, 2 * h, 2 * w))?.broadcast_add(&self.bias)
-            }
-        }
+        x.conv_transpose2d(&self.weight, 1, 0, 2, 1)?
+            .broadcast_add(&self.bias)
+    }
+
+    /// The fast path (four phase convolutions), with its activation.
+    pub(crate) fn run(&self, x: &Map, act: Act) -> Result<Map, NetsError> {
+        self.fast.forward(x, act)
     }
 }
 
 pub(crate) struct ResBlock {
     conv1: Conv,
     norm1: candle_nn::GroupNorm,
+    fast_norm1: conv::InstanceNorm,
     conv2: Conv,
     norm2: candle_nn::GroupNorm,
+    fast_norm2: conv::InstanceNorm,
+}
+
+fn instance_norm(vb: VarBuilder, ch: usize) -> candle_core::Result<(candle_nn::GroupNorm, conv::InstanceNorm)> {
+    let (g, b) = (vb.get(ch, "weight")?, vb.get(ch, "bias")?);
+    let fast = conv::InstanceNorm::new(&values(&g)?, &values(&b)?, NORM_EPS).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+    Ok((candle_nn::GroupNorm::new(g, b, ch, ch, NORM_EPS)?, fast))
 }
 
 impl ResBlock {
     pub(crate) fn load(vb: VarBuilder, ch: usize) -> candle_core::Result<ResBlock> {
+        let (norm1, fast_norm1) = instance_norm(vb.pp("norm1"), ch)?;
+        let (norm2, fast_norm2) = instance_norm(vb.pp("norm2"), ch)?;
         Ok(ResBlock {
             conv1: Conv::load(vb.pp("conv1"), ch, ch, 3, 1, 1)?,
-            norm1: candle_nn::group_norm(ch, ch, NORM_EPS, vb.pp("norm1"))?,
+            norm1,
+            fast_norm1,
             conv2: Conv::load(vb.pp("conv2"), ch, ch, 3, 1, 1)?,
-            norm2: candle_nn::group_norm(ch, ch, NORM_EPS, vb.pp("norm2"))?,
+            norm2,
+            fast_norm2,
         })
     }
+    /// candle's layers (`UpsampleImpl::Native`).
     pub(crate) fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let h = self.norm1.forward(&self.conv1.forward(x)?)?.relu()?;
         x + self.norm2.forward(&self.conv2.forward(&h)?)?
+    }
+    /// The fast path: each norm from its convolution's sums, the ReLU and the skip fused in.
+    pub(crate) fn run(&self, x: &Map) -> Result<Map, NetsError> {
+        let (mut h, s) = self.conv1.fast.forward_stats(x, Act::Identity)?;
+        self.fast_norm1.apply(&mut h, &s, Act::Relu, None)?;
+        let (mut y, s) = self.conv2.fast.forward_stats(&h, Act::Identity)?;
+        self.fast_norm2.apply(&mut y, &s, Act::Identity, Some(x))?;
+        Ok(y)
     }
 }
 
@@ -192,6 +182,7 @@ struct Encoder {
     down: Vec<Conv>,
     res: Vec<ResBlock>,
     fc: candle_nn::Linear,
+    imp: UpsampleImpl,
 }
 
 impl Encoder {
@@ -201,6 +192,7 @@ impl Encoder {
         channels: &[usize],
         res_blocks: usize,
         code: usize,
+        imp: UpsampleImpl,
     ) -> candle_core::Result<Encoder> {
         let mut down = Vec::new();
         let mut prev = c_in;
@@ -212,17 +204,36 @@ impl Encoder {
             .map(|k| ResBlock::load(vb.pp("res").pp(k), prev))
             .collect::<candle_core::Result<_>>()?;
         let fc = candle_nn::linear(prev * 16, code, vb.pp("fc"))?;
-        Ok(Encoder { down, res, fc })
+        Ok(Encoder { down, res, fc, imp })
     }
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let mut x = x.clone();
-        for conv in &self.down {
-            x = conv.forward(&x)?.relu()?;
+    fn forward(&self, x: &Tensor) -> Result<Tensor, NetsError> {
+        let x = match self.imp {
+            UpsampleImpl::Native => {
+                let mut x = x.clone();
+                for conv in &self.down {
+                    x = conv.forward(&x)?.relu()?;
+                }
+                for block in &self.res {
+                    x = block.forward(&x)?;
+                }
+                x
+            }
+            UpsampleImpl::Phases => return self.run(to_maps(x)?, x.device()),
+        };
+        Ok(self.fc.forward(&x.flatten_from(1)?)?.relu()?)
+    }
+    /// The fast path: one map per image → codes `[B, code]`.
+    fn run(&self, mut maps: Vec<Map>, device: &Device) -> Result<Tensor, NetsError> {
+        for m in maps.iter_mut() {
+            for conv in &self.down {
+                *m = conv.run(m, Act::Relu)?;
+            }
+            for block in &self.res {
+                *m = block.run(m)?;
+            }
         }
-        for block in &self.res {
-            x = block.forward(&x)?;
-        }
-        self.fc.forward(&x.flatten_from(1)?)?.relu()
+        let x = Map::to_tensor(&maps, device)?;
+        Ok(self.fc.forward(&x.flatten_from(1)?)?.relu()?)
     }
 }
 
@@ -231,6 +242,7 @@ struct Decoder {
     start: usize,
     res: Vec<ResBlock>,
     up: Vec<ConvT>,
+    imp: UpsampleImpl,
 }
 
 impl Decoder {
@@ -252,29 +264,55 @@ impl Decoder {
             .iter()
             .zip(&outs)
             .enumerate()
-            .map(|(k, (&a, &b))| ConvT::load(vb.pp("up").pp(k), a, b, imp))
+            .map(|(k, (&a, &b))| ConvT::load(vb.pp("up").pp(k), a, b))
             .collect::<candle_core::Result<_>>()?;
         Ok(Decoder {
             fc,
             start: channels[0],
             res,
             up,
+            imp,
         })
     }
-    fn forward(&self, z: &Tensor) -> candle_core::Result<Tensor> {
+    fn forward(&self, z: &Tensor) -> Result<Tensor, NetsError> {
         let b = z.dim(0)?;
-        let mut x = self.fc.forward(z)?.relu()?.reshape((b, self.start, 4, 4))?;
-        for block in &self.res {
-            x = block.forward(&x)?;
-        }
+        let x = self.fc.forward(z)?.relu()?.reshape((b, self.start, 4, 4))?;
         let last = self.up.len() - 1;
-        for (k, conv) in self.up.iter().enumerate() {
-            x = conv.forward(&x)?;
-            if k < last {
-                x = x.relu()?;
+        match self.imp {
+            UpsampleImpl::Native => {
+                let mut x = x;
+                for block in &self.res {
+                    x = block.forward(&x)?;
+                }
+                for (k, conv) in self.up.iter().enumerate() {
+                    x = conv.forward(&x)?;
+                    if k < last {
+                        x = x.relu()?;
+                    }
+                }
+                Ok(x)
+            }
+            UpsampleImpl::Phases => Map::to_tensor(&self.run(&x)?, x.device()),
+        }
+    }
+    /// The fast path: `[B, start, 4, 4]` → one output map per image.
+    fn run(&self, x: &Tensor) -> Result<Vec<Map>, NetsError> {
+        let last = self.up.len() - 1;
+        let mut maps = to_maps(x)?;
+        for m in maps.iter_mut() {
+            for block in &self.res {
+                *m = block.run(m)?;
+            }
+            for (k, conv) in self.up.iter().enumerate() {
+                *m = conv.run(m, if k < last { Act::Relu } else { Act::Identity })?;
             }
         }
-        Ok(x)
+        Ok(maps)
+    }
+    /// The fast path from codes `[B, code]`.
+    fn run_code(&self, z: &Tensor) -> Result<Vec<Map>, NetsError> {
+        let b = z.dim(0)?;
+        self.run(&self.fc.forward(z)?.relu()?.reshape((b, self.start, 4, 4))?)
     }
 }
 
@@ -295,6 +333,12 @@ pub struct Generator {
     inverse: Tensor,
     active: Tensor,
     mask: Option<Tensor>,
+    /// The fast path's output bookkeeping: each shape's (branch, place in it), its
+    /// activity scale and its `[R, R]` support mask.
+    slots: Vec<(usize, usize)>,
+    active_scale: Vec<f32>,
+    mask_values: Option<Vec<f32>>,
+    imp: UpsampleImpl,
 }
 
 impl Generator {
@@ -326,6 +370,7 @@ impl Generator {
             &c.enc_channels,
             c.enc_res_blocks,
             c.code,
+            imp,
         )?;
         let decoders = c
             .branches
@@ -357,6 +402,14 @@ impl Generator {
         } else {
             None
         };
+        let mut slots = vec![(0, 0); c.shapes];
+        for (k, b) in c.branches.iter().enumerate() {
+            for (j, &i) in b.iter().enumerate() {
+                slots[i] = (k, j);
+            }
+        }
+        let active_scale = values(&active)?;
+        let mask_values = mask.as_ref().map(values).transpose()?;
         Ok(Generator {
             config,
             encoder,
@@ -364,6 +417,10 @@ impl Generator {
             inverse,
             active,
             mask,
+            slots,
+            active_scale,
+            mask_values,
+            imp,
         })
     }
 
@@ -372,11 +429,15 @@ impl Generator {
     pub fn forward(&self, x: &Tensor, initial: Option<&Tensor>) -> Result<Tensor, NetsError> {
         let c = &self.config;
         let (b, r) = (x.dim(0)?, c.resolution);
+        if c.residual && initial.is_none() {
+            return Err(NetsError::Invalid("the tuning generator needs the initial offsets".into()));
+        }
+        if self.imp == UpsampleImpl::Phases {
+            return self.run(x, initial);
+        }
         let mut h = (x * c.in_scale)?;
         if c.residual {
-            let initial = initial.ok_or_else(|| {
-                NetsError::Invalid("the tuning generator needs the initial offsets".into())
-            })?;
+            let initial = initial.expect("checked");
             h = Tensor::cat(
                 &[
                     h,
@@ -389,8 +450,8 @@ impl Generator {
         let parts: Vec<Tensor> = self
             .decoders
             .iter()
-            .map(|d| d.forward(&code)?.reshape((b, (), 3, r, r)))
-            .collect::<candle_core::Result<_>>()?;
+            .map(|d| Ok(d.forward(&code)?.reshape((b, (), 3, r, r))?))
+            .collect::<Result<_, NetsError>>()?;
         let mut out = Tensor::cat(&parts, 1)?
             .index_select(&self.inverse, 1)?
             .broadcast_mul(&self.active)?;
@@ -401,6 +462,61 @@ impl Generator {
             (true, Some(i)) => (i + out)?,
             _ => out,
         })
+    }
+
+    /// The fast path: the input maps, both networks and the output bookkeeping (branch
+    /// order, activity, mask, the tuning stage's residual) as one pass each, outside candle.
+    fn run(&self, x: &Tensor, initial: Option<&Tensor>) -> Result<Tensor, NetsError> {
+        let c = &self.config;
+        let (b, ch, h, w) = x.dims4()?;
+        let (r, n) = (c.resolution, c.shapes);
+        if (ch, h, w) != (3, r, r) {
+            return Err(NetsError::Invalid(format!("generator input [{b}, {ch}, {h}, {w}], expected [B, 3, {r}, {r}]")));
+        }
+        let plane = r * r;
+        let xv = values(x)?;
+        let init = match (c.residual, initial) {
+            (true, Some(i)) => {
+                if i.elem_count() != b * n * 3 * plane {
+                    return Err(NetsError::Invalid(format!("initial offsets {:?}, expected [{b}, {n}, 3, {r}, {r}]", i.dims())));
+                }
+                Some(values(i)?)
+            }
+            _ => None,
+        };
+        let cin = 3 + if c.residual { 3 * n } else { 0 };
+        let maps = (0..b)
+            .map(|k| {
+                let mut chw = Vec::with_capacity(cin * plane);
+                chw.extend(xv[k * 3 * plane..(k + 1) * 3 * plane].iter().map(|v| v * c.in_scale as f32));
+                if let Some(i) = &init {
+                    chw.extend(i[k * 3 * n * plane..(k + 1) * 3 * n * plane].iter().map(|v| v / c.out_scale as f32));
+                }
+                Map::from_chw(&chw, cin, r, r)
+            })
+            .collect();
+        let code = self.encoder.run(maps, x.device())?;
+        let parts: Vec<Vec<Map>> = self.decoders.iter().map(|d| d.run_code(&code)).collect::<Result<_, _>>()?;
+        let mut out = vec![0.0f32; b * n * 3 * plane];
+        out.par_chunks_mut(3 * plane).enumerate().for_each(|(bi, dst)| {
+            let (k, i) = (bi / n, bi % n);
+            let (br, j) = self.slots[i];
+            let part = &parts[br][k];
+            let a = self.active_scale[i];
+            for d in 0..3 {
+                for p in 0..plane {
+                    let mut v = part.data[p * part.c + 3 * j + d] * a;
+                    if let Some(m) = &self.mask_values {
+                        v *= m[i * plane + p];
+                    }
+                    if let Some(init) = &init {
+                        v += init[bi * 3 * plane + d * plane + p];
+                    }
+                    dst[d * plane + p] = v;
+                }
+            }
+        });
+        Ok(Tensor::from_vec(out, (b, n, 3, r, r), x.device())?)
     }
 }
 
@@ -422,7 +538,8 @@ impl WeightPredictor {
             config.enc_channels.len(),
             "weight predictor",
         )?;
-        let encoder = Encoder::load(vb.pp("encoder"), 3, &config.enc_channels, 0, config.hidden)?;
+        // The weight predictor has no transposed convolutions; it always runs the fast path.
+        let encoder = Encoder::load(vb.pp("encoder"), 3, &config.enc_channels, 0, config.hidden, UpsampleImpl::Phases)?;
         let hidden = candle_nn::linear(config.hidden, config.hidden, vb.pp("hidden"))?;
         let out = candle_nn::linear(config.hidden, config.shapes, vb.pp("out"))?;
         Ok(WeightPredictor {

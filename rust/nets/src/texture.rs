@@ -13,9 +13,11 @@
 //!
 //! Every network is a pix2pixHD-style encoder–decoder: a 3×3 head convolution, 4×4
 //! stride-2 convolutions down, instance-norm residual blocks, transposed 4×4 stride-2
-//! convolutions up (run as four 2×2 phase convolutions, `UpsampleImpl::Phases`), the head's
-//! features added back (a long skip), and a 3×3 output convolution.
+//! convolutions up, the head's features added back (a long skip), and a 3×3 output
+//! convolution. `UpsampleImpl::Phases` (the default) runs them on `crate::conv`, `Native`
+//! on candle's own layers.
 
+use crate::conv::{Act, Map};
 use crate::model::{with_path, Conv, ConvT, NetworkFile, ResBlock, UpsampleImpl};
 use crate::NetsError;
 use candle_core::{DType, Device, Tensor};
@@ -67,6 +69,7 @@ pub struct TextureNet {
     res: Vec<ResBlock>,
     up: Vec<ConvT>,
     out: Conv,
+    imp: UpsampleImpl,
 }
 
 impl TextureNet {
@@ -87,10 +90,10 @@ impl TextureNet {
         let up = (1..c.len())
             .rev()
             .enumerate()
-            .map(|(i, k)| ConvT::load(vb.pp("up").pp(i), c[k], c[k - 1], imp))
+            .map(|(i, k)| ConvT::load(vb.pp("up").pp(i), c[k], c[k - 1]))
             .collect::<candle_core::Result<_>>()?;
         let out = Conv::load(vb.pp("out"), c[0], config.out_channels, 3, 1, 1)?;
-        Ok(TextureNet { config, head, down, res, up, out })
+        Ok(TextureNet { config, head, down, res, up, out, imp })
     }
 
     /// Multiple the spatial size must be of (padded with zeros otherwise).
@@ -104,20 +107,56 @@ impl TextureNet {
         let m = self.multiple();
         let (hp, wp) = (h.div_ceil(m) * m, w.div_ceil(m) * m);
         let x = if (hp, wp) != (h, w) { x.pad_with_zeros(2, 0, hp - h)?.pad_with_zeros(3, 0, wp - w)? } else { x.clone() };
-        let head = self.head.forward(&x)?.relu()?;
-        let mut y = head.clone();
+        let y = match self.imp {
+            UpsampleImpl::Native => {
+                let head = self.head.forward(&x)?.relu()?;
+                let mut y = head.clone();
+                for conv in &self.down {
+                    y = conv.forward(&y)?.relu()?;
+                }
+                for block in &self.res {
+                    y = block.forward(&y)?;
+                }
+                for conv in &self.up {
+                    y = conv.forward(&y)?.relu()?;
+                }
+                let y = if self.up.is_empty() { y } else { (y + head)? };
+                self.out.forward(&y)?
+            }
+            UpsampleImpl::Phases => {
+                let maps = Map::from_tensor(&x)?
+                    .iter()
+                    .map(|m| self.run(m))
+                    .collect::<Result<Vec<_>, NetsError>>()?;
+                Map::to_tensor(&maps, x.device())?
+            }
+        };
+        let y = (y * self.config.out_scale)?;
+        Ok(if (hp, wp) != (h, w) { y.narrow(2, 0, h)?.narrow(3, 0, w)? } else { y })
+    }
+
+    /// The fast path on one padded image, up to the output convolution (before `out_scale`).
+    fn run(&self, x: &Map) -> Result<Map, NetsError> {
+        let head = self.head.run(x, Act::Relu)?;
+        let mut y = None::<Map>;
         for conv in &self.down {
-            y = conv.forward(&y)?.relu()?;
+            y = Some(conv.run(y.as_ref().unwrap_or(&head), Act::Relu)?);
         }
         for block in &self.res {
-            y = block.forward(&y)?;
+            y = Some(block.run(y.as_ref().unwrap_or(&head))?);
         }
         for conv in &self.up {
-            y = conv.forward(&y)?.relu()?;
+            y = Some(conv.run(y.as_ref().unwrap_or(&head), Act::Relu)?);
         }
-        let y = if self.up.is_empty() { y } else { (y + head)? };
-        let y = (self.out.forward(&y)? * self.config.out_scale)?;
-        Ok(if (hp, wp) != (h, w) { y.narrow(2, 0, h)?.narrow(3, 0, w)? } else { y })
+        let y = match y {
+            Some(mut y) if !self.up.is_empty() => {
+                y.add_assign(&head);
+                y
+            }
+            Some(y) => y,
+            None => head,
+        };
+        self.out.run(&y, Act::Identity)
     }
 }
 
@@ -129,6 +168,7 @@ pub struct SuperRes {
     res: Vec<ResBlock>,
     up: ConvT,
     out: Conv,
+    imp: UpsampleImpl,
 }
 
 impl SuperRes {
@@ -136,20 +176,38 @@ impl SuperRes {
         let c = *config.channels.first().ok_or_else(|| NetsError::Invalid("super_res config: no channels".into()))?;
         let head = Conv::load(vb.pp("head"), config.in_channels, c, 3, 1, 1)?;
         let res = (0..config.res_blocks).map(|k| ResBlock::load(vb.pp("res").pp(k), c)).collect::<candle_core::Result<_>>()?;
-        let up = ConvT::load(vb.pp("up"), c, c, imp)?;
+        let up = ConvT::load(vb.pp("up"), c, c)?;
         let out = Conv::load(vb.pp("out"), c, config.out_channels, 3, 1, 1)?;
-        Ok(SuperRes { config, head, res, up, out })
+        Ok(SuperRes { config, head, res, up, out, imp })
     }
 
     /// `x` `[B, C, H, W]` → `[B, C, 2H, 2W]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, NetsError> {
         let (_, _, h, w) = x.dims4()?;
-        let mut y = self.head.forward(x)?.relu()?;
-        for block in &self.res {
-            y = block.forward(&y)?;
-        }
-        let y = self.up.forward(&y)?.relu()?;
-        let residual = (self.out.forward(&y)? * self.config.out_scale)?;
+        let residual = match self.imp {
+            UpsampleImpl::Native => {
+                let mut y = self.head.forward(x)?.relu()?;
+                for block in &self.res {
+                    y = block.forward(&y)?;
+                }
+                let y = self.up.forward(&y)?.relu()?;
+                self.out.forward(&y)?
+            }
+            UpsampleImpl::Phases => {
+                let maps = Map::from_tensor(x)?
+                    .iter()
+                    .map(|m| {
+                        let mut y = self.head.run(m, Act::Relu)?;
+                        for block in &self.res {
+                            y = block.run(&y)?;
+                        }
+                        self.out.run(&self.up.run(&y, Act::Relu)?, Act::Identity)
+                    })
+                    .collect::<Result<Vec<_>, NetsError>>()?;
+                Map::to_tensor(&maps, x.device())?
+            }
+        };
+        let residual = (residual * self.config.out_scale)?;
         Ok((x.upsample_nearest2d(2 * h, 2 * w)? + residual)?)
     }
 }
