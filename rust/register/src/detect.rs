@@ -765,6 +765,9 @@ pub struct Detected {
     pub up: Vec3,
     /// The best search view's detector score.
     pub score: f64,
+    /// Whether the views were rendered with the scan's albedo (else a plain skin tone on
+    /// the shading alone).
+    pub textured: bool,
     /// Median residual of the similarity over the correspondences (input units × 10: mm for cm input).
     pub residual_mm: f64,
     /// Images given to the detector.
@@ -1073,6 +1076,7 @@ pub fn detect_landmarks_with(
         view_dir: -forward,
         up: pose.rotate(TEMPLATE_UP).normalize(),
         score,
+        textured: surface.textured(),
         residual_mm: fit.residual * 10.0,
         views_tried,
         faces_found: (found_search, found_closeup),

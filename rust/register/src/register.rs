@@ -424,7 +424,14 @@ pub fn register(
         }
         detection.brows = if dlib_brows { "dlib (iBUG 300-W shape predictor)" } else { "MediaPipe contours (reported, not fitted)" }.into();
         detection.landmarks = detected68.iter().map(|p| p.map(|p| to_raw.apply(p).to_array())).collect();
-        if angle < 15.0 && (ratio.ln()).abs() < 0.1 {
+        // On an untextured scan the detector sees only the shading: its pose still takes
+        // part in the arbitration, but its points are not landmarks. Side by side (#23,
+        // docs/real-scans.md "Untextured scans"), its correspondences made every annotated
+        // untextured scan's landmarks worse than the geometry alone: james 2.96 → 3.26 mm,
+        // demoFace 2.98 → 3.22, flame-fitting's scan 3.05 → 3.15.
+        if !d.textured {
+            detection.status = "not used: an untextured scan (the detector sees only its shading; its pose took part in the search)".into();
+        } else if angle < 15.0 && (ratio.ln()).abs() < 0.1 {
             lm_scan = d.correspondences.clone();
             // dlib's brows (the iBUG convention) are fitted, and held through every
             // non-rigid level: the template's brow vertices sit on the brow ridge, the

@@ -96,6 +96,29 @@ fn james_with_the_detector_is_within_the_landmark_target() {
     assert!(nose.mean < 2.0, "{nose:?}");
 }
 
+/// james without its albedo (an untextured scan) and with the detector: the detector sees
+/// only the shading, so its points are not used as landmarks and the registration is the
+/// geometry's (docs/real-scans.md, "Untextured scans": with them james was 3.26 mm, the
+/// geometry alone 2.96). Needs the detector (`bash scripts/landmarks-env.sh`): without it
+/// this fails rather than skips.
+#[test]
+fn an_untextured_scan_is_registered_from_its_geometry_not_the_detectors_points() {
+    let detector = facerig_register::detect::Detector::find().unwrap_or_else(|| panic!("{}", facerig_register::detect::MISSING_DETECTOR));
+    let options = Options { detector: Some(detector), ..Options::default() };
+    let mesh = read("james/james.obj");
+    let scan = Scan::from_mesh(&mesh, Path::new("james.obj")).unwrap();
+    let reg = register(template(), scan, None, &options, &Silent).unwrap();
+    assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
+    assert!(reg.detection.status.starts_with("not used: an untextured scan"), "{}", reg.detection.status);
+    let lm = landmarks::read(&real("james/james.ljson")).unwrap();
+    let reference = landmarks::resolve(&lm, &mesh.positions, Path::new("james.ljson")).unwrap();
+    let groups = reg.landmark_errors(template(), &reference);
+    let mean = mean_without_jaw(&groups);
+    eprintln!("james untextured, detector found (set-matched, no jaw): {mean:.2} mm {groups:?}");
+    // Measured 2.96 mm (the geometry's); 3.26 with the detector's points as landmarks.
+    assert!(mean < 3.1, "{mean:.2} mm: {groups:?}");
+}
+
 /// Each real scan turned by a random rotation, in other units (a DCC export at 4.3 cm
 /// per unit, micrometre-free photogrammetry units) and moved: the registration lands on
 /// the same face (its landmarks, mapped back, within 2 mm of the unmoved registration's)
