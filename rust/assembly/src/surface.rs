@@ -43,6 +43,33 @@ pub struct PatchAt<'a> {
     /// Per triangle: the query that last computed its closest point (one that spans
     /// several cells is computed once per query).
     stamp: RefCell<(u32, Vec<u32>)>,
+    /// The cells a query reads ([`near_cells`] for the gridded radius).
+    near: NearCells,
+}
+
+/// The cells around a query's home cell that can hold a triangle within its radius: the
+/// offsets from the home cell with their least possible distance squared from a point
+/// of the home cell, nearest first (so a search stops at the first out of reach).
+struct NearCells {
+    rings: i32,
+    offsets: Vec<([i32; 3], f32)>,
+}
+
+/// [`NearCells`] within `rings` rings of the home cell, for cells of size `cell`.
+fn near_cells(rings: i32, cell: f32) -> NearCells {
+    let mut offsets = Vec::new();
+    for dz in -rings..=rings {
+        for dy in -rings..=rings {
+            for dx in -rings..=rings {
+                // A point of the home cell is at least (|d| − 1) cells from a cell `d` away
+                // along each axis.
+                let gap2: f32 = [dx, dy, dz].iter().map(|&d| ((d.abs() - 1).max(0) as f32 * cell).powi(2)).sum();
+                offsets.push(([dx, dy, dz], gap2));
+            }
+        }
+    }
+    offsets.sort_by(|a, b| a.1.total_cmp(&b.1));
+    NearCells { rings, offsets }
 }
 
 /// Added to each triangle's bounding-sphere radius (cm): far more than the rounding of
@@ -199,7 +226,8 @@ impl Patch {
             .collect();
         let item_spheres = items.iter().map(|&t| spheres[t as usize]).collect();
         let stamp = RefCell::new((0, vec![0; self.triangles.len()]));
-        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, stamp }
+        let near = near_cells((radius / cell).floor() as i32 + 1, cell);
+        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, stamp, near }
     }
 }
 
@@ -334,6 +362,27 @@ impl PointGrid {
 impl PatchAt<'_> {
     /// The closest point within `radius` (cm), or `None` when the patch is farther.
     pub fn closest(&self, x: Vec3, radius: f32) -> Option<Closest> {
+        self.closest_from(x, radius, None)
+    }
+
+    /// [`PatchAt::closest`], with the search started from triangle `seed` (a guess: the
+    /// answer of a neighbouring point, or of this point at an earlier pose). The answer
+    /// does not depend on the seed, only how soon the search can skip what is farther.
+    ///
+    /// The answer is the triangle nearest `x`, and of equally near ones the one the ring
+    /// walk meets first (rings of cells around `x`'s cell in increasing order, each ring
+    /// in [`for_each_cell_on_ring`]'s order, each cell's triangles in index order, a
+    /// triangle met in its first cell), as visiting every triangle of the walked rings in
+    /// that order and keeping the first strictly nearer gives. A tie is decided by that
+    /// order, computed ([`walk_rank`]) only when two tie, so the other triangles may be
+    /// met in any order, and what cannot be nearer than the best so far (or than the
+    /// radius) is skipped: a cell whose box is farther (a triangle listed only in such
+    /// cells lies in them), with every cell after it in [`NearCells`]' order once even
+    /// the least possible distance is; a triangle whose bounding sphere is farther (by
+    /// the spheres' slack, far above the rounding, so its computed distance could not
+    /// have been smaller). A seed, computed first, only tightens that bound from the
+    /// start; it is stamped, so not computed again.
+    pub(crate) fn closest_from(&self, x: Vec3, radius: f32, seed: Option<u32>) -> Option<Closest> {
         let c = self.cell;
         let rel = (x - self.origin) / c;
         let home = [rel.x.floor() as i32, rel.y.floor() as i32, rel.z.floor() as i32];
@@ -345,6 +394,13 @@ impl PatchAt<'_> {
                 return None;
             }
         }
+        let wider;
+        let near = if rings <= self.near.rings {
+            &self.near
+        } else {
+            wider = near_cells(rings, c);
+            &wider
+        };
         let mut stamp = self.stamp.borrow_mut();
         stamp.0 = stamp.0.wrapping_add(1);
         if stamp.0 == 0 {
@@ -353,16 +409,6 @@ impl PatchAt<'_> {
         }
         let id = stamp.0;
         let mut best: Option<(f32, usize, [f32; 3], Vec3)> = None; // (d², triangle, bary, point)
-        // The answer is the triangle nearest `x`, and of equally near ones the one the
-        // ring walk meets first (each cell's triangles in index order, a triangle met in
-        // its first cell): what visiting every triangle of the walked rings in that order
-        // and keeping the first strictly nearer gives. The rings are walked in order (the
-        // stop after a ring below is the same); within them what cannot be nearer than
-        // the best so far (or than the radius, which nothing beyond can be returned for)
-        // is skipped: a cell whose box is farther (a triangle listed only in such cells
-        // lies in them), a triangle whose bounding sphere is (by the spheres' slack, far
-        // above the rounding, so its computed distance could not have been smaller), so
-        // the order the rest are met in only matters for a tie, which goes by the walk.
         let mut bound = radius * radius;
         let mut reach = radius; // √bound
         let mut tied_at = f32::NAN; // the distance² two triangles last tied at
@@ -378,51 +424,68 @@ impl PatchAt<'_> {
             }
             first
         };
-        for r in 0..=rings {
-            for_each_cell_on_ring(home, r, self.dims, |f, cell| {
-                let lo = self.origin + Vec3::new(cell[0] as f32, cell[1] as f32, cell[2] as f32) * c;
-                let gap = (lo - x).max(x - (lo + Vec3::splat(c))).max(Vec3::ZERO);
-                let limit = reach + SPHERE_SLACK_CM;
-                if gap.length_squared() > limit * limit {
-                    return;
+        if let Some(t) = seed.map(|t| t as usize).filter(|&t| t < self.corners.len()) {
+            stamp.1[t] = id;
+            let (q, bary, _) = closest_on_triangle(x, &self.corners[t]);
+            let d2 = x.distance_squared(q);
+            best = Some((d2, t, bary, q));
+            if d2 < bound {
+                bound = d2;
+                reach = d2.sqrt();
+            }
+        }
+        for &(d, least) in &near.offsets {
+            // Every cell from here on is at least this far: out of reach.
+            let limit = reach + SPHERE_SLACK_CM;
+            if least > limit * limit {
+                break;
+            }
+            if d.iter().any(|&k| k.abs() > rings) {
+                continue;
+            }
+            let cell = [home[0] + d[0], home[1] + d[1], home[2] + d[2]];
+            if (0..3).any(|k| cell[k] < 0 || cell[k] >= self.dims[k]) {
+                continue;
+            }
+            let f = ((cell[2] * self.dims[1] + cell[1]) * self.dims[0] + cell[0]) as usize;
+            let (from, to) = (self.starts[f] as usize, self.starts[f + 1] as usize);
+            if from == to {
+                continue;
+            }
+            let lo = self.origin + Vec3::new(cell[0] as f32, cell[1] as f32, cell[2] as f32) * c;
+            let gap = (lo - x).max(x - (lo + Vec3::splat(c))).max(Vec3::ZERO);
+            if gap.length_squared() > limit * limit {
+                continue;
+            }
+            for (&t, &(centre, r_t)) in self.items[from..to].iter().zip(&self.item_spheres[from..to]) {
+                // Farther than r_t + √bound from the sphere's centre: out of reach.
+                let limit = r_t + reach;
+                if x.distance_squared(centre) > limit * limit {
+                    continue;
                 }
-                let (from, to) = (self.starts[f] as usize, self.starts[f + 1] as usize);
-                for (&t, &(centre, r_t)) in self.items[from..to].iter().zip(&self.item_spheres[from..to]) {
-                    // Farther than r_t + √bound from the sphere's centre: out of reach.
-                    let limit = r_t + reach;
-                    if x.distance_squared(centre) > limit * limit {
-                        continue;
-                    }
-                    // Met in an earlier cell (the bound only shrinks, so one out of reach
-                    // there is out of reach here: only those within are stamped).
-                    let t = t as usize;
-                    if std::mem::replace(&mut stamp.1[t], id) == id {
-                        continue;
-                    }
-                    let (q, bary, _) = closest_on_triangle(x, &self.corners[t]);
-                    let d2 = x.distance_squared(q);
-                    let better = match best {
-                        None => true,
-                        Some((bd, bt, ..)) => {
-                            if d2 == bd {
-                                tied_at = d2;
-                            }
-                            d2 < bd || (d2 == bd && (first_cell(t), t) < (first_cell(bt), bt))
-                        }
-                    };
-                    if better {
-                        best = Some((d2, t, bary, q));
-                        if d2 < bound {
-                            bound = d2;
-                            reach = d2.sqrt();
-                        }
-                    }
+                // Met in an earlier cell (the bound only shrinks, so one out of reach
+                // there is out of reach here: only those within are stamped).
+                let t = t as usize;
+                if std::mem::replace(&mut stamp.1[t], id) == id {
+                    continue;
                 }
-            });
-            // Unvisited triangles lie at least r·cell away.
-            if let Some((d2, ..)) = best {
-                if d2 <= (r as f32 * c).powi(2) {
-                    break;
+                let (q, bary, _) = closest_on_triangle(x, &self.corners[t]);
+                let d2 = x.distance_squared(q);
+                let better = match best {
+                    None => true,
+                    Some((bd, bt, ..)) => {
+                        if d2 == bd {
+                            tied_at = d2;
+                        }
+                        d2 < bd || (d2 == bd && (first_cell(t), t) < (first_cell(bt), bt))
+                    }
+                };
+                if better {
+                    best = Some((d2, t, bary, q));
+                    if d2 < bound {
+                        bound = d2;
+                        reach = d2.sqrt();
+                    }
                 }
             }
         }
@@ -494,12 +557,22 @@ impl PatchAt<'_> {
                 }
             }
         }
+        // A point searched again starts from its earlier answer's triangle, else from the
+        // last answer found (the teeth are numbered along the mesh, so the last point is
+        // usually a neighbour): only how soon the search narrows depends on it.
+        let mut last: Option<u32> = None;
         let closest = points
             .iter()
             .enumerate()
-            .map(|(i, &x)| match before {
-                Some(b) if !search[i] => b.closest[i],
-                _ => self.closest(x, radius),
+            .map(|(i, &x)| {
+                let c = match before {
+                    Some(b) if !search[i] => b.closest[i],
+                    _ => self.closest_from(x, radius, before.and_then(|b| b.closest[i]).map(|c| c.local).or(last)),
+                };
+                if let Some(c) = &c {
+                    last = Some(c.local);
+                }
+                c
             })
             .collect();
         let searched = if before.is_some() { search.iter().filter(|&&s| s).count() } else { points.len() };
