@@ -6,7 +6,8 @@ group), the assembly checks of the default rig, and the times. Optionally render
 contact sheets (Blender Cycles).
 
     python3 scripts/real_scans.py [--out out/real-scans] [--only NAME] [--render]
-        [--extra DIR]   # scans fetched by scripts/fetch-real-scans.sh (demoFace)
+        [--extra DIR]   # scans fetched by scripts/fetch-real-scans.sh (demoFace, flame-fitting's)
+        [--bin PATH]    # another facerig-usd (an older build, for before/after tables)
 
 Prints a Markdown table and writes OUT/summary.json. Needs target/release/facerig-usd
 (and .venv-blender for --render). Scans: tests/data/real (README.md there says where
@@ -14,9 +15,11 @@ each came from and its licence).
 """
 
 import argparse
+import ast
 import csv
 import json
 import os
+import struct
 import subprocess
 import sys
 import time
@@ -33,13 +36,37 @@ SCANS = {
 }
 EXTRA = {
     "demoface": ("meshmonk/demo/demoFace.obj", "meshmonk/demo/demoFace.png", "meshmonk/demo/DemoFaceLandmarks.csv", "meshmonk 0.3.0 (PyPI sdist), Apache-2.0; stereo bust, mm, 108k triangles"),
+    # Untextured: no albedo (geometry only).
+    "flame_scan": ("flame-fitting/scan.obj", None, "flame-fitting/scan_lmks.npy", "Rubikplayer/flame-fitting data/scan.obj (no licence file; fetched, not vendored); untextured head, metres, 94k triangles, 51 landmarks"),
 }
 # MeshMonk's 5 landmarks (endocanthions, pronasale, cheilions) as iBUG 68 indices.
 DEMOFACE_IBUG = [39, 42, 30, 48, 54]
 
 
+def read_npy_points(path):
+    """An (N, 3) little-endian float64/float32 C-order .npy (flame-fitting's scan_lmks.npy),
+    without numpy (this script runs on the system Python)."""
+    raw = open(path, "rb").read()
+    if raw[:6] != b"\x93NUMPY":
+        raise ValueError(f"{path}: not a .npy file")
+    major = raw[6]
+    hlen, start = (struct.unpack("<H", raw[8:10])[0], 10) if major == 1 else (struct.unpack("<I", raw[8:12])[0], 12)
+    header = ast.literal_eval(raw[start:start + hlen].decode("latin1"))
+    fmt = {"<f8": "d", "<f4": "f"}.get(header["descr"])
+    shape = header["shape"]
+    if fmt is None or header["fortran_order"] or len(shape) != 2 or shape[1] != 3:
+        raise ValueError(f"{path}: expected a C-order (N, 3) <f8 or <f4 array, got {header}")
+    values = struct.unpack(f"<{shape[0] * 3}{fmt}", raw[start + hlen:start + hlen + shape[0] * 3 * struct.calcsize(fmt)])
+    return [list(values[3 * i:3 * i + 3]) for i in range(shape[0])]
+
+
 def landmarks_json(path, out_dir):
-    """A landmark file the CLI reads: .ljson/.json as they are, MeshMonk's CSV as 68 with nulls."""
+    """A landmark file the CLI reads: .ljson/.json as they are, MeshMonk's CSV as 68 with
+    nulls, a .npy of 68 or 51 (iBUG without the jaw) points as {"points": …}."""
+    if path.endswith(".npy"):
+        out = os.path.join(out_dir, "landmarks.json")
+        json.dump({"points": read_npy_points(path)}, open(out, "w"))
+        return out
     if path.endswith(".csv"):
         rows = [[float(x) for x in r] for r in csv.reader(open(path)) if r]
         points = [None] * 68
@@ -62,7 +89,7 @@ def one(name, scan, albedo, lm, source, out, render):
     os.makedirs(d, exist_ok=True)
     row = {"scan": name, "source": source}
     ref = landmarks_json(lm, d) if lm else None
-    cmd = [BIN, "register", "--scan", scan, "--albedo", albedo, "--out", os.path.join(d, "reg"), "--force"]
+    cmd = [BIN, "register", "--scan", scan] + (["--albedo", albedo] if albedo else []) + ["--out", os.path.join(d, "reg"), "--force"]
     if ref:
         cmd += ["--check-landmarks", ref]
     p, secs = run(cmd)
@@ -90,7 +117,8 @@ def one(name, scan, albedo, lm, source, out, render):
         row["landmarks_mm"] = {g["group"]: round(g["mean"], 2) for g in r["landmarkCheck"]["groupsMm"]}
         row["landmarks_mean_mm"] = round(r["landmarkCheck"]["meanWithoutJawMm"], 2)
     rig = os.path.join(d, "rig")
-    p, secs = run([BIN, "generate", "--scan", os.path.join(d, "reg", "neutral.obj"), "--albedo", os.path.join(d, "reg", "albedo.png"), "--out", rig, "--force"])
+    albedo_args = ["--albedo", os.path.join(d, "reg", "albedo.png")] if albedo else []
+    p, secs = run([BIN, "generate", "--scan", os.path.join(d, "reg", "neutral.obj")] + albedo_args + ["--out", rig, "--force"])
     row["generate_s"] = round(secs, 1)
     if p.returncode != 0:
         row["assembly"] = "generate failed: " + p.stderr.strip().splitlines()[-1]
@@ -105,7 +133,7 @@ def one(name, scan, albedo, lm, source, out, render):
         subprocess.run([py, script, os.path.join(rig, "rig.usdc"), img, "--shapes", "neutral,jawOpen,mouthSmile_L+mouthSmile_R,eyeBlink_L+eyeBlink_R", "--size", "256", "--samples", "16", "--view", "front"], check=True, capture_output=True)
         raw = os.path.join(out, f"{name}-scan.png")
         # The raw scan, placed in the template's frame by the registration (to face the camera).
-        subprocess.run([py, script, scan, raw, "--albedo", albedo, "--matrix", os.path.join(d, "reg", "report.json"), "--view", "front", "--size", "256", "--samples", "16"], check=True, capture_output=True)
+        subprocess.run([py, script, scan, raw] + (["--albedo", albedo] if albedo else []) + ["--matrix", os.path.join(d, "reg", "report.json"), "--view", "front", "--size", "256", "--samples", "16"], check=True, capture_output=True)
         row["pictures"] = [os.path.relpath(raw, out), os.path.relpath(img, out)]
     return row
 
@@ -134,8 +162,12 @@ def main():
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "real-scans"))
     ap.add_argument("--only")
     ap.add_argument("--render", action="store_true")
-    ap.add_argument("--extra", help="folder of scripts/fetch-real-scans.sh (adds demoFace)")
+    ap.add_argument("--extra", help="folder of scripts/fetch-real-scans.sh (adds demoFace and flame-fitting's scan)")
+    ap.add_argument("--bin", help="the facerig-usd to run (default: this checkout's target/release)")
     a = ap.parse_args()
+    global BIN
+    if a.bin:
+        BIN = os.path.abspath(a.bin)
     if not os.path.exists(BIN):
         sys.exit(f"error: {BIN} is missing: cargo build --release --ignore-rust-version --workspace")
     scans = {k: tuple(os.path.join(REAL, x) if x and i < 3 else x for i, x in enumerate(v)) for k, v in SCANS.items()}
