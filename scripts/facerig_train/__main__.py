@@ -49,6 +49,14 @@ def blendshapes(argv):
     p.add_argument("--compact-train-all", action="store_true",
                    help="compact variant: train on every subject of the pack, both splits, no validation (a training "
                         "database drawn with another seed than the one evaluated)")
+    p.add_argument("--compact-truth", default=None, metavar="PACK",
+                   help="compact variant: also fit the true personalized blendshapes of the training-split subjects of "
+                        "PACK's synthetic database (its identity coefficients; the truth from DATASET/truth/, the test "
+                        "split's never read), the paper's training data; docs/blendshape-nets.md#truth-shapes")
+    p.add_argument("--compact-truth-dataset", default=None,
+                   help="the database of --compact-truth (default the path recorded in that pack)")
+    p.add_argument("--compact-truth-weight", type=float, default=1.0, help="compact variant: weight of the truth term (default 1)")
+    p.add_argument("--compact-truth-batch", type=int, default=8, help="compact variant: truth subjects per step (default 8)")
     p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
     p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
     p.add_argument("--compact-batch", type=int, default=16, help="compact variant: subjects per batch")
@@ -114,11 +122,22 @@ def blendshapes(argv):
     if "compact" in stages:
         if "identity_coeffs" not in pack.t:
             sys.exit(f"{pack_path}: no identity_coeffs (an older pack: make it again with facerig-usd train-data)")
+        truth = None
+        if a.compact_truth:
+            from .compact import support_of
+            from .data import TruthError, load_truth_shapes
+
+            try:
+                truth = load_truth_shapes(a.compact_truth, pack, support_of(pack), a.compact_truth_dataset)
+            except TruthError as e:
+                sys.exit(f"--compact-truth: {e}")
+            print(f"truth shapes: {len(truth.subjects)} training-split subjects of {a.compact_truth}")
         o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
                                                                     weight_decay=a.compact_weight_decay))
         net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank, bottleneck=a.compact_bottleneck,
                                  weights=a.compact_weights, label_share=a.compact_label_share, activation=a.compact_activation,
-                                 input_noise=a.compact_input_noise, train_all=a.compact_train_all)
+                                 input_noise=a.compact_input_noise, train_all=a.compact_train_all, truth=truth,
+                                 truth_weight=a.compact_truth_weight, truth_batch=a.compact_truth_batch)
         summaries["compact"] = s
         export.save_tensors(net.export_tensors(), net.config, out / T.FILES["compact"], dtype, s)
         print(json.dumps(s))
@@ -138,18 +157,24 @@ def bench(argv):
     main(argv)
 
 
+def truth_gap(argv):
+    from .truth_gap import main
+
+    main(argv)
+
+
 def textures(argv):
     from .texture import main
 
     main(argv)
 
 
-COMMANDS = {"blendshapes": blendshapes, "fixture": fixture, "bench": bench, "textures": textures}
+COMMANDS = {"blendshapes": blendshapes, "fixture": fixture, "bench": bench, "textures": textures, "truth-gap": truth_gap}
 
 
 def main():
     if len(sys.argv) < 2 or sys.argv[1] not in COMMANDS:
-        sys.exit("usage: python -m facerig_train {blendshapes|fixture|bench|textures} [--help]")
+        sys.exit("usage: python -m facerig_train {blendshapes|fixture|bench|textures|truth-gap} [--help]")
     try:
         COMMANDS[sys.argv[1]](sys.argv[2:])
     except KeyboardInterrupt as e:

@@ -132,3 +132,19 @@ def compact_loss(net: Compact, pack: Pack, subjects: list[int], input_noise: flo
             mm_sum += float(losses.rec_mm_per_scan(d.detach(), t["template_cf"], w, target).sum())
         count += len(ks)
     return total / count, {"rec": rec_sum / count, "reg": reg_sum / count, "rec_mm": mm_sum / count}
+
+
+def truth_loss(net: Compact, truth, rows: torch.Tensor, input_noise: float = 0.0) -> torch.Tensor:
+    """The direct target: mean over the subjects `rows` of `truth` (`data.TruthShapes`) of
+    `Σ_i Σ_x |ΔS_i(x) − (B_ij − S_i)(x)|_1 / V` on the shapes' support (outside it both are
+    zero): each shape's error counts like one scan's L_rec. What the scans alone leave open —
+    a combination corrective of two shapes always scanned together (`jawOpen` + `mouthClose`
+    in E19) can be put in either shape or in a third the weight solve turns on — the truth
+    settles."""
+    c = truth.coeffs[rows]
+    if input_noise > 0.0:
+        c = c + input_noise * torch.randn_like(c)
+    d = net(c)  # [B, N, 3, V]
+    b, n, _, v = d.shape
+    on = d.permute(0, 2, 1, 3).reshape(b, 3, n * v)[:, :, truth.support_index]
+    return (on - truth.offsets[rows]).abs().sum(dim=(1, 2)).mean() / v

@@ -126,3 +126,66 @@ def make_pack(dataset: str, out: Path, resolution: int, bwp_resolution: int, max
         cmd += ["--subjects", str(max_subjects)]
     subprocess.run(cmd, check=True)
     return out
+
+
+@dataclass
+class TruthShapes:
+    """The true personalized blendshapes of a synthetic database's *training* subjects, the
+    compact variant's optional direct target (the paper trains on its subjects' personalized
+    blendshapes; docs/blendshape-nets.md#truth-shapes). `coeffs` `[S, D]`: each subject's MAP
+    identity fit from a pack of that database (the networks' input, exactly as inference
+    computes it); `offsets` `[S, 3, E]`: `B_ij − S_i` on the E support entries of `support`
+    (shape-major, vertex ascending; the truth moves only the template shape's support)."""
+    subjects: list
+    coeffs: torch.Tensor
+    offsets: torch.Tensor
+    support_index: torch.Tensor
+
+    def to(self, device) -> "TruthShapes":
+        return TruthShapes(self.subjects, self.coeffs.to(device), self.offsets.to(device), self.support_index.to(device))
+
+
+class TruthError(ValueError):
+    """A truth pack that cannot serve as the compact variant's direct target."""
+
+
+def load_truth_shapes(pack_path: str | os.PathLike, train: Pack, support: torch.Tensor,
+                      dataset: str | os.PathLike | None = None) -> TruthShapes:
+    """Reads the identity coefficients and splits of the pack at `pack_path` (its other tensors
+    stay on disk) and, for the subjects of its training split only, `truth/<id>/blendshapes.safetensors`
+    of its database (`dataset`, default the pack's own `dataset` path): the test split's truth is never
+    opened. `train` is the training pack: the template, shape order and face region must agree."""
+    with safe_open(str(pack_path), "pt") as f:
+        meta = json.loads(f.metadata()["facerig_pack"])
+        coeffs = f.get_tensor("identity_coeffs").float()
+        split = f.get_tensor("subject_split").tolist()
+    for key in ("template_digest", "shape_names", "face_vertices", "population_version"):
+        if meta.get(key) != train.meta.get(key):
+            raise TruthError(f"{pack_path}: {key} differs from the training pack's")
+    root = Path(dataset if dataset is not None else meta["dataset"]) / "truth"
+    if not root.is_dir():
+        raise TruthError(f"{root}: no truth/ folder (the direct target needs a synthetic database's truth)")
+    names, (lo, hi) = meta["shape_names"], meta["face_vertices"]
+    v = hi - lo
+    idx = support.reshape(-1).nonzero().squeeze(1)
+    template = train.t["template_delta"].permute(0, 2, 1).reshape(len(names), 3, v)  # [N, 3, V] cm
+    rows, ids, offsets = [], [], []
+    for j, (sid, s) in enumerate(zip(meta["subjects"], split)):
+        if s != 0:  # TRAIN only
+            continue
+        path = root / sid / "blendshapes.safetensors"
+        if not path.exists():
+            raise TruthError(f"{path}: missing")
+        full = torch.zeros(len(names), 3, v)
+        with safe_open(str(path), "pt") as t:
+            for i, name in enumerate(names):
+                vi, dl = t.get_tensor(f"{name}.indices").long(), t.get_tensor(f"{name}.deltas").float()
+                keep = (vi >= lo) & (vi < hi)
+                full[i, :, vi[keep] - lo] = dl[keep].t()
+        p = (full - template).permute(1, 0, 2).reshape(3, -1)  # [3, N*V]
+        rows.append(j)
+        ids.append(sid)
+        offsets.append(p[:, idx])
+    if not rows:
+        raise TruthError(f"{pack_path}: no training-split subjects")
+    return TruthShapes(ids, coeffs[rows], torch.stack(offsets), idx)

@@ -420,9 +420,12 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
 
 
 def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4, bottleneck: int = 32, weights: str = "labels",
-                  label_share: float = 0.0, activation: str = "linear", input_noise: float = 0.0, train_all: bool = False):
+                  label_share: float = 0.0, activation: str = "linear", input_noise: float = 0.0, train_all: bool = False,
+                  truth=None, truth_weight: float = 1.0, truth_batch: int = 8):
     """`train_all`: every subject of the pack trains (a database drawn with another seed than
-    the evaluation's, both of its splits training data), and there is no validation."""
+    the evaluation's, both of its splits training data), and there is no validation.
+    `truth` (`data.TruthShapes`): each step adds `truth_weight` × the direct loss on the true
+    shapes of `truth_batch` of its subjects, drawn at random (`compact.truth_loss`)."""
     from . import compact as C
 
     config = C.default_config(pack, rank, bottleneck, weights, label_share, activation)
@@ -430,8 +433,17 @@ def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4
     net = C.Compact(config, C.support_of(pack)).to(device)
     test = pack.subjects(TEST)
 
+    if truth is not None:
+        truth = truth.to(device)
+
     def step(subjects, it):
-        return C.compact_loss(net, pack, subjects, input_noise)
+        loss, stats = C.compact_loss(net, pack, subjects, input_noise)
+        if truth is not None:
+            rows = torch.randint(len(truth.subjects), (truth_batch,), device=truth.coeffs.device)
+            direct = C.truth_loss(net, truth, rows, input_noise)
+            loss = loss + truth_weight * direct
+            stats["truth"] = float(direct.detach())
+        return loss, stats
 
     def val():
         return evaluate(lambda part: C.compact_loss(net, pack, part), test, pack, chunk=16)
@@ -450,5 +462,9 @@ def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4
     summary["activation"] = activation
     summary["input_noise"] = input_noise
     summary["train_subjects"] = len(every) if train_all else len(pack.subjects(TRAIN))
+    if truth is not None:
+        summary["truth_subjects"] = len(truth.subjects)
+        summary["truth_weight"] = truth_weight
+        summary["truth_batch"] = truth_batch
     summary["weight_decay"] = o.weight_decay
     return net.eval(), summary

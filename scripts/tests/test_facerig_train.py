@@ -237,3 +237,100 @@ def test_a_resume_continues_at_the_commands_learning_rate(tmp_path):
     assert {g["lr"] for g in resumed["optim"]["param_groups"]} == {1e-3}
     steps = [st["step"] for st in resumed["optim"]["state"].values()]
     assert all(float(x) == 30 for x in steps), steps
+
+
+def truth_database(tmp_path, p: Pack, seed=1):
+    """A truth pack of `p`'s template (identity coefficients, splits) and truth/<id>/blendshapes.safetensors
+    for its training split only: the test split's files do not exist, so reading one would fail."""
+    import json as _json
+
+    from safetensors.torch import save_file
+
+    g = torch.Generator().manual_seed(seed)
+    support = C.support_of(p)
+    split = p.t["subject_split"]
+    true = {}
+    for j, sid in enumerate(p.meta["subjects"]):
+        full = p.t["template_delta"] + 0.1 * torch.randn(N, V, 3, generator=g) * support[:, :, None]
+        true[sid] = full
+        if int(split[j]) != T.TRAIN:
+            continue
+        tensors = {}
+        for i, name in enumerate(p.meta["shape_names"]):
+            idx = support[i].nonzero().squeeze(1)
+            tensors[f"{name}.indices"] = idx.to(torch.int32)
+            tensors[f"{name}.deltas"] = full[i, idx].contiguous()
+        (tmp_path / "db" / "truth" / sid).mkdir(parents=True)
+        save_file(tensors, str(tmp_path / "db" / "truth" / sid / "blendshapes.safetensors"))
+    meta = {k: p.meta.get(k) for k in ("template_digest", "shape_names", "face_vertices", "population_version", "subjects")}
+    meta["dataset"] = str(tmp_path / "db")
+    save_file({"identity_coeffs": p.t["identity_coeffs"], "subject_split": split}, str(tmp_path / "truth.safetensors"),
+              metadata={"facerig_pack": _json.dumps(meta)})
+    return tmp_path / "truth.safetensors", true
+
+
+def test_truth_shapes_read_the_training_split_only_and_the_direct_loss_is_their_l1(tmp_path):
+    from facerig_train.data import TruthError, load_truth_shapes
+
+    p = tiny_pack()
+    path, true = truth_database(tmp_path, p)
+    support = C.support_of(p)
+    truth = load_truth_shapes(path, p, support)
+    train_ids = [p.meta["subjects"][j] for j in p.subjects(T.TRAIN)]
+    assert truth.subjects == train_ids  # the test split's truth files do not even exist
+    assert torch.equal(truth.coeffs, p.t["identity_coeffs"][p.subjects(T.TRAIN)])
+    sid = train_ids[2]
+    want = (true[sid] - p.t["template_delta"]).permute(2, 0, 1).reshape(3, -1)[:, support.reshape(-1)]
+    assert torch.allclose(truth.offsets[2], want, atol=1e-6)
+    # Zero offsets (a fresh network: U = b = 0) -> the truth's own L1 per subject, / V.
+    net = C.Compact(C.default_config(p, 2, 3, "solved", activation="tanh"), support)
+    rows = torch.tensor([0, 2])
+    by_hand = sum(float((true[train_ids[r]] - p.t["template_delta"]).abs().sum()) for r in rows.tolist()) / (2 * V)
+    with torch.no_grad():
+        assert math.isclose(float(C.truth_loss(net, truth, rows)), by_hand, rel_tol=1e-5)
+    # A pack of another template is refused by name.
+    other = tiny_pack()
+    other.meta["template_digest"] = "another"
+    with pytest.raises(TruthError, match="template_digest"):
+        load_truth_shapes(path, other, support)
+    with pytest.raises(TruthError, match="no truth"):
+        load_truth_shapes(path, p, support, dataset=tmp_path / "nowhere")
+
+
+def test_compact_training_with_the_truth_term_moves_the_shapes_toward_the_truth(tmp_path):
+    from facerig_train.data import load_truth_shapes
+
+    p = tiny_pack()
+    path, _ = truth_database(tmp_path, p)
+    truth = load_truth_shapes(path, p, C.support_of(p))
+    rows = torch.arange(len(truth.subjects))
+    o = T.StageOptions(iterations=60, lr=1e-2, batch=4, seed=0, val_every=60, checkpoint_every=60, weight_decay=0.1)
+    plain, _ = T.train_compact(p, tmp_path / "plain", o, "cpu", rank=2, bottleneck=3, weights="solved", activation="tanh")
+    net, s = T.train_compact(p, tmp_path / "truth", o, "cpu", rank=2, bottleneck=3, weights="solved", activation="tanh",
+                             truth=truth, truth_weight=1.0, truth_batch=4)
+    assert s["truth_subjects"] == len(truth.subjects) and s["truth_weight"] == 1.0
+    with torch.no_grad():
+        assert float(C.truth_loss(net, truth, rows)) < 0.9 * float(C.truth_loss(plain, truth, rows))  # 0.83x measured
+
+
+def test_truth_gap_reads_an_export_back_and_measures_the_template_at_one(tmp_path):
+    from facerig_train import truth_gap as G
+    from facerig_train.data import load_truth_shapes
+
+    p = tiny_pack()
+    support = C.support_of(p)
+    torch.manual_seed(0)
+    net = C.Compact(C.default_config(p, 2, 3, "solved", activation="tanh"), support)
+    with torch.no_grad():
+        net.U.normal_(0.0, 0.1)
+        net.b.normal_(0.0, 0.1)
+    export.save_tensors(net.export_tensors(), net.config, tmp_path / "m" / "blendshape_compact.safetensors", torch.float32)
+    back = G.load_exported(tmp_path / "m" / "blendshape_compact.safetensors", support)
+    c = p.t["identity_coeffs"][:3]
+    assert torch.allclose(back(c), net(c), atol=1e-6)
+    path, _ = truth_database(tmp_path, p)
+    truth = load_truth_shapes(path, p, support)
+    out, p2, e2, m2 = G.gap(C.Compact(net.config, support), truth)  # zero offsets: the template
+    assert math.isclose(out["rms_ratio_network"], 1.0, rel_tol=1e-6) and math.isclose(out["l1_network"], out["l1_template"])
+    out, p2, e2, m2 = G.gap(back, truth)
+    assert out["rms_ratio_network"] != 1.0 and out["rms_ratio_mean_only"] != 1.0
