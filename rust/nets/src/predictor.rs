@@ -108,11 +108,14 @@ pub struct Predictor {
     /// The face region's Laplacian of the offsets' low-frequency step.
     smoothing: UniformLaplacian,
     pub device: Device,
-    estimation: Generator,
+    /// `None` where the stages it was loaded for do not run it ([`Predictor::load_for`]).
+    estimation: Option<Generator>,
     tuning: Option<Generator>,
     single: Option<Generator>,
     weights: Option<WeightPredictor>,
     compact: Option<crate::compact::Compact>,
+    /// The networks it was asked to load (an unloaded one is "not loaded", not "missing").
+    loaded: Networks,
 }
 
 impl Predictor {
@@ -127,6 +130,25 @@ impl Predictor {
         dir: &Path,
         imp: UpsampleImpl,
     ) -> Result<Predictor, NetsError> {
+        Self::load_networks(template, dir, imp, Networks::ALL)
+    }
+
+    /// Loads only the networks `stage` runs: the compact stage (the default `generate`)
+    /// runs none of the image generators, whose weights were most of the load
+    /// (docs/performance.md). The estimation file is still read and checked (its
+    /// resolution sets the face space's, so the predictor is the same as
+    /// [`Predictor::load`]'s for that stage); the blending-weight predictor is not loaded.
+    pub fn load_for(template: &Template, dir: &Path, stage: Stage) -> Result<Predictor, NetsError> {
+        let networks = match stage {
+            Stage::Full => Networks { estimation: true, tuning: true, ..Networks::NONE },
+            Stage::Estimation => Networks { estimation: true, ..Networks::NONE },
+            Stage::SingleBranch => Networks { single: true, ..Networks::NONE },
+            Stage::Compact => Networks { compact: true, ..Networks::NONE },
+        };
+        Self::load_networks(template, dir, UpsampleImpl::default(), networks)
+    }
+
+    fn load_networks(template: &Template, dir: &Path, imp: UpsampleImpl, load: Networks) -> Result<Predictor, NetsError> {
         let device = Device::Cpu;
         let open = |name: &str| -> Result<Option<(PathBuf, NetworkFile)>, NetsError> {
             let path = dir.join(name);
@@ -139,8 +161,22 @@ impl Predictor {
             path: dir.join(ESTIMATION_FILE),
             message: "missing (train with `python -m facerig_train blendshapes`)".into(),
         })?;
-        let estimation = file.generator(&path, &device, imp)?;
-        let c = &estimation.config;
+        // The generator's configuration, read without building it when not loaded.
+        let (estimation, config) = if load.estimation {
+            let g = file.generator(&path, &device, imp)?;
+            let c = g.config.clone();
+            (Some(g), c)
+        } else {
+            let c: crate::model::GeneratorConfig = serde_json::from_value(file.config.clone()).map_err(|e| NetsError::Model {
+                path: path.clone(),
+                message: format!("generator config: {e}"),
+            })?;
+            if c.kind != "generator" {
+                return Err(NetsError::Model { path, message: format!("a {} network, not a generator", c.kind) });
+            }
+            (None, c)
+        };
+        let c = &config;
         if c.shapes != template.blendshapes.len() {
             return Err(NetsError::Model {
                 path,
@@ -152,7 +188,7 @@ impl Predictor {
             });
         }
         let space = FaceSpace::new(template, c.resolution);
-        let tuning = match open(TUNING_FILE)? {
+        let tuning = match if load.tuning { open(TUNING_FILE)? } else { None } {
             Some((p, f)) => {
                 let g = f.generator(&p, &device, imp)?;
                 if !g.config.residual
@@ -168,15 +204,15 @@ impl Predictor {
             }
             None => None,
         };
-        let single = match open(SINGLE_FILE)? {
+        let single = match if load.single { open(SINGLE_FILE)? } else { None } {
             Some((p, f)) => Some(f.generator(&p, &device, imp)?),
             None => None,
         };
-        let weights = match open(WEIGHTS_FILE)? {
+        let weights = match if load.weights { open(WEIGHTS_FILE)? } else { None } {
             Some((p, f)) => Some(f.weight_predictor(&p, &device)?),
             None => None,
         };
-        let compact = if dir.join(COMPACT_FILE).exists() {
+        let compact = if load.compact && dir.join(COMPACT_FILE).exists() {
             Some(crate::compact::Compact::load(
                 &dir.join(COMPACT_FILE),
                 template,
@@ -195,13 +231,23 @@ impl Predictor {
             single,
             weights,
             compact,
+            loaded: load,
         })
     }
 
+    /// The error for a network the predictor has not: its file missing, or not asked for.
+    fn absent(&self, file: &str, asked: bool) -> NetsError {
+        NetsError::Model {
+            path: self.dir.join(file),
+            message: if asked { "missing".into() } else { "not loaded (the predictor was loaded for another stage)".into() },
+        }
+    }
+
+    /// Whether the networks of `stage` are loaded.
     pub fn has(&self, stage: Stage) -> bool {
         match stage {
-            Stage::Estimation => true,
-            Stage::Full => self.tuning.is_some(),
+            Stage::Estimation => self.estimation.is_some(),
+            Stage::Full => self.estimation.is_some() && self.tuning.is_some(),
             Stage::SingleBranch => self.single.is_some(),
             Stage::Compact => self.compact.is_some(),
         }
@@ -238,20 +284,21 @@ impl Predictor {
 
     /// Offset images `[1, N, 3, R, R]` (cm) of a stage from its input.
     pub fn offset_images(&self, input: &Tensor, stage: Stage) -> Result<Tensor, NetsError> {
+        let estimation = || self.estimation.as_ref().ok_or_else(|| self.absent(ESTIMATION_FILE, self.loaded.estimation));
         match stage {
-            Stage::Estimation => self.estimation.forward(input, None),
+            Stage::Estimation => estimation()?.forward(input, None),
             Stage::Full => {
                 let tuning = self
                     .tuning
                     .as_ref()
-                    .ok_or_else(|| missing(&self.dir, TUNING_FILE))?;
-                let initial = self.estimation.forward(input, None)?;
+                    .ok_or_else(|| self.absent(TUNING_FILE, self.loaded.tuning))?;
+                let initial = estimation()?.forward(input, None)?;
                 tuning.forward(input, Some(&initial))
             }
             Stage::SingleBranch => self
                 .single
                 .as_ref()
-                .ok_or_else(|| missing(&self.dir, SINGLE_FILE))?
+                .ok_or_else(|| self.absent(SINGLE_FILE, self.loaded.single))?
                 .forward(input, None),
             Stage::Compact => Err(NetsError::Invalid(
                 "the compact variant makes no offset images".into(),
@@ -279,7 +326,7 @@ impl Predictor {
         let raw = if stage == Stage::Compact {
             self.compact
                 .as_ref()
-                .ok_or_else(|| missing(&self.dir, COMPACT_FILE))?
+                .ok_or_else(|| self.absent(COMPACT_FILE, self.loaded.compact))?
                 .offsets(&identity.coefficients)?
         } else {
             let images = self.offset_images(&self.input(template, identity)?, stage)?;
@@ -324,7 +371,7 @@ impl Predictor {
         let bwp = self
             .weights
             .as_ref()
-            .ok_or_else(|| missing(&self.dir, WEIGHTS_FILE))?;
+            .ok_or_else(|| self.absent(WEIGHTS_FILE, self.loaded.weights))?;
         let r = bwp.config.resolution;
         let space = if r == self.space.resolution {
             None
@@ -337,9 +384,18 @@ impl Predictor {
     }
 }
 
-fn missing(dir: &Path, file: &str) -> NetsError {
-    NetsError::Model {
-        path: dir.join(file),
-        message: "missing".into(),
-    }
+/// Which of the networks in the models folder a predictor loads.
+#[derive(Clone, Copy)]
+struct Networks {
+    estimation: bool,
+    tuning: bool,
+    single: bool,
+    weights: bool,
+    compact: bool,
 }
+
+impl Networks {
+    const ALL: Networks = Networks { estimation: true, tuning: true, single: true, weights: true, compact: true };
+    const NONE: Networks = Networks { estimation: false, tuning: false, single: false, weights: false, compact: false };
+}
+

@@ -136,3 +136,29 @@ fn predictor_gives_finite_blendshapes_that_differ_from_the_template() {
     let b = predictor.offsets(&t, &mesh.positions, Stage::Full).unwrap();
     assert_eq!(a, b);
 }
+
+/// A predictor loaded for one stage gives that stage's blendshapes bit for bit as the
+/// one that loads every network, and says which it has not loaded.
+#[test]
+fn a_predictor_loaded_for_one_stage_predicts_as_the_full_one() {
+    let t = Template::load(&LoadOptions::default(), &Silent).unwrap();
+    let full = Predictor::load(&t, &models()).unwrap();
+    let compact = Predictor::load_for(&t, &models(), Stage::Compact).unwrap();
+    assert!(compact.has(Stage::Compact));
+    for stage in [Stage::Full, Stage::Estimation, Stage::SingleBranch] {
+        assert!(!compact.has(stage), "{stage:?} not loaded");
+    }
+    assert_eq!(compact.space.resolution, full.space.resolution);
+    let (_, mesh) = facerig_core::identity::sample_identity(&t, 7, 1.0);
+    let bits = |shapes: Vec<facerig_core::template::Blendshape>| -> Vec<(String, Vec<u32>, Vec<[u32; 3]>)> {
+        shapes.into_iter().map(|s| (s.name, s.indices, s.deltas.iter().map(|d| d.to_array().map(f32::to_bits)).collect())).collect()
+    };
+    assert_eq!(
+        bits(compact.predict(&t, &mesh.positions, Stage::Compact).unwrap()),
+        bits(full.predict(&t, &mesh.positions, Stage::Compact).unwrap())
+    );
+    let e = compact.predict(&t, &mesh.positions, Stage::Estimation).err().expect("not loaded");
+    assert!(e.to_string().contains("not loaded"), "{e}");
+    let estimation = Predictor::load_for(&t, &models(), Stage::Estimation).unwrap();
+    assert!(estimation.has(Stage::Estimation) && !estimation.has(Stage::Full) && !estimation.has(Stage::Compact));
+}

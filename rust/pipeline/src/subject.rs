@@ -123,8 +123,9 @@ pub fn blendshapes<'t>(
         }
         Method::Learned | Method::LearnedEstimation | Method::LearnedCompact => {
             let dir = facerig_nets::models_dir(models)?;
-            let predictor = facerig_nets::Predictor::load(template, &dir)?;
             let stage = method.stage().expect("a learned method");
+            // Only the networks the stage runs (the default compact one reads no generator).
+            let predictor = facerig_nets::Predictor::load_for(template, &dir, stage)?;
             if !predictor.has(stage) {
                 bail!("--blendshapes {}: its network is not in {}", method.name(), dir.display());
             }
