@@ -27,12 +27,13 @@ use crate::linalg::{fit_scale_translation, fit_similarity, Similarity};
 use facerig_core::linalg::DenseCholesky;
 use crate::parts::{bodies, region_of_part, skin_range, Body, Region};
 use crate::surface::PointGrid;
-use crate::AssemblyError;
+use crate::{AssemblyError, Checker};
 use facerig_core::template::{Blendshape, DELTA_THRESHOLD_CM};
 use facerig_core::Template;
 use glam::Vec3;
 use rayon::prelude::*;
 use std::ops::Range;
+use std::sync::Arc;
 
 /// Prior standard deviation of the scan's deviation from the PCA model (cm): the ridge
 /// weight is its square against unit-variance identity coefficients. 0.5 mm keeps the fit
@@ -166,6 +167,12 @@ const NEIGHBOUR_CELL_CM: f32 = 1.0;
 
 impl Assembler {
     pub fn new(template: &Template) -> Result<Assembler, AssemblyError> {
+        Self::with_checker(template, Arc::new(Checker::new(template).map_err(AssemblyError::Template)?))
+    }
+
+    /// [`Assembler::new`] seating with the checks' own [`Checker`] of the template
+    /// (`generate` builds it once for both).
+    pub fn with_checker(template: &Template, checker: Arc<Checker>) -> Result<Assembler, AssemblyError> {
         let skin = skin_range(template).map_err(AssemblyError::Template)?;
         let v = template.vertex_count();
         let rest = &template.neutral.positions;
@@ -229,15 +236,11 @@ impl Assembler {
                 }
             }
             let part_pts: Vec<Vec3> = parts.iter().flat_map(|p| p.clone()).map(|y| rest[y as usize]).collect();
-            let r2 = region.radius_cm() * region.radius_cm();
-            let face_vertices: Vec<u32> = face
-                .clone()
-                .into_par_iter()
-                .filter(|&x| {
-                    let p = rest[x as usize];
-                    part_pts.iter().any(|q| p.distance_squared(*q) <= r2)
-                })
-                .collect();
+            // The face vertices within the region's radius of a part point, found through a
+            // grid of the part points (the same `≤` on the same squared distances as a pass
+            // over all of them, which cost most of the preparation).
+            let near = PointGrid::new(&part_pts, 0.5 * region.radius_cm());
+            let face_vertices: Vec<u32> = face.clone().into_par_iter().filter(|&x| near.any_within(&part_pts, rest[x as usize], region.radius_cm())).collect();
             let n = face_vertices.len();
             let mut columns = vec![Vec3::ZERO; n_shapes * n];
             let mut slot = vec![u32::MAX; v];
@@ -276,7 +279,7 @@ impl Assembler {
         }
         let bodies = bodies();
         let in_body = (skin.end..v as u32).map(|y| bodies.iter().any(|b| b.vertices.contains(&y))).collect();
-        let seating = crate::seat::Seating::new(template).map_err(AssemblyError::Template)?;
+        let seating = crate::seat::Seating::new(template, checker).map_err(AssemblyError::Template)?;
         Ok(Assembler { vertex_count: v, skin, modes: k, pca_chol, carriers, bodies, regions, region_of, carrier_slots, carrier_slot, in_body, seating })
     }
 

@@ -31,9 +31,10 @@ fn prepared(template: &Template) -> Result<Preparation, AssemblyError> {
         return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), "kept in the process", 0.0));
     }
     let t0 = Instant::now();
-    // The two precomputations read the template only: side by side.
-    let (assembler, checker) = rayon::join(|| Assembler::new(template), || Checker::new(template).map_err(AssemblyError::Template));
-    let (assembler, checker) = (Arc::new(assembler?), Arc::new(checker?));
+    // One Checker for the checks and the assembler's seating (each step runs on every
+    // core by itself).
+    let checker = Arc::new(Checker::new(template).map_err(AssemblyError::Template)?);
+    let assembler = Arc::new(Assembler::with_checker(template, checker.clone())?);
     // The template's own measurements: from the cache file beside the template cache
     // when the template came from its cache (a freshly parsed template, e.g.
     // --refresh-cache, measures afresh and rewrites it); none with --no-cache.

@@ -41,6 +41,7 @@ use facerig_core::template::Blendshape;
 use facerig_core::Template;
 use glam::{Mat3, Vec3};
 use std::ops::Range;
+use std::sync::Arc;
 
 /// Face vertices within this distance of the lid margin (template neutral) are the lid
 /// that rests on the eyeball (cm): in the template they lie −1.3 … +2 mm from the
@@ -384,7 +385,8 @@ pub(crate) struct Seating {
     pub(crate) eyes: [EyeSeat; 2],
     /// Each eye's lash strands and pupil ([`crate::lashes`]).
     lashes: [crate::lashes::EyeLashes; 2],
-    checker: Checker,
+    /// The checks' template geometry (lips, lids), shared with the checks ([`crate::report`]).
+    checker: Arc<Checker>,
     /// What moves back with the teeth: teeth, gums and tongue.
     jaw: Vec<Range<u32>>,
     /// The standard deviation of the eyeball's scale over the identity modes.
@@ -392,8 +394,7 @@ pub(crate) struct Seating {
 }
 
 impl Seating {
-    pub(crate) fn new(template: &Template) -> Result<Seating, String> {
-        let checker = Checker::new(template)?;
+    pub(crate) fn new(template: &Template, checker: Arc<Checker>) -> Result<Seating, String> {
         let part = |n: &str| template.part(n).map(|p| p.vertices.clone()).ok_or_else(|| format!("the template has no {n} part"));
         let on_eyeball = |side: &str| -> Result<Vec<Range<u32>>, String> {
             ["EyeSocket", "LacrimalFluid", "EyeBlend", "EyeOcclusion"].iter().map(|p| part(&format!("{p}{side}"))).collect()

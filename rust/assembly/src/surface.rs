@@ -339,6 +339,17 @@ impl PointGrid {
         found
     }
 
+    /// Whether any point lies within `r` of `p` (squared distances compared, `≤`, as
+    /// [`PointGrid::for_each_within`]): `p`'s own cell first, then the box around it.
+    pub(crate) fn any_within(&self, pts: &[Vec3], p: Vec3, r: f32) -> bool {
+        let within = |f: usize| self.items[self.starts[f] as usize..self.starts[f + 1] as usize].iter().any(|&i| p.distance_squared(pts[i as usize]) <= r * r);
+        if within(self.flat(self.home(p))) {
+            return true;
+        }
+        let (lo, hi) = (self.home(p - Vec3::splat(r)), self.home(p + Vec3::splat(r)));
+        (lo[2]..=hi[2]).any(|z| (lo[1]..=hi[1]).any(|y| (lo[0]..=hi[0]).any(|x| within(self.flat([x, y, z])))))
+    }
+
     /// Calls `visit` with the index of every point within `r` of `p` (squared distances
     /// compared, `≤`), in no particular order.
     pub(crate) fn for_each_within(&self, pts: &[Vec3], p: Vec3, r: f32, mut visit: impl FnMut(usize)) {
