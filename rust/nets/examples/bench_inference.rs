@@ -1,5 +1,6 @@
-//! Inference time of each network stage in candle (CPU), median of N runs after warm-up,
-//! as JSON (`python -m facerig_train bench` runs this and the same networks in PyTorch).
+//! Inference time of each network stage on the CPU, median of N runs after warm-up, as JSON
+//! (`python -m facerig_train bench` runs this and the same networks in PyTorch): `phases`
+//! is the shipped path (`facerig_nets::conv`), `native` candle's own layers.
 //!
 //! `cargo run --release --ignore-rust-version -p facerig-nets --example bench_inference -- [MODELS] [RUNS]`
 use candle_core::{DType, Device, Tensor};

@@ -1,4 +1,4 @@
-//! Inference time of the texture networks in candle (CPU), per network, at 512² and 1K
+//! Inference time of the texture networks on the CPU (`facerig_nets::conv`), per network, at 512² and 1K
 //! (and the networks' own resolution), against the paper's V100 figures:
 //!
 //!     cargo run --release --ignore-rust-version -p facerig-nets --example texture_bench -- [MODELS] [RUNS]
@@ -31,7 +31,7 @@ fn main() {
     let runs: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(5);
     let nets = TextureNetworks::load(&dir).expect("texture networks");
     let dev = Device::Cpu;
-    println!("threads {}", rayon_threads());
+    println!("threads {}", rayon::current_num_threads());
     for r in [nets.resolution(), 512, 1024] {
         let x1 = Tensor::rand(0f32, 1f32, (1, nets.albedo.config.in_channels, r, r), &dev).unwrap();
         let x2 = Tensor::rand(0f32, 1f32, (1, nets.detail.config.in_channels, r, r), &dev).unwrap();
@@ -67,8 +67,4 @@ fn main() {
             None => println!("{r} → {}: Lanczos-3 median {ml:.1} ms (best {bl:.1}); no super-resolution network", 2 * r),
         }
     }
-}
-
-fn rayon_threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }

@@ -45,8 +45,50 @@ impl Act {
     }
 }
 
+/// Buffers of dropped maps, handed to the next maps: a texture network at 1K makes ~20
+/// maps of up to 64 MB per call and 54 calls per rig, and a fresh allocation of that size
+/// is a fresh mapping the kernel zeroes page by page.
+static POOL: std::sync::Mutex<Vec<Vec<f32>>> = std::sync::Mutex::new(Vec::new());
+/// What the pool keeps at most (floats: 1 GiB).
+const POOL_FLOATS: usize = 1 << 28;
+
+/// A buffer of `len` floats whose contents are unspecified (a pooled buffer's old values).
+fn take(len: usize) -> Vec<f32> {
+    let found = {
+        let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
+        let best = pool.iter().enumerate().filter(|(_, v)| v.capacity() >= len).min_by_key(|(_, v)| v.capacity()).map(|(i, _)| i);
+        best.map(|i| pool.swap_remove(i))
+    };
+    match found {
+        Some(mut v) => {
+            if v.len() >= len {
+                v.truncate(len);
+            } else {
+                v.resize(len, 0.0);
+            }
+            v
+        }
+        None => vec![0.0; len],
+    }
+}
+
+fn give(v: Vec<f32>) {
+    if v.capacity() < 1 << 12 {
+        return;
+    }
+    let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    pool.push(v);
+    // Keep the largest buffers within the bound.
+    pool.sort_by_key(|v| std::cmp::Reverse(v.capacity()));
+    let mut total = 0;
+    pool.retain(|v| {
+        total += v.capacity();
+        total <= POOL_FLOATS
+    });
+}
+
 /// One image's feature map, pixel-major: pixel `(y, x)`'s `c` channels start at
-/// `(y·w + x)·c`.
+/// `(y·w + x)·c`. Its buffer goes back to a pool when dropped.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Map {
     pub h: usize,
@@ -55,9 +97,22 @@ pub struct Map {
     pub data: Vec<f32>,
 }
 
+impl Drop for Map {
+    fn drop(&mut self) {
+        give(std::mem::take(&mut self.data));
+    }
+}
+
 impl Map {
     pub fn zeros(h: usize, w: usize, c: usize) -> Map {
-        Map { h, w, c, data: vec![0.0; h * w * c] }
+        let mut m = Map::alloc(h, w, c);
+        m.data.fill(0.0);
+        m
+    }
+
+    /// A map whose every value the caller writes.
+    fn alloc(h: usize, w: usize, c: usize) -> Map {
+        Map { h, w, c, data: take(h * w * c) }
     }
 
     /// A `[B, C, H, W]` tensor → one map per image.
@@ -71,15 +126,53 @@ impl Map {
     pub fn from_chw(chw: &[f32], c: usize, h: usize, w: usize) -> Map {
         assert_eq!(chw.len(), c * h * w, "channel-first image of another size");
         let n = h * w;
-        let mut m = Map::zeros(h, w, c);
+        let mut m = Map::alloc(h, w, c);
+        // Row by row: one row of every plane in, one row of pixels out, both in cache.
         m.data.par_chunks_mut(w * c).enumerate().for_each(|(y, row)| {
-            for (x, px) in row.chunks_exact_mut(c).enumerate() {
-                for (ch, d) in px.iter_mut().enumerate() {
-                    *d = chw[ch * n + y * w + x];
+            for ch in 0..c {
+                let src = &chw[ch * n + y * w..ch * n + (y + 1) * w];
+                for (x, v) in src.iter().enumerate() {
+                    row[x * c + ch] = *v;
                 }
             }
         });
         m
+    }
+
+    /// The map channel-first (`[C, H, W]`), appended to `out`.
+    pub fn to_chw(&self, out: &mut Vec<f32>) {
+        let (n, c, w) = (self.h * self.w, self.c, self.w);
+        let at = out.len();
+        out.resize(at + c * n, 0.0);
+        let dst = &mut out[at..];
+        // Per row as in `from_chw`; the planes' rows are written from one thread per row
+        // band, so the bands are split by row, not by plane.
+        let rows_per = self.h.div_ceil(2 * rayon::current_num_threads().max(1)).max(1);
+        let chunks: Vec<(usize, Vec<f32>)> = (0..self.h)
+            .step_by(rows_per)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .map(|y0| {
+                let rows = rows_per.min(self.h - y0);
+                let mut t = vec![0.0f32; c * rows * w];
+                for r in 0..rows {
+                    let src = &self.data[(y0 + r) * w * c..(y0 + r + 1) * w * c];
+                    for ch in 0..c {
+                        let d = &mut t[(ch * rows + r) * w..(ch * rows + r + 1) * w];
+                        for (x, v) in d.iter_mut().enumerate() {
+                            *v = src[x * c + ch];
+                        }
+                    }
+                }
+                (y0, t)
+            })
+            .collect();
+        for (y0, t) in chunks {
+            let rows = t.len() / (c * w);
+            for ch in 0..c {
+                dst[ch * n + y0 * w..ch * n + (y0 + rows) * w].copy_from_slice(&t[ch * rows * w..(ch + 1) * rows * w]);
+            }
+        }
     }
 
     /// Maps of one shape → a `[B, C, H, W]` tensor.
@@ -89,14 +182,9 @@ impl Map {
         if maps.iter().any(|m| (m.h, m.w, m.c) != (h, w, c)) {
             return Err(NetsError::Invalid("feature maps of different shapes".into()));
         }
-        let n = h * w;
-        let mut out = vec![0.0f32; maps.len() * c * n];
-        for (m, dst) in maps.iter().zip(out.chunks_exact_mut(c * n)) {
-            dst.par_chunks_mut(n).enumerate().for_each(|(ch, plane)| {
-                for (p, d) in plane.iter_mut().enumerate() {
-                    *d = m.data[p * c + ch];
-                }
-            });
+        let mut out = Vec::with_capacity(maps.len() * c * h * w);
+        for m in maps {
+            m.to_chw(&mut out);
         }
         Ok(Tensor::from_vec(out, (maps.len(), c, h, w), device)?)
     }
@@ -114,11 +202,15 @@ impl Map {
     /// The map zero-padded by `p` on every side.
     fn padded(&self, p: usize) -> Map {
         let (hp, wp, c) = (self.h + 2 * p, self.w + 2 * p, self.c);
-        let mut out = Map::zeros(hp, wp, c);
+        let mut out = Map::alloc(hp, wp, c);
         out.data.par_chunks_mut(wp * c).enumerate().for_each(|(y, row)| {
             if y >= p && y < p + self.h {
                 let src = &self.data[(y - p) * self.w * c..(y - p + 1) * self.w * c];
+                row[..p * c].fill(0.0);
                 row[p * c..(p + self.w) * c].copy_from_slice(src);
+                row[(p + self.w) * c..].fill(0.0);
+            } else {
+                row.fill(0.0);
             }
         });
         out
@@ -130,8 +222,9 @@ impl Map {
     fn space_to_depth(&self, p: usize) -> Map {
         let c = self.c;
         let (hs, ws) = ((self.h + 2 * p).div_ceil(2), (self.w + 2 * p).div_ceil(2));
-        let mut out = Map::zeros(hs, ws, 4 * c);
+        let mut out = Map::alloc(hs, ws, 4 * c);
         out.data.par_chunks_mut(ws * 4 * c).enumerate().for_each(|(i, row)| {
+            row.fill(0.0);
             for a in 0..2 {
                 let y = (2 * i + a) as isize - p as isize;
                 if y < 0 || y >= self.h as isize {
@@ -385,7 +478,7 @@ impl Conv2d {
         let src = if self.stride == 1 { x.padded(self.pad) } else { x.space_to_depth(self.pad) };
         check_reads(&src.data, 0, src.w, &self.taps, oh, ow);
         let co = self.c_out;
-        let mut out = Map::zeros(oh, ow, co);
+        let mut out = Map::alloc(oh, ow, co);
         let rows = band_rows(oh, src.w, ow * co * self.taps.w.len() / co);
         let place = Place { row_elems: ow * co, base: 0, xs: 1 };
         let sums = out
@@ -439,7 +532,8 @@ impl ConvT2d {
         for (i, t) in self.phases.iter().enumerate() {
             check_reads(&src.data, (i / 2) * pitch + i % 2, pitch, t, h, w);
         }
-        let mut out = Map::zeros(2 * h, 2 * w, co);
+        // Every output pixel is one phase's.
+        let mut out = Map::alloc(2 * h, 2 * w, co);
         let rows = band_rows(h, pitch, 4 * w * co * 4 * self.c_in);
         // One band: input rows m..m + n, i.e. output rows 2m..2m + 2n, all four phases.
         let pair = 2 * (2 * w) * co;

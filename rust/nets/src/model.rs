@@ -497,22 +497,39 @@ impl Generator {
             .collect();
         let code = self.encoder.run(maps, x.device())?;
         let parts: Vec<Vec<Map>> = self.decoders.iter().map(|d| d.run_code(&code)).collect::<Result<_, _>>()?;
+        // Each branch's output channel-first, so that a shape's three planes are contiguous.
+        let parts: Vec<Vec<Vec<f32>>> = parts
+            .iter()
+            .map(|maps| {
+                maps.iter()
+                    .map(|m| {
+                        let mut v = Vec::new();
+                        m.to_chw(&mut v);
+                        v
+                    })
+                    .collect()
+            })
+            .collect();
         let mut out = vec![0.0f32; b * n * 3 * plane];
         out.par_chunks_mut(3 * plane).enumerate().for_each(|(bi, dst)| {
             let (k, i) = (bi / n, bi % n);
             let (br, j) = self.slots[i];
-            let part = &parts[br][k];
+            let src = &parts[br][k][3 * j * plane..3 * (j + 1) * plane];
             let a = self.active_scale[i];
-            for d in 0..3 {
-                for p in 0..plane {
-                    let mut v = part.data[p * part.c + 3 * j + d] * a;
-                    if let Some(m) = &self.mask_values {
-                        v *= m[i * plane + p];
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d = s * a;
+            }
+            if let Some(m) = &self.mask_values {
+                let m = &m[i * plane..(i + 1) * plane];
+                for plane_d in dst.chunks_exact_mut(plane) {
+                    for (d, mv) in plane_d.iter_mut().zip(m) {
+                        *d *= mv;
                     }
-                    if let Some(init) = &init {
-                        v += init[bi * 3 * plane + d * plane + p];
-                    }
-                    dst[d * plane + p] = v;
+                }
+            }
+            if let Some(init) = &init {
+                for (d, v) in dst.iter_mut().zip(&init[bi * 3 * plane..(bi + 1) * 3 * plane]) {
+                    *d += v;
                 }
             }
         });
