@@ -11,9 +11,9 @@ use facerig_core::rig::{DynamicMap, DynamicSkin, InfluenceTexture, SkinMap};
 use facerig_core::template::Template;
 use facerig_nets::resample::{box_downsample, lanczos_resize};
 use facerig_nets::texture::{generate_maps, upscale, TextureNetworks, TextureSpace};
-use facerig_textures::dynamic::set::{write_map, DynamicSet, MANIFEST, TILE};
+use facerig_textures::dynamic::set::{write_map_with, DynamicSet, MANIFEST, TILE};
 use facerig_textures::dynamic::{bake, rig_set, BakeOptions, ExpressionInput, FaceRegion};
-use facerig_textures::io::Texture;
+use facerig_textures::io::{PngCompression, Texture};
 use facerig_usd_writer::textures::summarize_png;
 use glam::Vec3;
 use sha2::{Digest, Sha256};
@@ -126,7 +126,7 @@ pub fn network_set(template: &Template, subject: &Subject, albedo: &mut Albedo, 
     let write = |key: &str, kind: SkinMap, chw: &[f32]| -> Result<PathBuf> {
         let p = src_dir.join(key).join(format!("{}.{TILE}.{}", kind.name(), if kind == SkinMap::Albedo { "png" } else { "exr" }));
         std::fs::create_dir_all(p.parent().expect("parent"))?;
-        write_map(&p, kind, &Texture::from_chw(chw, kind.channels(), d))?;
+        write_map_with(&p, kind, &Texture::from_chw(chw, kind.channels(), d), PngCompression::Fast)?;
         Ok(p)
     };
     let mut neutral_maps = BTreeMap::new();

@@ -17,7 +17,7 @@ use super::blend::{BlendMap, Blender};
 use super::extract::SoftmaxStats;
 use super::influence::Units;
 use super::pack::unpack_shapes;
-use crate::io::{read_texture, write_exr, write_png, ExrOptions, PngOptions, Texture, TextureError};
+use crate::io::{read_texture, write_exr, write_png, ExrOptions, PngCompression, PngOptions, Texture, TextureError};
 use facerig_core::rig::SkinMap;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -106,8 +106,16 @@ pub fn map_file(kind: SkinMap, variant: Option<&str>) -> String {
 
 /// Writes one map in its kind's format (see the module docs).
 pub fn write_map(path: &Path, kind: SkinMap, texture: &Texture) -> Result<(), TextureError> {
+    write_map_with(path, kind, texture, PngCompression::Default)
+}
+
+/// [`write_map`] with the albedo's deflate effort given: `Fast` for maps written only to be
+/// read back once (the texture networks' maps on their way to the bake, where the default
+/// deflate of the 16-bit PNGs was ~20 % of `generate --texture-networks` at 1K; deflate is
+/// lossless, so the values read back are the same).
+pub fn write_map_with(path: &Path, kind: SkinMap, texture: &Texture, compression: PngCompression) -> Result<(), TextureError> {
     match kind {
-        SkinMap::Albedo => write_png(path, texture, PngOptions { depth: crate::io::BitDepth::Sixteen, ..PngOptions::SRGB8 }),
+        SkinMap::Albedo => write_png(path, texture, PngOptions { depth: crate::io::BitDepth::Sixteen, ..PngOptions::SRGB8 }.with_compression(compression)),
         _ => write_exr(path, texture, ExrOptions::HALF),
     }
 }
