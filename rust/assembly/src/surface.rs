@@ -43,9 +43,21 @@ pub struct PatchAt<'a> {
     /// Per triangle: the query that last computed its closest point (one that spans
     /// several cells is computed once per query).
     stamp: RefCell<(u32, Vec<u32>)>,
+    /// The radius the grid was padded for.
+    radius: f32,
     /// The cells a query reads ([`near_cells`] for the gridded radius).
     near: NearCells,
+    /// Per grid cell, for the gridded radius: [`UNSEEN`], [`SEEN`] (one query so far),
+    /// [`MAY_REACH`] or [`OUT_OF_REACH`] (no triangle within the radius of any point of
+    /// the cell: its queries are answered `None` at once). Most teeth are farther than
+    /// the radius from the lips, many per cell (docs/performance.md, fourth round).
+    reach: RefCell<Vec<u8>>,
 }
+
+const UNSEEN: u8 = 0;
+const SEEN: u8 = 1;
+const MAY_REACH: u8 = 2;
+const OUT_OF_REACH: u8 = 3;
 
 /// The cells around a query's home cell that can hold a triangle within its radius: the
 /// offsets from the home cell with their least possible distance squared from a point
@@ -227,7 +239,8 @@ impl Patch {
         let item_spheres = items.iter().map(|&t| spheres[t as usize]).collect();
         let stamp = RefCell::new((0, vec![0; self.triangles.len()]));
         let near = near_cells((radius / cell).floor() as i32 + 1, cell);
-        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, stamp, near }
+        let reach = RefCell::new(vec![UNSEEN; n_cells]);
+        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, stamp, near, reach, radius }
     }
 }
 
@@ -405,6 +418,23 @@ impl PatchAt<'_> {
                 return None;
             }
         }
+        // A cell every query of which has been answered `None`, or will be: decided on
+        // its second query (a cell met once costs no more than before).
+        if radius == self.radius && (0..3).all(|k| (0..self.dims[k]).contains(&home[k])) {
+            let f = ((home[2] * self.dims[1] + home[1]) * self.dims[0] + home[0]) as usize;
+            let mut reach = self.reach.borrow_mut();
+            match reach[f] {
+                UNSEEN => reach[f] = SEEN,
+                SEEN => {
+                    reach[f] = if self.cell_out_of_reach(home, radius) { OUT_OF_REACH } else { MAY_REACH };
+                    if reach[f] == OUT_OF_REACH {
+                        return None;
+                    }
+                }
+                OUT_OF_REACH => return None,
+                _ => {}
+            }
+        }
         let wider;
         let near = if rings <= self.near.rings {
             &self.near
@@ -518,6 +548,38 @@ impl PatchAt<'_> {
             local: t as u32,
             tied: tied_at == d2,
         })
+    }
+
+    /// Whether no triangle comes within `radius` (plus the spheres' slack) of any point
+    /// of cell `home` (inside the grid): every triangle listed in a cell that box can
+    /// reach has its bounding sphere farther from the cell's box than that. A query in
+    /// such a cell then skips every triangle by the sphere test ([`PatchAt::closest_from`]
+    /// with the bound at the radius), so its answer is `None`.
+    fn cell_out_of_reach(&self, home: [i32; 3], radius: f32) -> bool {
+        let c = self.cell;
+        let lo = self.origin + Vec3::new(home[0] as f32, home[1] as f32, home[2] as f32) * c;
+        let hi = lo + Vec3::splat(c);
+        let limit = radius + SPHERE_SLACK_CM;
+        for &(d, least) in &self.near.offsets {
+            if least > limit * limit {
+                break;
+            }
+            let cell = [home[0] + d[0], home[1] + d[1], home[2] + d[2]];
+            if (0..3).any(|k| cell[k] < 0 || cell[k] >= self.dims[k]) {
+                continue;
+            }
+            let f = ((cell[2] * self.dims[1] + cell[1]) * self.dims[0] + cell[0]) as usize;
+            let (from, to) = (self.starts[f] as usize, self.starts[f + 1] as usize);
+            for &(centre, r_t) in &self.item_spheres[from..to] {
+                // The nearest a point of the box is to the centre, less the sphere's radius;
+                // compared below the query's test (`|x − c|² > (r_t + radius)²`) by the slack.
+                let gap = (lo - centre).max(centre - hi).max(Vec3::ZERO).length();
+                if gap - r_t <= limit {
+                    return false;
+                }
+            }
+        }
+        true
     }
 
     /// [`PatchAt::closest`] of each of `points`, bit for bit, kept with what a later pose
@@ -662,6 +724,9 @@ mod tests {
             }
         }
         assert!(found > 500, "{found} queries near the patch");
+        // Cells found out of reach answered some of the `None`s at once (checked above).
+        let out = at.reach.borrow().iter().filter(|&&r| r == OUT_OF_REACH).count();
+        assert!(out > 10, "{out} cells out of reach");
     }
 
     /// The search's answers are the plain ring walk's, field for field, ties included:
