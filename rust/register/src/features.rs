@@ -220,3 +220,48 @@ fn least_squares<const K: usize>(rows: impl Iterator<Item = ([f64; K], f64)>) ->
     chol.solve(&mut g);
     g.iter().all(|x| x.is_finite()).then(|| std::array::from_fn(|i| g[i]))
 }
+
+/// Rays within this far in front of the lips' inner midpoint that hit nothing, or hit
+/// more than this behind it, pass between the lips (cm): the closed lips' contact crease
+/// is a few millimetres deep, an open mouth shows the teeth, the mouth's inside or the
+/// back of the head through a hole.
+const MOUTH_OPEN_DEPTH_CM: f32 = 1.0;
+/// The midline columns the opening is measured in (cm from the mouth's middle): the median
+/// of three, so a single ray through a nick in the scan decides nothing.
+const MOUTH_COLUMNS_CM: [f32; 3] = [-0.3, 0.0, 0.3];
+/// How far beyond the registered lips (iBUG 51, 57) the opening is looked for (cm).
+const MOUTH_MARGIN_CM: f32 = 0.5;
+
+/// How far the scan's lips are apart at the mouth's middle (cm): along the face's up,
+/// from the registered lower lip's lowest point (iBUG 57) to the upper lip's highest (51)
+/// and [`MOUTH_MARGIN_CM`] beyond,
+/// the longest run of rays (face frame, every [`STEP_CM`]) that pass between the lips,
+/// the median over [`MOUTH_COLUMNS_CM`]. A neutral scan's lips are closed or just parted;
+/// the registration closes the template's lips whatever the scan shows, so an open mouth
+/// (an expression scan) would otherwise become a closed-mouth neutral without a word.
+/// `None` where the template has no iBUG 68 landmarks.
+pub(crate) fn mouth_opening(frame: &ScanFrame, face_rotation: &DMat3, registered: &[Vec3], landmark_vertices: &[u32]) -> Option<f32> {
+    if landmark_vertices.len() < 68 {
+        return None;
+    }
+    let axis = |v: glam::DVec3| (*face_rotation * v).as_vec3().normalize();
+    let at = |i: usize| registered[landmark_vertices[i] as usize];
+    let view = FaceView { frame, origin: (at(62) + at(66)) * 0.5, right: axis(glam::DVec3::X), up: axis(glam::DVec3::Y), front: axis(glam::DVec3::Z) };
+    // A margin beyond the registered lips: on an open mouth they need not reach the scan's.
+    let (v_lo, v_hi) = (view.coords(at(57)).1 - MOUTH_MARGIN_CM, view.coords(at(51)).1 + MOUTH_MARGIN_CM);
+    let rows = ((v_hi - v_lo) / STEP_CM).floor().max(0.0) as i32;
+    let mut runs: Vec<f32> = MOUTH_COLUMNS_CM
+        .iter()
+        .map(|&u| {
+            let (mut best, mut run) = (0i32, 0i32);
+            for r in 0..=rows {
+                let open = view.depth(u, v_lo + r as f32 * STEP_CM).is_none_or(|d| d < -MOUTH_OPEN_DEPTH_CM);
+                run = if open { run + 1 } else { 0 };
+                best = best.max(run);
+            }
+            best as f32 * STEP_CM
+        })
+        .collect();
+    runs.sort_by(f32::total_cmp);
+    Some(runs[1])
+}

@@ -71,6 +71,9 @@ pub mod limits {
     pub const SCAN_MATCHED: f64 = 0.6;
     /// Runner-up pose's score over the kept one's.
     pub const MARGIN: f64 = 1.08;
+    /// How far the scan's lips are apart at the mouth's middle (mm): a neutral's are
+    /// closed or just parted (docs/registration.md, "Quality gate").
+    pub const MOUTH_OPENING_MM: f64 = 6.0;
 }
 
 /// What the stages computed, for the figures.
@@ -91,6 +94,8 @@ pub(crate) struct Evidence<'a> {
     pub landmarks: &'a [(usize, Vec3)],
     /// Template → scan-frame scale (the scan frame is in cm).
     pub similarity_scale: f64,
+    /// The scan's lips apart at the mouth's middle (mm; `features::mouth_opening`).
+    pub mouth_opening_mm: Option<f64>,
 }
 
 fn check(name: &'static str, value: f64, limit: String, pass: bool, reason: String) -> Check {
@@ -246,6 +251,17 @@ pub(crate) fn assess(e: &Evidence) -> Quality {
                 e.init.runner_up_score_mm.unwrap_or(f64::NAN),
                 e.init.runner_up_angle_deg.unwrap_or(f64::NAN)
             ),
+        ));
+    }
+
+    // An open mouth: the registration closes the template's lips whatever the scan shows.
+    if let Some(v) = e.mouth_opening_mm {
+        checks.push(check(
+            "mouth opening (mm)",
+            v,
+            format!("≤ {}", limits::MOUTH_OPENING_MM),
+            v <= limits::MOUTH_OPENING_MM,
+            format!("the scan shows no surface between the lips over {v:.0} mm at the mouth's middle: an open mouth (an expression scan: the rig's neutral would close it) or a hole across the lips; scan the neutral with the lips together"),
         ));
     }
 

@@ -615,6 +615,7 @@ pub fn register(
         matches: &m,
         landmarks: &lm_pairs,
         similarity_scale: sim.scale,
+        mouth_opening_mm: crate::features::mouth_opening(&frame, &sim.rotation, &y, &lm_vertices).map(|cm| cm as f64 * 10.0),
     });
 
     // Output frame: undo the rotation and translation of the template → scan similarity,
@@ -1246,9 +1247,14 @@ mod tests {
 
     /// The template region as a scan (cm, the template's axes), with its search structure.
     fn template_frame(template: &Template) -> ScanFrame {
+        frame_of(template, &template.neutral.positions)
+    }
+
+    /// The template region at `positions` (template vertices) as a scan.
+    fn frame_of(template: &Template, positions: &[Vec3]) -> ScanFrame {
         let s = make_scan(
             template,
-            &template.neutral.positions,
+            positions,
             &ScanOptions {
                 subdivision: 1,
                 jitter: 0.0,
@@ -1294,6 +1300,23 @@ mod tests {
             let d = frame.closest(p, 1.0).map(|m| m.distance * 10.0);
             assert!(d.is_some_and(|d| d < 0.3), "{i} is {d:?} mm off the surface");
         }
+    }
+
+    /// The mouth opening on the template: its neutral's lips are closed (within the gate's
+    /// 6 mm), jawOpen's are centimetres apart (the skin scan has no mouth inside) and the
+    /// gate refuses it.
+    #[test]
+    fn an_open_mouth_is_measured() {
+        let template = Template::load(&LoadOptions::default(), &Silent).unwrap();
+        let region = Region::new(&template);
+        let lm = template.landmarks();
+        let closed = crate::features::mouth_opening(&template_frame(&template), &DMat3::IDENTITY, &template.neutral.positions[..region.count], lm).unwrap() * 10.0;
+        assert!(closed < 2.0, "the template's closed lips measured {closed:.1} mm apart");
+        let mut open = template.neutral.positions.clone();
+        template.blendshape("jawOpen").expect("the template has jawOpen").add_to(&mut open, 1.0);
+        let gap = crate::features::mouth_opening(&frame_of(&template, &open), &DMat3::IDENTITY, &open[..region.count], lm).unwrap() * 10.0;
+        let lips = (open[lm[51] as usize].y - open[lm[57] as usize].y) * 10.0;
+        assert!(gap as f64 > crate::quality::limits::MOUTH_OPENING_MM && gap < lips, "jawOpen's lips measured {gap:.1} mm apart (outer lips {lips:.1} mm)");
     }
 
     /// The brow pass on the template itself: brow targets 3 mm below each brow landmark
