@@ -56,6 +56,9 @@ def blendshapes(argv):
     p.add_argument("--compact-truth-dataset", default=None,
                    help="the database of --compact-truth (default the path recorded in that pack)")
     p.add_argument("--compact-truth-weight", type=float, default=1.0, help="compact variant: weight of the truth term (default 1)")
+    p.add_argument("--compact-truth-skip", default=None, metavar="PREFIXES",
+                   help="compact variant: comma-separated shape-name prefixes (e.g. mouth,jaw) left out of the truth "
+                        "term, which the FACS term alone then shapes (default none)")
     p.add_argument("--compact-truth-batch", type=int, default=8, help="compact variant: truth subjects per step (default 8)")
     p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
     p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
@@ -129,15 +132,19 @@ def blendshapes(argv):
 
             try:
                 truth = load_truth_shapes(a.compact_truth, pack, support_of(pack), a.compact_truth_dataset)
+                if a.compact_truth_skip:
+                    truth = truth.without_shapes(pack.meta["shape_names"], a.compact_truth_skip.split(","), pack.vertices)
             except TruthError as e:
                 sys.exit(f"--compact-truth: {e}")
-            print(f"truth shapes: {len(truth.subjects)} training-split subjects of {a.compact_truth}")
+            print(f"truth shapes: {len(truth.subjects)} training-split subjects of {a.compact_truth}"
+                  + (f", without the shapes {a.compact_truth_skip}*" if a.compact_truth_skip else ""))
         o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
                                                                     weight_decay=a.compact_weight_decay))
         net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank, bottleneck=a.compact_bottleneck,
                                  weights=a.compact_weights, label_share=a.compact_label_share, activation=a.compact_activation,
                                  input_noise=a.compact_input_noise, train_all=a.compact_train_all, truth=truth,
-                                 truth_weight=a.compact_truth_weight, truth_batch=a.compact_truth_batch)
+                                 truth_weight=a.compact_truth_weight, truth_batch=a.compact_truth_batch,
+                                 truth_skip=a.compact_truth_skip.split(",") if a.compact_truth_skip else None)
         summaries["compact"] = s
         export.save_tensors(net.export_tensors(), net.config, out / T.FILES["compact"], dtype, s)
         print(json.dumps(s))

@@ -144,6 +144,21 @@ class TruthShapes:
     def to(self, device) -> "TruthShapes":
         return TruthShapes(self.subjects, self.coeffs.to(device), self.offsets.to(device), self.support_index.to(device))
 
+    def without_shapes(self, names: list, skip: list, vertices: int) -> "TruthShapes":
+        """The same target with the shapes whose name starts with one of the prefixes `skip` left out
+        (their support entries dropped), so the truth term says nothing about them and the FACS
+        term alone shapes them: where what the scans teach beyond the true shapes (the combination
+        correctives of pairs that recur in every expression) is worth more than the truth.
+        `names`: the pack's shape order; `vertices`: the face region's size (the entries' stride)."""
+        unknown = [p for p in skip if not any(n.startswith(p) for n in names)]
+        if unknown or not skip:
+            raise TruthError(f"no shape name starts with {', '.join(unknown) or '(nothing)'}")
+        drop = torch.tensor([any(n.startswith(p) for p in skip) for n in names], device=self.support_index.device)
+        keep = ~drop[self.support_index // vertices]
+        if not bool(keep.any()):
+            raise TruthError(f"skipping {', '.join(skip)} leaves no shape in the truth term")
+        return TruthShapes(self.subjects, self.coeffs, self.offsets[:, :, keep].contiguous(), self.support_index[keep])
+
 
 class TruthError(ValueError):
     """A truth pack that cannot serve as the compact variant's direct target."""

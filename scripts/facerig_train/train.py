@@ -421,11 +421,12 @@ def write_manifest(out: Path, pack: Pack, summaries: dict, command: str):
 
 def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4, bottleneck: int = 32, weights: str = "labels",
                   label_share: float = 0.0, activation: str = "linear", input_noise: float = 0.0, train_all: bool = False,
-                  truth=None, truth_weight: float = 1.0, truth_batch: int = 8):
+                  truth=None, truth_weight: float = 1.0, truth_batch: int = 8, truth_skip: list | None = None):
     """`train_all`: every subject of the pack trains (a database drawn with another seed than
     the evaluation's, both of its splits training data), and there is no validation.
     `truth` (`data.TruthShapes`): each step adds `truth_weight` × the direct loss on the true
-    shapes of `truth_batch` of its subjects, drawn at random (`compact.truth_loss`)."""
+    shapes of `truth_batch` of its subjects, drawn at random (`compact.truth_loss`); `truth_skip`, the
+    shape-name prefixes left out of it (`TruthShapes.without_shapes`, done by the caller), is recorded."""
     from . import compact as C
 
     config = C.default_config(pack, rank, bottleneck, weights, label_share, activation)
@@ -466,5 +467,7 @@ def train_compact(pack: Pack, work: Path, o: StageOptions, device, rank: int = 4
         summary["truth_subjects"] = len(truth.subjects)
         summary["truth_weight"] = truth_weight
         summary["truth_batch"] = truth_batch
+        if truth_skip:
+            summary["truth_skip"] = list(truth_skip)
     summary["weight_decay"] = o.weight_decay
     return net.eval(), summary

@@ -297,6 +297,28 @@ def test_truth_shapes_read_the_training_split_only_and_the_direct_loss_is_their_
         load_truth_shapes(path, p, support, dataset=tmp_path / "nowhere")
 
 
+def test_truth_term_without_some_shapes_is_the_l1_of_the_others_and_bad_prefixes_are_named(tmp_path):
+    from facerig_train.data import TruthError, load_truth_shapes
+
+    p = tiny_pack()
+    p.meta["shape_names"] = ["mouthA", "jawB", "browC", "cheekD", "pupilE"]
+    path, true = truth_database(tmp_path, p)
+    support = C.support_of(p)
+    truth = load_truth_shapes(path, p, support).without_shapes(p.meta["shape_names"], ["mouth", "jaw"], p.vertices)
+    assert set((truth.support_index // V).tolist()) == {2, 3}  # browC, cheekD (pupilE has no support)
+    net = C.Compact(C.default_config(p, 2, 3, "solved", activation="tanh"), support)
+    rows = torch.tensor([1, 3])
+    ids = [p.meta["subjects"][j] for j in p.subjects(T.TRAIN)]
+    by_hand = sum(float((true[ids[r]][2:4] - p.t["template_delta"][2:4]).abs().sum()) for r in rows.tolist()) / (2 * V)
+    with torch.no_grad():
+        assert math.isclose(float(C.truth_loss(net, truth, rows)), by_hand, rel_tol=1e-5)
+    full = load_truth_shapes(path, p, support)
+    with pytest.raises(TruthError, match="nose"):
+        full.without_shapes(p.meta["shape_names"], ["mouth", "nose"], p.vertices)
+    with pytest.raises(TruthError, match="leaves no shape"):
+        full.without_shapes(p.meta["shape_names"], ["mouth", "jaw", "brow", "cheek"], p.vertices)
+
+
 def test_compact_training_with_the_truth_term_moves_the_shapes_toward_the_truth(tmp_path):
     from facerig_train.data import load_truth_shapes
 
