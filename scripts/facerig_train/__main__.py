@@ -49,10 +49,11 @@ def blendshapes(argv):
     p.add_argument("--compact-train-all", action="store_true",
                    help="compact variant: train on every subject of the pack, both splits, no validation (a training "
                         "database drawn with another seed than the one evaluated)")
-    p.add_argument("--compact-truth", default=None, metavar="PACK",
+    p.add_argument("--compact-truth", default=None, metavar="PACK[,PACK...]",
                    help="compact variant: also fit the true personalized blendshapes of the training-split subjects of "
                         "PACK's synthetic database (its identity coefficients; the truth from DATASET/truth/, the test "
-                        "split's never read), the paper's training data; docs/blendshape-nets.md#truth-shapes")
+                        "split's never read), the paper's training data; several packs (comma-separated) are joined; "
+                        "docs/blendshape-nets.md#truth-shapes")
     p.add_argument("--compact-truth-dataset", default=None,
                    help="the database of --compact-truth (default the path recorded in that pack)")
     p.add_argument("--compact-truth-weight", type=float, default=1.0, help="compact variant: weight of the truth term (default 1)")
@@ -128,10 +129,13 @@ def blendshapes(argv):
         truth = None
         if a.compact_truth:
             from .compact import support_of
-            from .data import TruthError, load_truth_shapes
+            from .data import TruthError, join_truth, load_truth_shapes
 
             try:
-                truth = load_truth_shapes(a.compact_truth, pack, support_of(pack), a.compact_truth_dataset)
+                packs = a.compact_truth.split(",")
+                if a.compact_truth_dataset and len(packs) > 1:
+                    raise TruthError("--compact-truth-dataset names the database of one truth pack, not of several")
+                truth = join_truth([load_truth_shapes(t, pack, support_of(pack), a.compact_truth_dataset) for t in packs])
                 if a.compact_truth_skip:
                     truth = truth.without_shapes(pack.meta["shape_names"], a.compact_truth_skip.split(","), pack.vertices)
             except TruthError as e:

@@ -160,6 +160,19 @@ class TruthShapes:
         return TruthShapes(self.subjects, self.coeffs, self.offsets[:, :, keep].contiguous(), self.support_index[keep])
 
 
+def join_truth(parts: list) -> TruthShapes:
+    """The truths of several synthetic databases as one target (more subjects for the direct
+    loss: with 137 the network fits their idiosyncrasies, not only what identity predicts).
+    Their support entries must agree (the same template, checked by `load_truth_shapes`)."""
+    if not parts:
+        raise TruthError("no truth pack")
+    for t in parts[1:]:
+        if not torch.equal(t.support_index, parts[0].support_index):
+            raise TruthError("truth packs with different support entries")
+    return TruthShapes([s for t in parts for s in t.subjects], torch.cat([t.coeffs for t in parts]),
+                       torch.cat([t.offsets for t in parts]), parts[0].support_index)
+
+
 class TruthError(ValueError):
     """A truth pack that cannot serve as the compact variant's direct target."""
 

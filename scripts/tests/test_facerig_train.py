@@ -319,6 +319,27 @@ def test_truth_term_without_some_shapes_is_the_l1_of_the_others_and_bad_prefixes
         full.without_shapes(p.meta["shape_names"], ["mouth", "jaw", "brow", "cheek"], p.vertices)
 
 
+def test_truth_packs_join_into_one_target_with_every_subject(tmp_path):
+    from facerig_train.data import TruthError, join_truth, load_truth_shapes
+
+    p = tiny_pack()
+    support = C.support_of(p)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a = load_truth_shapes(truth_database(tmp_path / "a", p, seed=1)[0], p, support)
+    b = load_truth_shapes(truth_database(tmp_path / "b", p, seed=2)[0], p, support)
+    both = join_truth([a, b])
+    assert len(both.subjects) == len(a.subjects) + len(b.subjects)
+    assert torch.equal(both.offsets[len(a.subjects):], b.offsets) and torch.equal(both.coeffs[:len(a.subjects)], a.coeffs)
+    assert not torch.equal(a.offsets, b.offsets)
+    other = C.support_of(p).clone()
+    other[0, -1] = False
+    with pytest.raises(TruthError, match="different support"):
+        join_truth([a, load_truth_shapes(tmp_path / "b" / "truth.safetensors", p, other)])
+    with pytest.raises(TruthError, match="no truth pack"):
+        join_truth([])
+
+
 def test_compact_training_with_the_truth_term_moves_the_shapes_toward_the_truth(tmp_path):
     from facerig_train.data import load_truth_shapes
 
