@@ -23,7 +23,7 @@ pub use iris::Iris;
 pub use lashes::{LashFollow, LashLift};
 pub use lids::{LidClearances, LidCorrection};
 pub use lips::{LipClearance, ToothDepths};
-pub use report::{assemble_and_check, Assembled};
+pub use report::{assemble_and_check, prepare, Assembled};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AssemblyError {

@@ -18,17 +18,35 @@ struct Prepared {
     reference: Arc<Measures>,
     tooth_depths: Arc<ToothDepths>,
     lid_clearances: Arc<LidClearances>,
+    /// How the preparation was had and how long it took, for the first subject assembled
+    /// after [`prepare`] ran it ahead (the others are told "kept in the process").
+    pending: Option<(&'static str, f64)>,
 }
 
 /// The preparation, how it was had ("kept in the process", "read from the cache",
 /// "computed") and how long that took (s).
 type Preparation = (Arc<Assembler>, Arc<Checker>, Arc<Measures>, Arc<ToothDepths>, Arc<LidClearances>, &'static str, f64);
 
+/// Runs assembly's template-side preparation for `template` now and keeps it for the
+/// process, so that the next [`assemble_and_check`] starts from it: `generate` runs it
+/// beside the blendshape networks, which do not need it (docs/performance.md, fifth
+/// round). That subject's report still says how it was had and how long it took.
+pub fn prepare(template: &Template) -> Result<(), AssemblyError> {
+    prepared_with(template, false).map(|_| ())
+}
+
 fn prepared(template: &Template) -> Result<Preparation, AssemblyError> {
+    prepared_with(template, true)
+}
+
+/// The preparation, from the process' copy when it is this template's; `take` hands its
+/// pending how and time to this caller.
+fn prepared_with(template: &Template, take: bool) -> Result<Preparation, AssemblyError> {
     static CACHE: Mutex<Option<Prepared>> = Mutex::new(None);
     let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = cache.as_ref().filter(|p| p.digest == template.digest) {
-        return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), "kept in the process", 0.0));
+    if let Some(p) = cache.as_mut().filter(|p| p.digest == template.digest) {
+        let (how, seconds) = if take { p.pending.take() } else { None }.unwrap_or(("kept in the process", 0.0));
+        return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), how, seconds));
     }
     let t0 = Instant::now();
     // One Checker for the checks and the assembler's seating (each step runs on every
@@ -76,8 +94,13 @@ fn prepared(template: &Template) -> Result<Preparation, AssemblyError> {
         reference: reference.clone(),
         tooth_depths: tooth_depths.clone(),
         lid_clearances: lid_clearances.clone(),
+        pending: None,
     });
-    Ok((assembler, checker, reference, tooth_depths, lid_clearances, how, t0.elapsed().as_secs_f64()))
+    let seconds = t0.elapsed().as_secs_f64();
+    if !take {
+        cache.as_mut().expect("just set").pending = Some((how, seconds));
+    }
+    Ok((assembler, checker, reference, tooth_depths, lid_clearances, how, seconds))
 }
 
 /// The assembled subject, the report section and one warning line per failed check.

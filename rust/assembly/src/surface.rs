@@ -7,8 +7,10 @@
 
 use facerig_core::triangle::closest_on_triangle;
 use glam::Vec3;
-use std::cell::RefCell;
+use rayon::prelude::*;
 use std::collections::HashMap;
+use std::ops::Range;
+use std::sync::Mutex;
 
 /// A set of template triangles, oriented so their normals point out of the flesh.
 #[derive(Clone, Debug)]
@@ -21,7 +23,8 @@ pub struct Patch {
     boundary_vertex: Vec<bool>,
 }
 
-/// A patch at one pose, ready for queries (one thread).
+/// A patch at one pose, ready for queries (from any thread: each search keeps its
+/// bookkeeping in a [`Scratch`]).
 pub struct PatchAt<'a> {
     patch: &'a Patch,
     normals: Vec<Vec3>,
@@ -40,18 +43,27 @@ pub struct PatchAt<'a> {
     corners: Vec<[Vec3; 3]>,
     spheres: Vec<(Vec3, f32)>,
     ranges: Vec<([i32; 3], [i32; 3])>,
-    /// Per triangle: the query that last computed its closest point (one that spans
-    /// several cells is computed once per query).
-    stamp: RefCell<(u32, Vec<u32>)>,
+    /// The bookkeeping of [`PatchAt::closest`] (one query at a time; [`PatchAt::closest_all`]
+    /// gives each of its threads its own).
+    scratch: Mutex<Scratch>,
     /// The radius the grid was padded for.
     radius: f32,
     /// The cells a query reads ([`near_cells`] for the gridded radius).
     near: NearCells,
+}
+
+/// What a sequence of searches on one [`PatchAt`] remembers: only how fast they go, never
+/// what they answer, so any split of the queries over several gives the same answers.
+struct Scratch {
+    /// Per triangle: the query that last computed its closest point (one that spans
+    /// several cells is computed once per query), and the current query's number.
+    stamp: Vec<u32>,
+    id: u32,
     /// Per grid cell, for the gridded radius: [`UNSEEN`], [`SEEN`] (one query so far),
     /// [`MAY_REACH`] or [`OUT_OF_REACH`] (no triangle within the radius of any point of
     /// the cell: its queries are answered `None` at once). Most teeth are farther than
     /// the radius from the lips, many per cell (docs/performance.md, fourth round).
-    reach: RefCell<Vec<u8>>,
+    reach: Vec<u8>,
 }
 
 const UNSEEN: u8 = 0;
@@ -83,6 +95,10 @@ fn near_cells(rings: i32, cell: f32) -> NearCells {
     offsets.sort_by(|a, b| a.1.total_cmp(&b.1));
     NearCells { rings, offsets }
 }
+
+/// The fewest points one thread of [`PatchAt::closest_all`] searches in a row (with
+/// bookkeeping of its own to fill, a few µs).
+const SEARCH_RUN: usize = 1024;
 
 /// Added to each triangle's bounding-sphere radius (cm): far more than the rounding of
 /// the distances compared (µm of µm at face scale), so a skipped triangle is one whose
@@ -237,10 +253,10 @@ impl Patch {
             })
             .collect();
         let item_spheres = items.iter().map(|&t| spheres[t as usize]).collect();
-        let stamp = RefCell::new((0, vec![0; self.triangles.len()]));
         let near = near_cells((radius / cell).floor() as i32 + 1, cell);
-        let reach = RefCell::new(vec![UNSEEN; n_cells]);
-        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, stamp, near, reach, radius }
+        let mut at = PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, scratch: Mutex::new(Scratch { stamp: Vec::new(), id: 0, reach: Vec::new() }), near, radius };
+        at.scratch = Mutex::new(at.scratch());
+        at
     }
 }
 
@@ -386,7 +402,24 @@ impl PointGrid {
 impl PatchAt<'_> {
     /// The closest point within `radius` (cm), or `None` when the patch is farther.
     pub fn closest(&self, x: Vec3, radius: f32) -> Option<Closest> {
-        self.closest_from(x, radius, None)
+        let mut scratch = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
+        self.closest_from(x, radius, None, &mut scratch)
+    }
+
+    /// Fresh bookkeeping for a sequence of searches.
+    fn scratch(&self) -> Scratch {
+        Scratch { stamp: vec![0; self.corners.len()], id: 0, reach: vec![UNSEEN; self.starts.len() - 1] }
+    }
+
+    /// The items (indices into `items` and `item_spheres`) of the cell `offset` from cell
+    /// `home`, with that cell's coordinates; `None` outside the grid.
+    fn cell_items(&self, home: [i32; 3], offset: [i32; 3]) -> Option<(Range<usize>, [i32; 3])> {
+        let cell = [home[0] + offset[0], home[1] + offset[1], home[2] + offset[2]];
+        if (0..3).any(|k| cell[k] < 0 || cell[k] >= self.dims[k]) {
+            return None;
+        }
+        let f = ((cell[2] * self.dims[1] + cell[1]) * self.dims[0] + cell[0]) as usize;
+        Some((self.starts[f] as usize..self.starts[f + 1] as usize, cell))
     }
 
     /// [`PatchAt::closest`], with the search started from triangle `seed` (a guess: the
@@ -406,7 +439,7 @@ impl PatchAt<'_> {
     /// the spheres' slack, far above the rounding, so its computed distance could not
     /// have been smaller). A seed, computed first, only tightens that bound from the
     /// start; it is stamped, so not computed again.
-    pub(crate) fn closest_from(&self, x: Vec3, radius: f32, seed: Option<u32>) -> Option<Closest> {
+    fn closest_from(&self, x: Vec3, radius: f32, seed: Option<u32>, scratch: &mut Scratch) -> Option<Closest> {
         let c = self.cell;
         let rel = (x - self.origin) / c;
         let home = [rel.x.floor() as i32, rel.y.floor() as i32, rel.z.floor() as i32];
@@ -422,7 +455,7 @@ impl PatchAt<'_> {
         // its second query (a cell met once costs no more than before).
         if radius == self.radius && (0..3).all(|k| (0..self.dims[k]).contains(&home[k])) {
             let f = ((home[2] * self.dims[1] + home[1]) * self.dims[0] + home[0]) as usize;
-            let mut reach = self.reach.borrow_mut();
+            let reach = &mut scratch.reach;
             match reach[f] {
                 UNSEEN => reach[f] = SEEN,
                 SEEN => {
@@ -442,13 +475,12 @@ impl PatchAt<'_> {
             wider = near_cells(rings, c);
             &wider
         };
-        let mut stamp = self.stamp.borrow_mut();
-        stamp.0 = stamp.0.wrapping_add(1);
-        if stamp.0 == 0 {
-            stamp.1.iter_mut().for_each(|s| *s = u32::MAX);
-            stamp.0 = 1;
+        scratch.id = scratch.id.wrapping_add(1);
+        if scratch.id == 0 {
+            scratch.stamp.iter_mut().for_each(|s| *s = u32::MAX);
+            scratch.id = 1;
         }
-        let id = stamp.0;
+        let (id, stamp) = (scratch.id, &mut scratch.stamp);
         let mut best: Option<(f32, usize, [f32; 3], Vec3)> = None; // (d², triangle, bary, point)
         let mut bound = radius * radius;
         let mut reach = radius; // √bound
@@ -466,7 +498,7 @@ impl PatchAt<'_> {
             first
         };
         if let Some(t) = seed.map(|t| t as usize).filter(|&t| t < self.corners.len()) {
-            stamp.1[t] = id;
+            stamp[t] = id;
             let (q, bary, _) = closest_on_triangle(x, &self.corners[t]);
             let d2 = x.distance_squared(q);
             best = Some((d2, t, bary, q));
@@ -484,13 +516,8 @@ impl PatchAt<'_> {
             if d.iter().any(|&k| k.abs() > rings) {
                 continue;
             }
-            let cell = [home[0] + d[0], home[1] + d[1], home[2] + d[2]];
-            if (0..3).any(|k| cell[k] < 0 || cell[k] >= self.dims[k]) {
-                continue;
-            }
-            let f = ((cell[2] * self.dims[1] + cell[1]) * self.dims[0] + cell[0]) as usize;
-            let (from, to) = (self.starts[f] as usize, self.starts[f + 1] as usize);
-            if from == to {
+            let Some((items, cell)) = self.cell_items(home, d) else { continue };
+            if items.is_empty() {
                 continue;
             }
             let lo = self.origin + Vec3::new(cell[0] as f32, cell[1] as f32, cell[2] as f32) * c;
@@ -498,7 +525,7 @@ impl PatchAt<'_> {
             if gap.length_squared() > limit * limit {
                 continue;
             }
-            for (&t, &(centre, r_t)) in self.items[from..to].iter().zip(&self.item_spheres[from..to]) {
+            for (&t, &(centre, r_t)) in self.items[items.clone()].iter().zip(&self.item_spheres[items]) {
                 // Farther than r_t + √bound from the sphere's centre: out of reach.
                 let limit = r_t + reach;
                 if x.distance_squared(centre) > limit * limit {
@@ -507,7 +534,7 @@ impl PatchAt<'_> {
                 // Met in an earlier cell (the bound only shrinks, so one out of reach
                 // there is out of reach here: only those within are stamped).
                 let t = t as usize;
-                if std::mem::replace(&mut stamp.1[t], id) == id {
+                if std::mem::replace(&mut stamp[t], id) == id {
                     continue;
                 }
                 let (q, bary, _) = closest_on_triangle(x, &self.corners[t]);
@@ -564,13 +591,8 @@ impl PatchAt<'_> {
             if least > limit * limit {
                 break;
             }
-            let cell = [home[0] + d[0], home[1] + d[1], home[2] + d[2]];
-            if (0..3).any(|k| cell[k] < 0 || cell[k] >= self.dims[k]) {
-                continue;
-            }
-            let f = ((cell[2] * self.dims[1] + cell[1]) * self.dims[0] + cell[0]) as usize;
-            let (from, to) = (self.starts[f] as usize, self.starts[f + 1] as usize);
-            for &(centre, r_t) in &self.item_spheres[from..to] {
+            let Some((items, _)) = self.cell_items(home, d) else { continue };
+            for &(centre, r_t) in &self.item_spheres[items] {
                 // The nearest a point of the box is to the centre, less the sphere's radius;
                 // compared below the query's test (`|x − c|² > (r_t + radius)²`) by the slack.
                 let gap = (lo - centre).max(centre - hi).max(Vec3::ZERO).length();
@@ -632,22 +654,33 @@ impl PatchAt<'_> {
         }
         // A point searched again starts from its earlier answer's triangle, else from the
         // last answer found (the teeth are numbered along the mesh, so the last point is
-        // usually a neighbour): only how soon the search narrows depends on it.
-        let mut last: Option<u32> = None;
+        // usually a neighbour): only how soon the search narrows depends on it. Runs of
+        // points go to whichever core is free, each with its own bookkeeping (which only
+        // decides how fast a search is): a shape's pass is often the last work of a stage.
         let closest = points
-            .iter()
+            .par_iter()
             .enumerate()
-            .map(|(i, &x)| {
-                let c = match before {
-                    Some(b) if !search[i] => b.closest[i],
-                    _ => self.closest_from(x, radius, before.and_then(|b| b.closest[i]).map(|c| c.local).or(last)),
-                };
-                if let Some(c) = &c {
-                    last = Some(c.local);
-                }
-                c
-            })
-            .collect();
+            .with_min_len(SEARCH_RUN)
+            .fold(
+                || (None::<Scratch>, None::<u32>, Vec::new()),
+                |(mut scratch, mut last, mut out), (i, &x)| {
+                    let c = match before {
+                        Some(b) if !search[i] => b.closest[i],
+                        _ => {
+                            let scratch = scratch.get_or_insert_with(|| self.scratch());
+                            self.closest_from(x, radius, before.and_then(|b| b.closest[i]).map(|c| c.local).or(last), scratch)
+                        }
+                    };
+                    if let Some(c) = &c {
+                        last = Some(c.local);
+                    }
+                    out.push(c);
+                    (scratch, last, out)
+                },
+            )
+            .map(|(_, _, out)| out)
+            .collect::<Vec<_>>()
+            .concat();
         let searched = if before.is_some() { search.iter().filter(|&&s| s).count() } else { points.len() };
         Answers { origin: self.origin, cell: self.cell, radius, corners: self.corners, normals: self.normals, points: points.to_vec(), closest, searched }
     }
@@ -725,7 +758,7 @@ mod tests {
         }
         assert!(found > 500, "{found} queries near the patch");
         // Cells found out of reach answered some of the `None`s at once (checked above).
-        let out = at.reach.borrow().iter().filter(|&&r| r == OUT_OF_REACH).count();
+        let out = at.scratch.lock().unwrap().reach.iter().filter(|&&r| r == OUT_OF_REACH).count();
         assert!(out > 10, "{out} cells out of reach");
     }
 

@@ -91,9 +91,19 @@ pub fn build_subject(template: &Template, spec: &GenerateSpec, progress: &dyn Pr
         Some(p) => p.display().to_string(),
         None => "the sampled identity".into(),
     };
+    // Assembly's template-side preparation needs no shapes: it runs beside the networks
+    // (on a second core), and `finish_subject`'s assembly starts from it.
     let t0 = Instant::now();
-    let (shapes, identity) = blendshapes(template, spec.blendshapes, &neutral, spec.models.as_deref(), &what)?;
-    timings.insert("blendshapes_s", t0.elapsed().as_secs_f64());
+    let (shapes, prepared) = rayon::join(
+        || {
+            let shapes = blendshapes(template, spec.blendshapes, &neutral, spec.models.as_deref(), &what);
+            (shapes, t0.elapsed().as_secs_f64())
+        },
+        || facerig_assembly::prepare(template),
+    );
+    let ((shapes, identity), blendshapes_s) = (shapes.0?, shapes.1);
+    prepared.with_context(|| what.clone())?;
+    timings.insert("blendshapes_s", blendshapes_s);
     let mut subject = finish_subject(template, &neutral, &shapes, spec.blendshapes.name(), &what, inputs, subject_json, timings)?;
     if let Some(identity) = identity {
         subject.inputs_json["identity"] = identity;
