@@ -7,7 +7,10 @@
 //! The scan is converted to cm by its detected unit and centred; `--rotations N` adds N
 //! runs on the scan turned by random rotations (seeds 1..N), the annotations turned with it.
 //! The ljson is menpo's (james.ljson of menpo3d): its groups are in another order than
-//! Multi-PIE's; the landmark reader puts them in Multi-PIE order by their labels.
+//! Multi-PIE's; the landmark reader puts them in Multi-PIE order by their labels. Any
+//! landmark file `register --check-landmarks` reads works (a partial one is scored on its points:
+//! flame-fitting's 51 as `{"points": [...]}`, MeshMonk's 5 as 68 with nulls, as
+//! scripts/real_scans.py writes them). Without `--albedo` the views are the shading alone.
 
 use facerig_core::mesh::read_mesh;
 use facerig_register::detect::{detect_landmarks_with, DetectOptions, Detected, Detector, TemplateMap};
@@ -48,10 +51,14 @@ fn main() {
     let to_cm = units.to_cm() as f32;
     let centre = scan.centroid().as_vec3();
     let positions: Vec<Vec3> = scan.raw_positions.iter().map(|&p| (p - centre) * to_cm).collect();
-    // The landmark reader puts the .ljson's labelled blocks in Multi-PIE order.
-    let given = landmarks::resolve(&landmarks::read(&ljson).expect("--ljson"), &scan.raw_positions, &ljson).expect("--ljson");
-    assert_eq!(given.len(), 68, "--ljson: all 68 landmarks are needed");
-    let annotated = given.iter().map(|&(_, p)| (p - centre) * to_cm).collect::<Vec<_>>();
+    // The landmark reader puts the .ljson's labelled blocks in Multi-PIE order; a partial
+    // annotation (the 51 without the jaw line, MeshMonk's 5 as 68 with nulls) is scored on
+    // the points it has.
+    let given = landmarks::resolve(&landmarks::read_reference(&ljson).expect("--ljson"), &scan.raw_positions, &ljson).expect("--ljson");
+    let mut annotated: Vec<Option<Vec3>> = vec![None; landmarks::COUNT];
+    for &(i, p) in &given {
+        annotated[i] = Some((p - centre) * to_cm);
+    }
     eprintln!("{}: {} vertices, {} triangles, units {}, albedo {}", scan_path.display(), positions.len(), scan.triangles.len(), units.name(), albedo.is_some());
     let detector = Detector::find().expect(facerig_register::detect::MISSING_DETECTOR);
     let map = match arg(&args, "--map") {
@@ -63,7 +70,7 @@ fn main() {
     for seed in 0..=rotations {
         let r = if seed == 0 { DMat3::IDENTITY } else { random_rotation(seed) }.as_mat3();
         let pos: Vec<Vec3> = positions.iter().map(|&p| r * p).collect();
-        let truth: Vec<Vec3> = annotated.iter().map(|&p| r * p).collect();
+        let truth: Vec<Option<Vec3>> = annotated.iter().map(|p| p.map(|p| r * p)).collect();
         let det = detect_landmarks_with(&detector, &pos, &scan.triangles, scan.triangle_uvs.as_deref(), albedo.as_ref(), &map, &options).expect("detection");
         let Some(det) = det else {
             println!("rotation seed {seed}: no face found");
@@ -76,6 +83,7 @@ fn main() {
         all.push(errors);
     }
     if all.len() > 1 {
+        // f32::max skips the NaN of a point the annotation lacks (printed as 0.00).
         let worst: Vec<f32> = (0..NAMES.len()).map(|i| all.iter().map(|e| e[i]).fold(0.0, f32::max)).collect();
         println!("worst over {} runs: {}", all.len(), NAMES.iter().zip(&worst).map(|((_, n), e)| format!("{n} {e:.2}")).collect::<Vec<_>>().join(", "));
     }
@@ -164,7 +172,7 @@ fn roll_sweep(detector: &Detector, pos: &[Vec3], tris: &[[u32; 3]], uvs: Option<
     println!("pitch sweep: {}", found.join(" "));
 }
 
-fn report(seed: u64, det: &Detected, truth: &[Vec3], r: glam::Mat3) -> Vec<f32> {
+fn report(seed: u64, det: &Detected, truth: &[Option<Vec3>], r: glam::Mat3) -> Vec<f32> {
     let t = &det.timings;
     println!(
         "rotation seed {seed}: score {:.3}, {} correspondences, fit residual {:.2} mm, faces {}/{} of {} views, {:.2} s (setup {:.2}, detector start {:.2}, search render {:.2}, search detect {:.2}, close-up render {:.2}, close-up detect {:.2}, lift+fit {:.2})",
@@ -189,23 +197,36 @@ fn report(seed: u64, det: &Detected, truth: &[Vec3], r: glam::Mat3) -> Vec<f32> 
     println!("  face up vs scan +Y: {up_err:.1}°, forward vs scan +Z: {fwd_err:.1}°");
     let mut errs = Vec::new();
     for (k, name) in NAMES {
-        let e = det.landmarks68[k].map(|p| (p - truth[k]).length() * 10.0).unwrap_or(f32::INFINITY);
+        let Some(t) = truth[k] else {
+            errs.push(f32::NAN);
+            print!("  {name} not annotated;");
+            continue;
+        };
+        let e = det.landmarks68[k].map(|p| (p - t).length() * 10.0).unwrap_or(f32::INFINITY);
         errs.push(e);
         print!("  {name} {e:.2} mm;");
     }
     println!();
+    // The groups as `register --check-landmarks` reports them (set-matched, mm): the
+    // figure docs/real-scans.md compares the registration's with.
+    let found: Vec<Vec3> = det.landmarks68.iter().map(|p| p.unwrap_or(Vec3::splat(f32::NAN))).collect();
+    let reference: Vec<(usize, Vec3)> = truth.iter().enumerate().filter_map(|(i, t)| Some((i, (*t)?))).filter(|(i, _)| det.landmarks68[*i].is_some()).collect();
+    let groups = landmarks::set_matched_errors(&found, &reference);
+    println!("  set-matched groups (mm): {}", groups.iter().map(|g| format!("{} {:.2} ({})", g.group, g.mean * 10.0, g.count)).collect::<Vec<_>>().join(", "));
     let mut rest: Vec<String> = Vec::new();
     for k in 17..68 {
         if let Some(p) = det.landmarks68[k] {
-            rest.push(format!("{k}:{:.1}", (p - truth[k]).length() * 10.0));
+            if let Some(t) = truth[k] {
+                rest.push(format!("{k}:{:.1}", (p - t).length() * 10.0));
+            }
         }
     }
     println!("  all (Multi-PIE index: mm): {}", rest.join(" "));
     if std::env::var_os("DETECT_BENCH_RAW").is_some() {
         for (mp, k) in [(33usize, 36usize), (133, 39), (362, 42), (263, 45), (1, 30), (4, 30), (61, 48), (291, 54)] {
-            if let Some(p) = det.mediapipe[mp] {
-                let d = (p - truth[k]) * 10.0;
-                let q = det.landmarks68[k].map(|q| (q - truth[k]) * 10.0);
+            if let (Some(p), Some(t)) = (det.mediapipe[mp], truth[k]) {
+                let d = (p - t) * 10.0;
+                let q = det.landmarks68[k].map(|q| (q - t) * 10.0);
                 println!("  raw mp {mp} vs annotation {k}: {:.2} mm {:?}; table landmark {:?}", d.length(), d.to_array().map(|x| (x * 10.0).round() / 10.0), q.map(|q| q.to_array().map(|x| (x * 10.0).round() / 10.0)));
             }
         }
