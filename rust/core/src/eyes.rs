@@ -230,7 +230,10 @@ pub fn occlusion_texture() -> RigTexture {
 
 /// Every generated eye texture with the default (brown) iris.
 pub fn default_textures(iris_colour: Vec3) -> Vec<RigTexture> {
-    vec![iris_texture(iris_colour), sclera_texture(), lashes_texture(), occlusion_texture()]
+    // Four independent renders, side by side where a core is free.
+    let ((iris, sclera), (lashes, occlusion)) =
+        rayon::join(|| rayon::join(|| iris_texture(iris_colour), sclera_texture), || rayon::join(lashes_texture, occlusion_texture));
+    vec![iris, sclera, lashes, occlusion]
 }
 
 #[cfg(test)]

@@ -334,8 +334,10 @@ impl Predictor {
             let n = template.blendshapes.len();
             (0..n).map(|k| self.space.sample_chw(&flat, k)).collect()
         };
-        // The low-frequency step (docs/blendshape-nets.md, "Smoothness on real faces").
-        Ok(raw.iter().map(|o| self.smoothing.smooth(o, OFFSET_SMOOTHING_MU)).collect())
+        // The low-frequency step (docs/blendshape-nets.md, "Smoothness on real faces"), one
+        // shape per core at a time (each smoothed alone, so the same offsets).
+        use rayon::prelude::*;
+        Ok(raw.par_iter().map(|o| self.smoothing.smooth(o, OFFSET_SMOOTHING_MU)).collect())
     }
 
     /// The subject's 55 personalized blendshapes (sparse, cm), in project order.

@@ -217,7 +217,8 @@ pub fn write_rig_with(rig: &Rig, info: &LayerInfo, path: &Path, options: &WriteO
 pub struct WriteTimings {
     /// The rig as an openusd stage in memory ([`build_stage_with`]).
     pub author_s: f64,
-    /// The generated textures ([`write_rig_textures`]).
+    /// The generated textures after the authoring: what is left of their PNG encoding
+    /// (which runs beside the authoring) and their files.
     pub textures_s: f64,
     /// The layer to its file (a usdz: the crate layer, then the package).
     pub save_s: f64,
@@ -230,11 +231,19 @@ pub fn write_rig_timed(rig: &Rig, info: &LayerInfo, path: &Path, options: &Write
     let write_err = |message: String| WriteError::Write { path: path.to_owned(), message };
     // The stage first (a rig that cannot be written writes nothing), then the generated
     // textures it references (a usdz packs them), then the layer.
-    let t0 = std::time::Instant::now();
-    let stage = build_stage_with(rig, info, name, options)?;
+    // The textures' PNGs are encoded on another thread while the stage is authored (they
+    // need nothing of it), and written only once the stage is.
+    let (stage, author_s, pngs) = std::thread::scope(|s| {
+        let pngs = s.spawn(|| rig.textures.iter().map(textures::encode_texture_png).collect::<Vec<_>>());
+        let t0 = std::time::Instant::now();
+        let stage = build_stage_with(rig, info, name, options);
+        (stage, t0.elapsed().as_secs_f64(), pngs.join())
+    });
     let t1 = std::time::Instant::now();
+    let stage = stage?;
+    let pngs = pngs.map_err(|_| write_err("encoding the textures panicked".into()))?;
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    write_rig_textures(rig, dir)?;
+    write_textures(rig, dir, pngs)?;
     let t2 = std::time::Instant::now();
     match format {
         Format::Usda | Format::Usdc => {
@@ -266,7 +275,7 @@ pub fn write_rig_timed(rig: &Rig, info: &LayerInfo, path: &Path, options: &Write
         }
     }
     Ok(WriteTimings {
-        author_s: (t1 - t0).as_secs_f64(),
+        author_s,
         textures_s: (t2 - t1).as_secs_f64(),
         save_s: t2.elapsed().as_secs_f64(),
     })
@@ -275,14 +284,19 @@ pub fn write_rig_timed(rig: &Rig, info: &LayerInfo, path: &Path, options: &Write
 /// Writes the rig's generated textures ([`Rig::textures`]: eyes, lashes) as PNGs under
 /// `dir` (the rig file's folder); returns their paths.
 pub fn write_rig_textures(rig: &Rig, dir: &Path) -> Result<Vec<PathBuf>, WriteError> {
+    write_textures(rig, dir, rig.textures.iter().map(textures::encode_texture_png).collect())
+}
+
+/// Writes `pngs`, the encoded [`Rig::textures`] in order, under `dir`; returns their paths.
+fn write_textures(rig: &Rig, dir: &Path, pngs: Vec<Vec<u8>>) -> Result<Vec<PathBuf>, WriteError> {
     let mut out = Vec::new();
-    for t in &rig.textures {
+    for (t, png) in rig.textures.iter().zip(pngs) {
         let path = dir.join(&t.file);
         let werr = |e: std::io::Error| WriteError::Write { path: path.clone(), message: e.to_string() };
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(werr)?;
         }
-        std::fs::write(&path, textures::encode_texture_png(t)).map_err(werr)?;
+        std::fs::write(&path, png).map_err(werr)?;
         out.push(path);
     }
     Ok(out)
