@@ -19,6 +19,12 @@ The modes alternate inside each repeat so load from other users of the machine f
 on all of them alike; the table gives the median per mode and the rig bytes are
 checked to be the same in every mode. `--modes warm` runs only the warm mode (after one
 untimed run per repeat that fills the caches).
+
+Columns: the report's stage timings; `prepare s` is assembly's template-side preparation,
+which since the fifth round (docs/performance.md) runs beside the blendshape networks, so
+it is inside `blendshapes s` there (before, inside `assembly s`); `cpu s` is the process'
+user + system CPU time, the work done whatever the machine's other users leave of it
+(wall seconds on a shared machine are not).
 """
 
 import argparse
@@ -26,6 +32,7 @@ import glob
 import hashlib
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -59,15 +66,19 @@ def report_digest(r):
 
 def generate(binary, cache, out):
     env = dict(os.environ, FACERIG_CACHE_DIR=cache)
+    u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run([binary, "generate", "--out", out, "--force"], capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
+    u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (u1.ru_utime + u1.ru_stime) - (u0.ru_utime + u0.ru_stime)
     if p.returncode != 0:
         sys.exit(f"error: generate failed ({p.returncode}):\n{p.stderr}")
     r = json.load(open(os.path.join(out, "report.json")))
     a = r["assembly"]
     return {
         "wall_s": wall,
+        "cpu_s": cpu,
         "template_s": r["timings"]["template_s"],
         "assembly_s": r["timings"]["assembly_s"],
         "prepare_s": a["timings"]["prepare_s"],
@@ -96,6 +107,7 @@ def main():
         if not os.access(b, os.X_OK):
             sys.exit(f"error: {b}: not an executable (cargo build --release --ignore-rust-version -p facerig-cli)")
     rows = {(b, m): [] for b in bins for m in modes}
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
         for k in range(args.repeats):
             for j, b in enumerate(bins):
@@ -112,9 +124,9 @@ def main():
                     print(f"repeat {k + 1} {b} {mode}: {r['wall_s']:.2f} s ({r['preparation']})", file=sys.stderr)
                 shutil.rmtree(cache)
     med = lambda key, field: statistics.median(r[field] for r in rows[key])
-    print(f"`facerig-usd generate` defaults (seed 7), {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f} at the end, median of {args.repeats}:\n")
-    print("| binary | cache | end to end s (min–max) | template s | blendshapes s | assembly s | of which prepare s | lips s | checks s | rig s | usd s | preparation | vs first binary's |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print(f"`facerig-usd generate` defaults (seed 7), {os.cpu_count()} cores, load {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, median of {args.repeats}:\n")
+    print("| binary | cache | end to end s (min–max) | template s | blendshapes s | assembly s | prepare s | lips s | checks s | rig s | usd s | cpu s | preparation | vs first binary's |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for b in bins:
         for m in modes:
             key = (b, m)
@@ -122,7 +134,7 @@ def main():
             print(
                 f"| {os.path.basename(b)} | {m} | {med(key, 'wall_s'):.2f} ({min(walls):.2f}–{max(walls):.2f}) | {med(key, 'template_s'):.2f} | "
                 f"{med(key, 'blendshapes_s'):.2f} | {med(key, 'assembly_s'):.2f} | {med(key, 'prepare_s'):.2f} | {med(key, 'lips_s'):.2f} | "
-                f"{med(key, 'checks_s'):.2f} | {med(key, 'rig_s'):.2f} | {med(key, 'usd_s'):.2f} | {rows[key][0]['preparation']} | "
+                f"{med(key, 'checks_s'):.2f} | {med(key, 'rig_s'):.2f} | {med(key, 'usd_s'):.2f} | {med(key, 'cpu_s'):.2f} | {rows[key][0]['preparation']} | "
                 f"{med(key, 'wall_s') / med((bins[0], m), 'wall_s'):.2f}× |"
             )
     same = True
