@@ -109,8 +109,8 @@ def main():
             cells.append(f"{median(t['numpy']) / median(t[how]):.1f}× ({ratios[0]:.1f}–{ratios[-1]:.1f}×)")
         print(f"| {res} | {case} | {median(t['fresh']):.1f} | {median(t['reuse']):.1f} | {median(t['numpy']):.1f} | {cells[0]} | {cells[1]} |")
     print()
-    print("| resolution | box texels / map texels | patch texels / map | non-zero texels / map | texels touched | shapes per touched texel (mean, 90th pct, max) |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| resolution | box texels / map | codes read / map texel | non-zero codes / map texel | non-zero texels / map | texels touched | shapes per touched texel (mean, 90th pct, max) | map bytes / texel |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for res, lay in layouts:
         n, h = lay["texels"], lay["histogram"]
         touched = lay["touched_texels"]
@@ -122,8 +122,9 @@ def main():
                 p90 = k
                 break
         kmax = max(k for k, c in enumerate(h) if c)
-        print(f"| {res} | {lay['box_texels'] / n:.2f} | {lay['patch_texels'] / n:.2f} | {lay['nonzero_texels'] / n:.2f} "
-              f"| {touched / n:.2f} | {mean:.1f}, {p90}, {kmax} |")
+        storage = "/".join(lay["map_storage"])
+        print(f"| {res} | {lay['box_texels'] / n:.2f} | {lay['patch_codes'] / n:.2f} | {lay['nonzero_codes'] / n:.2f} | {lay['nonzero_texels'] / n:.2f} "
+              f"| {touched / n:.2f} | {mean:.1f}, {p90}, {kmax} | {lay['map_bytes_per_texel']} ({storage}) |")
 
 
 def median(values):

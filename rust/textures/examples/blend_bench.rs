@@ -1,6 +1,7 @@
 //! Run-time blend benchmark (docs/dynamic-textures.md): the template's 55 blendshapes'
 //! real influence maps at each resolution given, random neutral/compress/stretch maps
-//! (albedo RGB, specular, displacement). Per resolution it prints one JSON line with the
+//! (albedo RGB in `f32`; specular and displacement random half floats, as a rig's half EXR
+//! files hold, so the blender holds them as halves the way it does a rig's). Per resolution it prints one JSON line with the
 //! shapes' names, each shape's bounding box (rows, columns), which `scripts/bench_blend.py`
 //! gives the NumPy version of the same equation so both do the same work, and the
 //! influence's layout ([`Blender::layout`]); then, for each line `fresh W,W,…` (a blend
@@ -39,20 +40,22 @@ fn main() {
             })
             .collect();
         let mut seed = 1u64;
-        let mut rnd = |ch: usize| {
+        // Values in [0, 1): any f32, or multiples of 2^-11 (every one a half float).
+        let mut rnd = |ch: usize, half: bool| {
             Texture::from_data(res, res, ch, (0..res * res * ch).map(|_| {
                 seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                (seed >> 40) as f32 / (1u64 << 24) as f32
+                let bits = if half { 11 } else { 24 };
+                (seed >> (64 - bits)) as f32 / (1u64 << bits) as f32
             }).collect())
         };
-        let maps: Vec<BlendMap> = [3, 1, 1].iter().map(|&ch| BlendMap::new(rnd(ch), &rnd(ch), &rnd(ch))).collect();
+        let maps: Vec<BlendMap> = [(3, false), (1, true), (1, true)].iter().map(|&(ch, h)| BlendMap::new(rnd(ch, h), &rnd(ch, h), &rnd(ch, h))).collect();
         let extents: Vec<[usize; 4]> = shapes.iter().map(|s| [s.row0, s.row0 + s.rows, s.col0, s.col0 + s.cols]).collect();
         let blender = Blender::new(maps, shapes);
         let setup_s = t0.elapsed().as_secs_f64();
         let line = serde_json::json!({
             "resolution": res,
-            "shapes": blender.shapes.len(),
-            "names": blender.shapes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
+            "shapes": blender.names().len(),
+            "names": blender.names(),
             "threads": rayon::current_num_threads(),
             "setup_s": setup_s,
             "extents": extents,

@@ -5,7 +5,7 @@ use facerig_core::rig::SkinMap;
 use facerig_core::template::{CachePolicy, LoadOptions, Template};
 use facerig_core::Silent;
 use facerig_textures::dynamic::pack::{pack_pairs, unpack_pair};
-use facerig_textures::dynamic::{self, extract, BakeOptions, BlendMap, Blender, ExpressionInput, FaceRegion, ShapeInfluence, Units};
+use facerig_textures::dynamic::{self, extract, BakeOptions, BlendMap, Blender, ExpressionInput, FaceRegion, MapStorage, ShapeInfluence, Units};
 use facerig_textures::dynamic::set::{write_map, DynamicSet};
 use facerig_textures::Texture;
 use glam::Vec3;
@@ -94,13 +94,16 @@ fn softmax_weights_sum_to_one_per_texel() {
     assert!(sharp.stats.mean_max_weight[0] > 0.8, "{:?}", sharp.stats);
 }
 
-fn random_blender(w: usize, shapes: usize, seed: &mut u64) -> Blender {
-    let mut tex = |ch: usize, scale: f32| Texture::from_data(w, w, ch, (0..w * w * ch).map(|_| scale * lcg(seed)).collect());
-    let maps = vec![BlendMap::new(tex(3, 1.0), &tex(3, 1.0), &tex(3, 1.0)), BlendMap::new(tex(1, 1.0), &tex(1, 1.0), &tex(1, 1.0))];
+/// A blender's inputs: maps (albedo-like RGB in `f32`, and a 1-channel map of half floats,
+/// which the blender holds as halves) and localized influence (a box each, zero elsewhere).
+fn random_inputs(w: usize, shapes: usize, seed: &mut u64) -> (Vec<BlendMap>, Vec<ShapeInfluence>) {
+    let mut tex = |ch: usize, half: bool| {
+        Texture::from_data(w, w, ch, (0..w * w * ch).map(|_| if half { (lcg(seed) * 2048.0).floor() / 2048.0 - 0.25 } else { lcg(seed) }).collect())
+    };
+    let maps = vec![BlendMap::new(tex(3, false), &tex(3, false), &tex(3, false)), BlendMap::new(tex(1, true), &tex(1, true), &tex(1, true))];
     let mut infl = Vec::new();
     for i in 0..shapes {
-        // Localized: a box, zero elsewhere.
-        let mut t = tex(2, 1.0);
+        let mut t = tex(2, false);
         let (y0, y1) = ((i * 7) % w, ((i * 7) % w + w / 3).min(w));
         let (x0, x1) = ((i * 5) % w, ((i * 5) % w + w / 2).min(w));
         for y in 0..w {
@@ -112,6 +115,11 @@ fn random_blender(w: usize, shapes: usize, seed: &mut u64) -> Blender {
         }
         infl.push(ShapeInfluence::new(&format!("s{i}"), &t));
     }
+    (maps, infl)
+}
+
+fn random_blender(w: usize, shapes: usize, seed: &mut u64) -> Blender {
+    let (maps, infl) = random_inputs(w, shapes, seed);
     Blender::new(maps, infl)
 }
 
@@ -119,21 +127,22 @@ fn random_blender(w: usize, shapes: usize, seed: &mut u64) -> Blender {
 fn blend_with_zero_weights_is_the_neutral_and_matches_the_equation() {
     let mut seed = 11;
     let (w, n) = (48usize, 9usize);
-    let b = random_blender(w, n, &mut seed);
+    let (maps, shapes) = random_inputs(w, n, &mut seed);
+    let b = Blender::new(maps.clone(), shapes.clone());
     let zero = b.blend(&vec![0.0; n]);
-    for (m, t) in b.maps.iter().zip(&zero) {
+    for (m, t) in maps.iter().zip(&zero) {
         assert_eq!(t, &m.neutral, "all weights zero give the neutral bit for bit");
     }
     let weights: Vec<f32> = (0..n).map(|i| if i % 3 == 1 { 0.0 } else { lcg(&mut seed) }).collect();
     let out = b.blend(&weights);
-    for (m, t) in b.maps.iter().zip(&out) {
+    for (m, t) in maps.iter().zip(&out) {
         let ch = t.channels;
         for y in 0..w {
             for x in 0..w {
                 let p = y * w + x;
                 for q in 0..ch {
                     let mut v = m.neutral.data[p * ch + q];
-                    for (s, &a) in b.shapes.iter().zip(&weights) {
+                    for (s, &a) in shapes.iter().zip(&weights) {
                         let [ic, is] = s.at(x, y);
                         v += a * (ic * m.compress.data[p * ch + q] + is * m.stretch.data[p * ch + q]);
                     }
@@ -144,36 +153,18 @@ fn blend_with_zero_weights_is_the_neutral_and_matches_the_equation() {
     }
 }
 
-/// The blend against the per-texel equation in the same factored form and order
-/// (`a = Σ_i (α_i / 65535) code_i`, then `T_N + (a_c ΔT_C + a_s ΔT_S)`, `T_N` where
-/// `a = 0`): equal bit for bit, at a size that is no multiple of the tiling (1024 columns) and with
-/// influence that has holes inside its boxes (whole zero tiles), negative and zero weights.
-#[test]
-fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
-    let mut seed = 23;
-    // Two tile columns, the last a partial one.
-    let (w, n) = (1100usize, 12usize);
-    let mut b = random_blender(w, n, &mut seed);
-    // Punch holes: zero codes in stripes of rows and columns, so some tiles of a box are empty.
-    for (k, s) in b.shapes.iter_mut().enumerate() {
-        for y in 0..s.rows {
-            for x in 0..s.cols {
-                if (y / (17 + k)) % 2 == 1 || (x / (40 + 3 * k)) % 3 == 2 {
-                    s.data[2 * (y * s.cols + x)..2 * (y * s.cols + x) + 2].fill(0);
-                }
-            }
-        }
-    }
-    let b = Blender::new(b.maps, b.shapes);
-    let weights: Vec<f32> = (0..n).map(|i| if i % 4 == 1 { 0.0 } else { 2.0 * lcg(&mut seed) - 1.0 }).collect();
-    let out = b.blend(&weights);
+/// The per-texel equation in the blend's factored form and order (`a = Σ_i (α_i / 65535)
+/// code_i` per channel, then `T_N + (a_c ΔT_C + a_s ΔT_S)`, `T_N` where `a = 0`) on the
+/// given maps and codes.
+fn per_texel_equation(maps: &[BlendMap], shapes: &[ShapeInfluence], weights: &[f32]) -> Vec<Texture> {
+    let w = maps[0].neutral.width;
     let scale = 1.0f32 / 65535.0;
-    for (m, t) in b.maps.iter().zip(&out) {
-        let ch = t.channels;
-        for y in 0..w {
-            for x in 0..w {
+    maps.iter()
+        .map(|m| {
+            let ch = m.neutral.channels;
+            Texture::from_fn(w, m.neutral.height, ch, |x, y, out| {
                 let (mut ac, mut asx) = (0.0f32, 0.0f32);
-                for (s, &a) in b.shapes.iter().zip(&weights) {
+                for (s, &a) in shapes.iter().zip(weights) {
                     if a != 0.0 && y >= s.row0 && y < s.row0 + s.rows && x >= s.col0 && x < s.col0 + s.cols {
                         let i = 2 * ((y - s.row0) * s.cols + x - s.col0);
                         ac += a * scale * s.data[i] as f32;
@@ -181,14 +172,52 @@ fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
                     }
                 }
                 let p = (y * w + x) * ch;
-                for q in 0..ch {
+                for (q, o) in out.iter_mut().enumerate() {
                     let n = m.neutral.data[p + q];
-                    let v = if ac == 0.0 && asx == 0.0 { n } else { n + (ac * m.compress.data[p + q] + asx * m.stretch.data[p + q]) };
-                    assert_eq!(t.data[p + q].to_bits(), v.to_bits(), "texel ({x},{y}) channel {q}: {} vs {v}", t.data[p + q]);
+                    *o = if ac == 0.0 && asx == 0.0 { n } else { n + (ac * m.compress.data[p + q] + asx * m.stretch.data[p + q]) };
+                }
+            })
+        })
+        .collect()
+}
+
+fn same_bits(a: &[Texture], b: &[Texture]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(t, u)| t.data.len() == u.data.len() && t.data.iter().zip(&u.data).all(|(x, y)| x.to_bits() == y.to_bits()))
+}
+
+/// The blend against the per-texel equation: equal bit for bit, at a size that is no
+/// multiple of the tiling (1024 columns), with influence that has holes inside its boxes
+/// (whole zero tiles, gaps longer than a run's and shorter ones, texels where only one
+/// channel is strained), negative and zero weights, and a map held as half floats.
+#[test]
+fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
+    let mut seed = 23;
+    // Two tile columns, the last a partial one.
+    let (w, n) = (1100usize, 12usize);
+    let (maps, mut shapes) = random_inputs(w, n, &mut seed);
+    for (k, s) in shapes.iter_mut().enumerate() {
+        for y in 0..s.rows {
+            for x in 0..s.cols {
+                let i = 2 * (y * s.cols + x);
+                if (y / (17 + k)) % 2 == 1 || (x / (40 + 3 * k)) % 3 == 2 {
+                    s.data[i..i + 2].fill(0);
+                } else if (x + y) % 7 < 3 {
+                    s.data[i] = 0;
+                } else if (x / 5 + k) % 4 == 0 {
+                    s.data[i + 1] = 0;
                 }
             }
         }
     }
+    let b = Blender::new(maps.clone(), shapes.clone());
+    assert_eq!(b.map_storage(), [MapStorage::F32, MapStorage::F16], "the half-float map is held as halves");
+    let weights: Vec<f32> = (0..n).map(|i| if i % 4 == 1 { 0.0 } else { 2.0 * lcg(&mut seed) - 1.0 }).collect();
+    let out = b.blend(&weights);
+    assert!(same_bits(&out, &per_texel_equation(&maps, &shapes, &weights)), "the blend differs from the per-texel equation");
+    let layout = b.layout();
+    let nonzero: usize = shapes.iter().map(|s| s.data.iter().filter(|&&v| v != 0).count()).sum();
+    assert_eq!(layout.nonzero_codes, nonzero, "every non-zero code is in a run");
+    assert!(layout.patch_codes < nonzero + nonzero / 2, "runs split at long gaps: {} codes read, {nonzero} not zero", layout.patch_codes);
 }
 
 /// A sequence of blends into one kept output (which writes only what the active shapes
@@ -210,7 +239,6 @@ fn blending_into_a_kept_output_equals_a_fresh_blend_bit_for_bit() {
         (0..n).map(|_| lcg(&mut seed)).collect(),
         sparse(&[3], &mut seed),
     ];
-    let same_bits = |a: &[Texture], b: &[Texture]| a.iter().zip(b).all(|(t, u)| t.data.iter().zip(&u.data).all(|(x, y)| x.to_bits() == y.to_bits()));
     let mut kept = b.output();
     for (f, weights) in frames.iter().enumerate() {
         b.blend_into(weights, &mut kept);
@@ -288,16 +316,30 @@ fn bake_and_rig_set_through_files() {
     assert_eq!(rm.blendshape_names.len(), 55);
     let set = DynamicSet::open(&rig_dir).unwrap();
     let blender = set.blender().unwrap();
-    let out = blender.blend(&vec![0.0; blender.shapes.len()]);
+    // The half EXR maps are held as halves, exactly; the albedo (decoded sRGB) as f32.
+    assert_eq!(blender.map_storage(), [MapStorage::F32, MapStorage::F16, MapStorage::F16]);
+    let out = blender.blend(&vec![0.0; blender.names().len()]);
     for (kind, o) in SkinMap::ALL.iter().zip(&out) {
         let [n, _, _] = set.read_maps(*kind).unwrap();
         assert_eq!(o, &n, "{kind:?}: weight 0 is the neutral file");
     }
-    let jaw = blender.shapes.iter().position(|s| s.name == "jawOpen").unwrap();
-    let mut w = vec![0.0; blender.shapes.len()];
+    let jaw = blender.names().iter().position(|s| s == "jawOpen").unwrap();
+    let mut w = vec![0.0; blender.names().len()];
     w[jaw] = 1.0;
+    let other = (jaw + 3) % w.len();
+    w[other] = -0.4;
     let moved = blender.blend(&w);
     assert_ne!(moved[0], out[0], "jawOpen changes the albedo somewhere");
+    // What the rig's files hold, through the per-texel equation, bit for bit.
+    let maps: Vec<BlendMap> = SkinMap::ALL.iter().map(|&k| {
+        let [n, c, s] = set.read_maps(k).unwrap();
+        BlendMap::new(n, &c, &s)
+    }).collect();
+    let mut shapes = Vec::new();
+    for p in &set.manifest.blendshapes {
+        shapes.extend(dynamic::pack::unpack_shapes(&facerig_textures::io::read_texture(&set.path(&p.file)).unwrap(), &p.shapes));
+    }
+    assert!(same_bits(&moved, &per_texel_equation(&maps, &shapes, &w)), "the blend of the rig's files differs from the per-texel equation");
     // Bad input: a manifest of another format is refused with its path.
     std::fs::write(rig_dir.join("dynamic.json"), "{\"format\": \"x\"}").unwrap();
     let err = DynamicSet::open(&rig_dir).unwrap_err().to_string();

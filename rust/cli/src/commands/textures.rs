@@ -180,7 +180,7 @@ fn blend(a: BlendArgs) -> Result<()> {
     let t0 = Instant::now();
     let blender = set.blender()?;
     let load_s = t0.elapsed().as_secs_f64();
-    let w: Vec<f32> = blender.shapes.iter().map(|s| weights.get(&s.name).copied().unwrap_or(0.0)).collect();
+    let w: Vec<f32> = blender.names().iter().map(|n| weights.get(n).copied().unwrap_or(0.0)).collect();
     let t0 = Instant::now();
     let policy = if a.clamp_weights { facerig_core::weights::OutOfRange::Clamp } else { facerig_core::weights::OutOfRange::Refuse };
     let maps = blender.blend_checked(&w, policy, &a.weights.display().to_string()).map_err(anyhow::Error::msg)?;
@@ -190,7 +190,7 @@ fn blend(a: BlendArgs) -> Result<()> {
         write_map(&out.path().join(facerig_textures::dynamic::set::map_file(*kind, None)), *kind, map)?;
     }
     let dir = out.commit()?;
-    eprintln!("blended {} shapes at {r}×{r}: load {load_s:.2} s, blend {:.1} ms", blender.shapes.len(), blend_s * 1e3, r = set.manifest.resolution);
+    eprintln!("blended {} shapes at {r}×{r}: load {load_s:.2} s, blend {:.1} ms", blender.names().len(), blend_s * 1e3, r = set.manifest.resolution);
     println!("{}", dir.display());
     Ok(())
 }

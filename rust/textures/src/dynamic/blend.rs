@@ -118,13 +118,183 @@ impl BlendMap {
     }
 }
 
+/// How a [`Blender`] holds one map's values (what a blend reads of it per texel and channel).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum MapStorage {
+    /// `T_N`, `T_C − T_N`, `T_S − T_N` as `f32`: 12 B.
+    F32,
+    /// `T_N`, `T_C`, `T_S` as IEEE half floats, `T_C − T_N` and `T_S − T_N` computed from
+    /// them in `f32` as they are read: 6 B. Chosen only where that gives back every given
+    /// value bit for bit (the specular and displacement files are half EXR).
+    F16,
+}
+
+impl MapStorage {
+    /// Bytes a blend reads per texel and channel.
+    pub fn bytes(self) -> usize {
+        match self {
+            MapStorage::F32 => 12,
+            MapStorage::F16 => 6,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+enum MapValues {
+    F32 { neutral: Vec<f32>, compress: Vec<f32>, stretch: Vec<f32> },
+    F16 { neutral: Vec<u16>, compress: Vec<u16>, stretch: Vec<u16> },
+}
+
+/// One map as the blend reads it.
+#[derive(Clone, Debug)]
+struct StoredMap {
+    channels: usize,
+    values: MapValues,
+}
+
+impl StoredMap {
+    /// Half floats where they hold `m` exactly (see [`MapStorage::F16`]), else `f32`; in
+    /// fresh memory either way (huge pages, [`zeroed_huge`]).
+    fn new(m: BlendMap) -> StoredMap {
+        let n = &m.neutral.data;
+        let halves = |value: &(dyn Fn(usize) -> Option<u16> + Sync)| -> Option<Vec<u16>> {
+            let mut out = zeroed_huge::<u16>(n.len());
+            out.par_iter_mut().enumerate().try_for_each(|(i, h)| value(i).map(|v| *h = v))?;
+            Some(out)
+        };
+        // A difference d is held as the half of n + d when n and that half give d back.
+        let diff_halves = |d: &[f32]| halves(&|i| f16_exact(n[i] + d[i]).filter(|&h| (f16_to_f32(h) - n[i]).to_bits() == d[i].to_bits()));
+        let f16 = halves(&|i| f16_exact(n[i])).and_then(|nh| Some((nh, diff_halves(&m.compress.data)?, diff_halves(&m.stretch.data)?)));
+        let values = match f16 {
+            Some((neutral, compress, stretch)) => MapValues::F16 { neutral, compress, stretch },
+            None => {
+                let copy = |v: &[f32]| {
+                    let mut out = zeroed_huge::<f32>(v.len());
+                    out.par_iter_mut().zip(v).for_each(|(o, &x)| *o = x);
+                    out
+                };
+                MapValues::F32 { neutral: copy(n), compress: copy(&m.compress.data), stretch: copy(&m.stretch.data) }
+            }
+        };
+        StoredMap { channels: m.neutral.channels, values }
+    }
+
+    fn storage(&self) -> MapStorage {
+        match self.values {
+            MapValues::F32 { .. } => MapStorage::F32,
+            MapValues::F16 { .. } => MapStorage::F16,
+        }
+    }
+
+    /// `o = T_N + (a_c ΔT_C + a_s ΔT_S)` over `span` (values, texel-major) of the map.
+    #[inline(always)]
+    fn apply(&self, o: &mut [f32], span: std::ops::Range<usize>, ac: &[f32], asx: &[f32]) {
+        // Constant channel counts, so each call is unrolled for its maps.
+        match (&self.values, self.channels) {
+            (MapValues::F32 { neutral, compress, stretch }, ch) => {
+                let (n, dc, ds) = (&neutral[span.clone()], &compress[span.clone()], &stretch[span]);
+                match ch {
+                    1 => apply(o, n, dc, ds, ac, asx, 1, |n, dc, ds| [n, dc, ds]),
+                    3 => apply(o, n, dc, ds, ac, asx, 3, |n, dc, ds| [n, dc, ds]),
+                    _ => apply(o, n, dc, ds, ac, asx, ch, |n, dc, ds| [n, dc, ds]),
+                }
+            }
+            (MapValues::F16 { neutral, compress, stretch }, ch) => {
+                let (n, c, s) = (&neutral[span.clone()], &compress[span.clone()], &stretch[span]);
+                match ch {
+                    1 => apply(o, n, c, s, ac, asx, 1, half_values),
+                    3 => apply(o, n, c, s, ac, asx, 3, half_values),
+                    _ => apply(o, n, c, s, ac, asx, ch, half_values),
+                }
+            }
+        }
+    }
+
+    /// `o = T_N` over `span`.
+    fn neutral_into(&self, o: &mut [f32], span: std::ops::Range<usize>) {
+        match &self.values {
+            MapValues::F32 { neutral, .. } => o.copy_from_slice(&neutral[span]),
+            MapValues::F16 { neutral, .. } => o.iter_mut().zip(&neutral[span]).for_each(|(o, &h)| *o = f16_to_f32(h)),
+        }
+    }
+}
+
+/// `[T_N, T_C − T_N, T_S − T_N]` from the halves of `T_N`, `T_C`, `T_S`.
+#[inline(always)]
+fn half_values(n: u16, c: u16, s: u16) -> [f32; 3] {
+    let n = f16_to_f32(n);
+    [n, f16_to_f32(c) - n, f16_to_f32(s) - n]
+}
+
+/// The `f32` of IEEE half-float bits, exact, branch-free so that loops over it vectorize:
+/// the magnitude's bits moved to `f32`'s exponent and mantissa places and scaled by
+/// 2^112 (exact for normal and subnormal halves), infinities and NaNs given `f32`'s
+/// all-ones exponent.
+#[inline(always)]
+pub fn f16_to_f32(h: u16) -> f32 {
+    let h = h as u32;
+    let magnitude = f32::from_bits((h & 0x7fff) << 13) * f32::from_bits(0x7780_0000);
+    let special = if h & 0x7c00 == 0x7c00 { 0x7f80_0000 } else { 0 };
+    f32::from_bits(magnitude.to_bits() | special | ((h & 0x8000) << 16))
+}
+
+/// The half-float bits of `v` if `v` is one exactly (finite), else `None`.
+pub fn f16_exact(v: f32) -> Option<u16> {
+    let b = v.to_bits();
+    let sign = ((b >> 16) & 0x8000) as u16;
+    let (e, m) = (((b >> 23) & 0xff) as i32 - 127, b & 0x7f_ffff);
+    let h = if v == 0.0 {
+        sign
+    } else if !v.is_finite() || e > 15 {
+        return None;
+    } else if e >= -14 {
+        if m & 0x1fff != 0 {
+            return None;
+        }
+        sign | (((e + 15) as u16) << 10) | (m >> 13) as u16
+    } else {
+        // A subnormal half: k × 2^-24 with k < 1024.
+        let k = v.abs() * 16_777_216.0;
+        if k.fract() != 0.0 || k >= 1024.0 {
+            return None;
+        }
+        sign | k as u16
+    };
+    (f16_to_f32(h).to_bits() == b).then_some(h)
+}
+
+/// A zero-filled vector whose pages the kernel may back with 2 MiB pages (Linux
+/// transparent huge pages in `madvise` mode, which NumPy asks for on its arrays too):
+/// the memory is `calloc`'s fresh mapping, advised before any page of it is touched. On
+/// this VM faulting 256 MB in took 400–520 ms with 4 KiB pages and 60–66 ms with huge
+/// pages (a fresh 4K output is 335 MB), and the blend's streams miss the TLB less.
+fn zeroed_huge<T: Copy + Default>(n: usize) -> Vec<T> {
+    let mut v = vec![T::default(); n];
+    #[cfg(target_os = "linux")]
+    {
+        extern "C" {
+            fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: std::ffi::c_int) -> std::ffi::c_int;
+        }
+        const MADV_HUGEPAGE: std::ffi::c_int = 14;
+        const HUGE: usize = 2 << 20;
+        let start = (v.as_mut_ptr() as usize).next_multiple_of(HUGE);
+        let end = (v.as_mut_ptr() as usize + n * std::mem::size_of::<T>()) & !(HUGE - 1);
+        if end > start {
+            // SAFETY: the range lies inside `v`'s allocation; the advice changes how its
+            // pages are backed, never their contents. A refusal (no THP) leaves 4 KiB pages.
+            unsafe { madvise(start as *mut std::ffi::c_void, end - start, MADV_HUGEPAGE) };
+        }
+    }
+    v
+}
+
 /// Rows per band (one parallel task) and columns per tile of the blend. A tile's
-/// accumulator (`BAND × TILE × 2` f32, 16 KiB) stays in L1 while every shape reaching it
-/// is added, and is applied to the maps right away, so the accumulated influence never
-/// goes through memory. Wide and short rather than square: the blend streams nine map
-/// arrays and three outputs, and long runs of each row keep the prefetchers ahead (at 4K,
-/// side by side: 2 × 1024 1.12× faster than 4 × 512 with all weights on, which was 1.19×
-/// faster than 16 × 128 with few; docs/performance.md).
+/// accumulators (`2 × BAND × TILE` f32, 16 KiB) stay in L1 while every shape reaching it
+/// is added, and are applied to the maps right away, so the accumulated influence never
+/// goes through memory. Wide and short rather than square: the blend streams the maps
+/// and outputs, and long runs of each row keep the prefetchers ahead (at 4K, side by
+/// side: 2 × 1024 1.12× faster than 4 × 512 with all weights on, which was 1.19× faster
+/// than 16 × 128 with few; docs/performance.md).
 const BAND: usize = 2;
 const TILE: usize = 1024;
 
@@ -157,29 +327,82 @@ impl Rect {
     }
 }
 
-/// The part of one shape's influence inside one tile that is not all zero (tight around
-/// the tile's non-zero codes).
+/// One run of one channel of one shape's influence along one row of one tile: from its
+/// first non-zero code to its last, split where [`GAP`] or more zero codes lie between.
 #[derive(Clone, Copy, Debug)]
 struct Patch {
-    shape: usize,
-    rect: Rect,
+    /// `shape << 1 | channel` (channel 0: compress, 1: stretch).
+    key: u32,
+    y: u32,
+    x0: u32,
+    x1: u32,
+    /// Its `x1 − x0` codes start here, counted from its band's first in [`Blender`]'s `codes`.
+    offset: u32,
+}
+
+impl Patch {
+    fn shape(self) -> usize {
+        (self.key >> 1) as usize
+    }
+
+    fn channel(self) -> usize {
+        (self.key & 1) as usize
+    }
+
+    fn rect(self) -> Rect {
+        Rect { y0: self.y as usize, y1: self.y as usize + 1, x0: self.x0 as usize, x1: self.x1 as usize }
+    }
+}
+
+/// Zero codes inside a row's influence that end a run (a new run costs about what reading
+/// this many codes does: a loop set-up against 2 B each from memory).
+const GAP: usize = 32;
+
+/// The runs of `channel`'s non-zero codes in one row (`codes` interleaved compress,
+/// stretch), as column ranges from `x0` (the row's first column).
+fn runs(codes: &[u16], channel: usize, x0: usize, mut push: impl FnMut(usize, usize)) {
+    let mut run: Option<(usize, usize)> = None;
+    for (x, v) in codes.chunks_exact(2).enumerate() {
+        if v[channel] == 0 {
+            continue;
+        }
+        run = match run {
+            Some((a, last)) if x - last <= GAP => Some((a, x)),
+            Some((a, last)) => {
+                push(x0 + a, x0 + last + 1);
+                Some((x, x))
+            }
+            None => Some((x, x)),
+        };
+    }
+    if let Some((a, last)) = run {
+        push(x0 + a, x0 + last + 1);
+    }
 }
 
 /// Tells each [`Blended`] which blender's neutral maps its untouched texels hold.
 static NEXT_BLENDER_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
-/// Everything the run-time blend reads.
+/// Everything the run-time blend reads, laid out in the order it reads it.
 #[derive(Clone, Debug)]
 pub struct Blender {
     pub width: usize,
     pub height: usize,
-    pub maps: Vec<BlendMap>,
-    pub shapes: Vec<ShapeInfluence>,
-    /// Per band, per tile: the shapes' non-zero patches there, in `shapes` order (the
-    /// order of the sum, so the result does not depend on the tiling). Most of a shape's
-    /// bounding box is zero (its strain is a few patches of the face): the blend reads
-    /// only these.
+    names: Vec<String>,
+    /// Each shape's bounding box (for [`Blender::layout`]).
+    boxes: Vec<Rect>,
+    maps: Vec<StoredMap>,
+    /// Per band, per tile: each shape's runs of non-zero codes there, per channel, in
+    /// `shapes` order, compress before stretch (the order of each channel's sum, so the
+    /// result does not depend on the tiling). Most of a shape's bounding box is zero (its
+    /// strain is a few patches of the face), and where one channel is strained the other
+    /// mostly is not: the blend reads only these.
     patches: Vec<Vec<Vec<Patch>>>,
+    /// Where each band's codes start in `codes`.
+    band_start: Vec<usize>,
+    /// Every patch's codes, in the order the blend reads them (band by band, tile by tile,
+    /// patch by patch): one sequential stream instead of one per shape.
+    codes: Vec<u16>,
     id: u64,
 }
 
@@ -216,14 +439,20 @@ pub struct BlendLayout {
     pub texels: usize,
     /// Texels of the shapes' bounding boxes, summed over shapes.
     pub box_texels: usize,
-    /// Texels of the per-tile patches the blend reads, summed over shapes.
-    pub patch_texels: usize,
+    /// Codes (one channel of one texel, 2 B) of the per-tile, per-channel patches the
+    /// blend reads, summed over shapes.
+    pub patch_codes: usize,
+    /// Codes that are not zero, summed over shapes.
+    pub nonzero_codes: usize,
     /// Texels where a shape's codes are not both zero, summed over shapes.
     pub nonzero_texels: usize,
     /// Texels with non-zero influence of at least one shape.
     pub touched_texels: usize,
     /// `histogram[k]`: texels where exactly `k` shapes have non-zero influence.
     pub histogram: Vec<usize>,
+    /// How each map is held, and the bytes per texel a blend reads of all maps.
+    pub map_storage: Vec<MapStorage>,
+    pub map_bytes_per_texel: usize,
 }
 
 impl Blender {
@@ -237,75 +466,125 @@ impl Blender {
             assert!(fits, "influence of {} does not fit", s.name);
         }
         let tiles = width.div_ceil(TILE);
-        let patches = (0..height.div_ceil(BAND))
+        assert!(shapes.len() < 1 << 31 && width < u32::MAX as usize && height < u32::MAX as usize, "a blend this large");
+        let mut patches: Vec<Vec<Vec<Patch>>> = (0..height.div_ceil(BAND))
             .into_par_iter()
             .map(|b| {
                 let (by0, by1) = (b * BAND, ((b + 1) * BAND).min(height));
                 let mut band: Vec<Vec<Patch>> = vec![Vec::new(); tiles];
                 for (k, s) in shapes.iter().enumerate() {
                     let (y0, y1) = (by0.max(s.row0), by1.min(s.row0 + s.rows));
-                    if y0 >= y1 {
-                        continue;
-                    }
                     for (c, tile) in band.iter_mut().enumerate() {
                         let (x0, x1) = ((c * TILE).max(s.col0), ((c + 1) * TILE).min(width).min(s.col0 + s.cols));
                         if x0 >= x1 {
                             continue;
                         }
-                        let mut rect = Rect::EMPTY;
-                        for y in y0..y1 {
-                            let row = &s.data[2 * ((y - s.row0) * s.cols + x0 - s.col0)..2 * ((y - s.row0) * s.cols + x1 - s.col0)];
-                            let first = row.chunks_exact(2).position(|v| v != [0, 0]);
-                            if let Some(first) = first {
-                                let last = row.chunks_exact(2).rposition(|v| v != [0, 0]).unwrap();
-                                rect = rect.union(Rect { y0: y, y1: y + 1, x0: x0 + first, x1: x0 + last + 1 });
+                        for channel in 0..2 {
+                            for y in y0..y1 {
+                                let row = &s.data[2 * ((y - s.row0) * s.cols + x0 - s.col0)..2 * ((y - s.row0) * s.cols + x1 - s.col0)];
+                                let key = (k << 1 | channel) as u32;
+                                runs(row, channel, x0, |a, e| tile.push(Patch { key, y: y as u32, x0: a as u32, x1: e as u32, offset: 0 }));
                             }
-                        }
-                        if !rect.is_empty() {
-                            tile.push(Patch { shape: k, rect });
                         }
                     }
                 }
                 band
             })
             .collect();
+        // The codes in the order the blend reads them, each band's in one piece.
+        let mut band_start = Vec::with_capacity(patches.len());
+        let mut total = 0;
+        for band in &mut patches {
+            band_start.push(total);
+            let mut at = 0usize;
+            for p in band.iter_mut().flatten() {
+                p.offset = u32::try_from(at).expect("a band's codes fit u32 offsets");
+                at += (p.x1 - p.x0) as usize;
+            }
+            total += at;
+        }
+        let mut codes = zeroed_huge::<u16>(total);
+        let mut pieces = Vec::with_capacity(patches.len());
+        let mut rest = &mut codes[..];
+        for (b, &start) in band_start.iter().enumerate() {
+            let end = band_start.get(b + 1).copied().unwrap_or(total);
+            let (piece, r) = rest.split_at_mut(end - start);
+            pieces.push(piece);
+            rest = r;
+        }
+        pieces.into_par_iter().zip(&patches).for_each(|(piece, band)| {
+            for p in band.iter().flatten() {
+                let (s, r, c) = (&shapes[p.shape()], p.rect(), p.channel());
+                let from = 2 * ((r.y0 - s.row0) * s.cols + r.x0 - s.col0);
+                let to = &mut piece[p.offset as usize..p.offset as usize + r.x1 - r.x0];
+                for (d, v) in to.iter_mut().zip(s.data[from..from + 2 * (r.x1 - r.x0)].chunks_exact(2)) {
+                    *d = v[c];
+                }
+            }
+        });
+        let boxes = shapes.iter().map(|s| Rect { y0: s.row0, y1: s.row0 + s.rows, x0: s.col0, x1: s.col0 + s.cols }).collect();
+        let names = shapes.into_iter().map(|s| s.name).collect();
+        let maps = maps.into_iter().map(StoredMap::new).collect();
         let id = NEXT_BLENDER_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        Blender { width, height, maps, shapes, patches, id }
+        Blender { width, height, names, boxes, maps, patches, band_start, codes, id }
+    }
+
+    /// The shapes' names, in the order of the weights.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// How each map is held ([`MapStorage`]), in the blender's map order.
+    pub fn map_storage(&self) -> Vec<MapStorage> {
+        self.maps.iter().map(StoredMap::storage).collect()
     }
 
     /// What the influence holds and what a blend reads of it (for the benchmark and docs).
     pub fn layout(&self) -> BlendLayout {
         let w = self.width;
-        let mut count = vec![0u8; w * self.height];
-        let mut nonzero_texels = 0;
-        for s in &self.shapes {
-            for y in 0..s.rows {
-                for (x, v) in s.data[2 * y * s.cols..2 * (y + 1) * s.cols].chunks_exact(2).enumerate() {
-                    if v != [0, 0] {
-                        nonzero_texels += 1;
-                        count[(s.row0 + y) * w + s.col0 + x] += 1;
+        let mut count = vec![0u32; w * self.height];
+        // The last shape (+ 1) counted at each texel: a shape's two channels' patches in a
+        // tile are next to each other, so a texel is counted once per shape.
+        let mut last = vec![0u32; w * self.height];
+        let (mut nonzero_codes, mut nonzero_texels) = (0, 0);
+        for (band, &start) in self.patches.iter().zip(&self.band_start) {
+            for p in band.iter().flatten() {
+                let (r, from) = (p.rect(), start + p.offset as usize);
+                for (x, &v) in self.codes[from..from + r.x1 - r.x0].iter().enumerate() {
+                    let t = r.y0 * w + r.x0 + x;
+                    if v != 0 {
+                        nonzero_codes += 1;
+                        if last[t] != p.shape() as u32 + 1 {
+                            last[t] = p.shape() as u32 + 1;
+                            count[t] += 1;
+                            nonzero_texels += 1;
+                        }
                     }
                 }
             }
         }
-        let mut histogram = vec![0; self.shapes.len() + 1];
+        let mut histogram = vec![0; self.names.len() + 1];
         for &k in &count {
             histogram[k as usize] += 1;
         }
+        let map_storage = self.map_storage();
         BlendLayout {
             texels: w * self.height,
-            box_texels: self.shapes.iter().map(|s| s.rows * s.cols).sum(),
-            patch_texels: self.patches.iter().flatten().flatten().map(|p| p.rect.texels()).sum(),
+            box_texels: self.boxes.iter().map(|b| b.texels()).sum(),
+            patch_codes: self.codes.len(),
+            nonzero_codes,
             nonzero_texels,
             touched_texels: count.len() - histogram[0],
             histogram,
+            map_bytes_per_texel: self.maps.iter().zip(&map_storage).map(|(m, s)| m.channels * s.bytes()).sum(),
+            map_storage,
         }
     }
 
     /// An output to [`Blender::blend_into`]: zero-filled maps (untouched pages, whose
     /// contents the first blend writes in full).
     pub fn output(&self) -> Blended {
-        let maps = self.maps.iter().map(|m| Texture::filled(self.width, self.height, m.neutral.channels, 0.0)).collect();
+        let maps = self.maps.iter().map(|m| Texture::from_data(self.width, self.height, m.channels, zeroed_huge(self.width * self.height * m.channels))).collect();
         Blended { maps, written: self.full_tiles(), blender: 0 }
     }
 
@@ -322,13 +601,21 @@ impl Blender {
     /// clamped under `OutOfRange::Clamp`), so 1e30 never becomes ±inf texels. `what`
     /// names the weights' source in errors.
     pub fn blend_checked(&self, weights: &[f32], policy: facerig_core::weights::OutOfRange, what: &str) -> Result<Vec<Texture>, String> {
-        if weights.len() != self.shapes.len() {
-            return Err(format!("{what}: {} weights, the rig's textures have {} blendshapes", weights.len(), self.shapes.len()));
+        let mut out = self.output();
+        self.blend_into_checked(weights, policy, what, &mut out)?;
+        Ok(out.into_maps())
+    }
+
+    /// [`Blender::blend_into`] on weights as a user gave them, checked as
+    /// [`Blender::blend_checked`] does.
+    pub fn blend_into_checked(&self, weights: &[f32], policy: facerig_core::weights::OutOfRange, what: &str, out: &mut Blended) -> Result<(), String> {
+        if weights.len() != self.names.len() {
+            return Err(format!("{what}: {} weights, the rig's textures have {} blendshapes", weights.len(), self.names.len()));
         }
-        let names: Vec<String> = self.shapes.iter().map(|s| s.name.clone()).collect();
         let mut w = weights.to_vec();
-        facerig_core::weights::check_weights(&mut w, &names, policy, what)?;
-        Ok(self.blend(&w))
+        facerig_core::weights::check_weights(&mut w, &self.names, policy, what)?;
+        self.blend_into(&w, out);
+        Ok(())
     }
 
     /// The blended maps for one weight per shape (in `shapes` order), in fresh memory;
@@ -342,17 +629,19 @@ impl Blender {
     /// The blended maps for one weight per shape (in `shapes` order), written into `out`
     /// (from [`Blender::output`]; one made by another blender is rewritten in full).
     ///
-    /// Per texel, in `f32`: `a = Σ_i (α_i / 65535) code_i` over the shapes in order
-    /// (shapes at weight 0 and patches of zero codes skipped: adding `±0` changes no
+    /// Per texel, in `f32`: `a = Σ_i (α_i / 65535) code_i` per channel over the shapes in
+    /// order (shapes at weight 0 and patches of zero codes skipped: adding `±0` changes no
     /// sum), then `T = T_N + (a_c ΔT_C + a_s ΔT_S)`, or `T_N` itself where `a = 0`
-    /// (which is every texel outside the active shapes' patches). No reassociation and
-    /// no fused multiply-add, so the result is the same bit for bit whatever the tiling,
-    /// thread count or earlier contents of `out` (tested against the per-texel equation).
+    /// (which is every texel outside the active shapes' patches), with `ΔT` as stored
+    /// ([`MapStorage`]: the given differences, or the same bits computed from exact halves).
+    /// No reassociation and no fused multiply-add, so the result is the same bit for bit
+    /// whatever the tiling, thread count, storage or earlier contents of `out` (tested
+    /// against the per-texel equation).
     pub fn blend_into(&self, weights: &[f32], out: &mut Blended) {
-        assert_eq!(weights.len(), self.shapes.len(), "one weight per blendshape");
+        assert_eq!(weights.len(), self.names.len(), "one weight per blendshape");
         let w = self.width;
         let fits = out.maps.len() == self.maps.len()
-            && out.maps.iter().zip(&self.maps).all(|(o, m)| (o.width, o.height, o.channels) == (w, self.height, m.neutral.channels));
+            && out.maps.iter().zip(&self.maps).all(|(o, m)| (o.width, o.height, o.channels) == (w, self.height, m.channels));
         assert!(fits, "the output was made for maps of another size (Blender::output)");
         if out.blender != self.id {
             out.written = self.full_tiles();
@@ -362,7 +651,7 @@ impl Blender {
         let scaled: Vec<f32> = weights.iter().map(|&a| a * CODE_SCALE).collect();
         let mut bands: Vec<Vec<&mut [f32]>> = (0..self.patches.len()).map(|_| Vec::with_capacity(out.maps.len())).collect();
         for (m, o) in self.maps.iter().zip(out.maps.iter_mut()) {
-            for (band, chunk) in bands.iter_mut().zip(o.data.chunks_mut(BAND * w * m.neutral.channels)) {
+            for (band, chunk) in bands.iter_mut().zip(o.data.chunks_mut(BAND * w * m.channels)) {
                 band.push(chunk);
             }
         }
@@ -390,51 +679,42 @@ impl Blender {
     fn blend_band(&self, b: usize, dst: &mut [&mut [f32]], written: &mut [Rect], scaled: &[f32]) {
         let w = self.width;
         let y0 = b * BAND;
-        let mut acc = [0.0f32; BAND * TILE * 2];
+        // Compress and stretch accumulators, one per channel as the patches are.
+        let codes = &self.codes[self.band_start[b]..];
+        let mut acc = [[0.0f32; BAND * TILE]; 2];
         for (patches, old) in self.patches[b].iter().zip(written.iter_mut()) {
             // The active shapes' rectangle: the only texels that can differ from the neutral.
-            let u = patches.iter().filter(|p| scaled[p.shape] != 0.0).fold(Rect::EMPTY, |u, p| u.union(p.rect));
+            let u = patches.iter().filter(|p| scaled[p.shape()] != 0.0).fold(Rect::EMPTY, |u, p| u.union(p.rect()));
             if !u.is_empty() {
                 let uw = u.x1 - u.x0;
-                acc[..2 * (u.y1 - u.y0) * uw].fill(0.0);
+                let len = (u.y1 - u.y0) * uw;
+                acc[0][..len].fill(0.0);
+                acc[1][..len].fill(0.0);
                 for p in patches {
-                    let a = scaled[p.shape];
+                    let a = scaled[p.shape()];
                     if a == 0.0 {
                         continue;
                     }
-                    let (s, r) = (&self.shapes[p.shape], p.rect);
-                    let n = 2 * (r.x1 - r.x0);
-                    for y in r.y0..r.y1 {
-                        let from = 2 * ((y - s.row0) * s.cols + r.x0 - s.col0);
-                        let to = 2 * ((y - u.y0) * uw + r.x0 - u.x0);
-                        accumulate(&mut acc[to..to + n], &s.data[from..from + n], a);
-                    }
+                    let (r, n) = (p.rect(), (p.x1 - p.x0) as usize);
+                    let to = (r.y0 - u.y0) * uw + r.x0 - u.x0;
+                    accumulate(&mut acc[p.channel()][to..to + n], &codes[p.offset as usize..p.offset as usize + n], a);
                 }
                 for (m, d) in self.maps.iter().zip(dst.iter_mut()) {
-                    let ch = m.neutral.channels;
+                    let ch = m.channels;
                     for y in u.y0..u.y1 {
-                        let i = (y * w + u.x0) * ch;
                         let o = &mut d[((y - y0) * w + u.x0) * ch..((y - y0) * w + u.x1) * ch];
-                        let span = i..i + uw * ch;
-                        let (n, dc, ds) = (&m.neutral.data[span.clone()], &m.compress.data[span.clone()], &m.stretch.data[span]);
-                        let a = &acc[2 * (y - u.y0) * uw..2 * (y - u.y0 + 1) * uw];
-                        // Constant channel counts, so each call is unrolled for its maps.
-                        match ch {
-                            1 => apply(o, n, dc, ds, a, 1),
-                            3 => apply(o, n, dc, ds, a, 3),
-                            _ => apply(o, n, dc, ds, a, ch),
-                        }
+                        let row = (y - u.y0) * uw..(y - u.y0 + 1) * uw;
+                        m.apply(o, (y * w + u.x0) * ch..(y * w + u.x1) * ch, &acc[0][row.clone()], &acc[1][row]);
                     }
                 }
             }
             // The neutral back over what the last blend wrote and this one did not.
             if !old.is_empty() {
                 for (m, d) in self.maps.iter().zip(dst.iter_mut()) {
-                    let ch = m.neutral.channels;
+                    let ch = m.channels;
                     let mut restore = |y: usize, x0: usize, x1: usize| {
                         if x0 < x1 {
-                            let o = ((y - y0) * w + x0) * ch..((y - y0) * w + x1) * ch;
-                            d[o].copy_from_slice(&m.neutral.data[(y * w + x0) * ch..(y * w + x1) * ch]);
+                            m.neutral_into(&mut d[((y - y0) * w + x0) * ch..((y - y0) * w + x1) * ch], (y * w + x0) * ch..(y * w + x1) * ch);
                         }
                     };
                     for y in old.y0..old.y1 {
@@ -461,18 +741,52 @@ fn accumulate(acc: &mut [f32], codes: &[u16], a: f32) {
     }
 }
 
-/// One tile row of one map: `o = n + (a_c dc + a_s ds)` per texel and channel, `o = n`
+/// One tile row of one map: `o = n + (a_c dc + a_s ds)` per texel and channel, with
+/// `[n, dc, ds]` the neutral and differences `values` makes of the stored ones, `o = n`
 /// where both accumulated influences are 0 (so a neutral `-0.0` stays `-0.0`), as a
 /// select rather than a branch so the loop vectorizes. Inlined where `ch` is a constant.
 #[inline(always)]
-fn apply(o: &mut [f32], n: &[f32], dc: &[f32], ds: &[f32], acc: &[f32], ch: usize) {
-    let texels = o.chunks_exact_mut(ch).zip(n.chunks_exact(ch)).zip(dc.chunks_exact(ch).zip(ds.chunks_exact(ch))).zip(acc.chunks_exact(2));
-    for (((o, n), (dc, ds)), a) in texels {
-        let (ac, asx) = (a[0], a[1]);
+#[allow(clippy::too_many_arguments)]
+fn apply<T: Copy>(o: &mut [f32], n: &[T], c: &[T], s: &[T], ac: &[f32], asx: &[f32], ch: usize, values: impl Fn(T, T, T) -> [f32; 3]) {
+    let texels = o.chunks_exact_mut(ch).zip(n.chunks_exact(ch)).zip(c.chunks_exact(ch).zip(s.chunks_exact(ch))).zip(ac.iter().zip(asx));
+    for (((o, n), (c, s)), (&ac, &asx)) in texels {
         let keep = ac == 0.0 && asx == 0.0;
         for q in 0..ch {
-            let v = n[q] + (ac * dc[q] + asx * ds[q]);
-            o[q] = if keep { n[q] } else { v };
+            let [n, dc, ds] = values(n[q], c[q], s[q]);
+            let v = n + (ac * dc + asx * ds);
+            o[q] = if keep { n } else { v };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every half-float bit pattern decodes to its value (from the format's definition, in
+    /// f64) and is found exact again; values between halves are not.
+    #[test]
+    fn half_floats_decode_exactly_and_only_halves_are_exact() {
+        for h in 0..=u16::MAX {
+            let (sign, e, m) = (if h & 0x8000 != 0 { -1.0 } else { 1.0 }, ((h >> 10) & 0x1f) as i32, (h & 0x3ff) as f64);
+            let v = f16_to_f32(h);
+            match e {
+                31 if m == 0.0 => assert_eq!(v, sign as f32 * f32::INFINITY),
+                31 => assert!(v.is_nan()),
+                0 => assert_eq!(v as f64, sign * m * 2f64.powi(-24), "{h:#06x}"),
+                _ => assert_eq!(v as f64, sign * (1.0 + m / 1024.0) * 2f64.powi(e - 15), "{h:#06x}"),
+            }
+            if v.is_finite() {
+                assert_eq!(f16_exact(v), Some(h), "{h:#06x} = {v}");
+                // Halfway to the next half (of larger magnitude) is no half.
+                if h & 0x7fff < 0x7bff {
+                    let next = f16_to_f32(h + 1);
+                    assert_eq!(f16_exact(v + (next - v) / 2.0), None, "{v} .. {next}");
+                }
+            }
+        }
+        for v in [0.1f32, 1e-8, 65520.0, 1e10, f32::NAN, f32::INFINITY, f32::from_bits(1)] {
+            assert_eq!(f16_exact(v), None, "{v}");
         }
     }
 }

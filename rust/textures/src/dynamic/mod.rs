@@ -19,7 +19,7 @@ pub mod influence;
 pub mod pack;
 pub mod set;
 
-pub use blend::{influence_code, normalized_influence, BlendLayout, BlendMap, Blended, Blender, ShapeInfluence};
+pub use blend::{f16_exact, f16_to_f32, influence_code, normalized_influence, BlendLayout, BlendMap, Blended, Blender, MapStorage, ShapeInfluence};
 pub use edges::EdgeRings;
 pub use extract::{extract, Extracted, SoftmaxStats};
 pub use influence::{vertex_influence, Rasterizer, Units};
