@@ -67,25 +67,32 @@ fn lanczos_taps(src: usize, dst: usize) -> Vec<(usize, Vec<f32>)> {
 }
 
 /// Separable Lanczos-3 resize of `[C, R, R]` to `[C, D, D]`.
+///
+/// Rows in parallel; the vertical pass adds whole input rows (`out += w_k × row_k`, in tap
+/// order from −0.0, as the per-texel `Iterator::sum` it replaced did), so the compiler
+/// vectorizes it along the row and every output is the same bits as the per-texel sum.
 pub fn lanczos_resize(chw: &[f32], channels: usize, r: usize, d: usize) -> Vec<f32> {
+    use rayon::prelude::*;
     assert_eq!(chw.len(), channels * r * r);
     let taps = lanczos_taps(r, d);
     let mut out = vec![0.0f32; channels * d * d];
     let mut rows = vec![0.0f32; r * d]; // horizontal pass: r rows × d columns
     for c in 0..channels {
         let src = &chw[c * r * r..(c + 1) * r * r];
-        for y in 0..r {
-            let row = &src[y * r..(y + 1) * r];
-            for (x, (first, w)) in taps.iter().enumerate() {
-                rows[y * d + x] = w.iter().zip(&row[*first..]).map(|(a, b)| a * b).sum();
+        rows.par_chunks_mut(d).zip(src.par_chunks(r)).for_each(|(dst, row)| {
+            for (o, (first, w)) in dst.iter_mut().zip(&taps) {
+                *o = w.iter().zip(&row[*first..]).map(|(a, b)| a * b).sum();
             }
-        }
-        let dst = &mut out[c * d * d..(c + 1) * d * d];
-        for (y, (first, w)) in taps.iter().enumerate() {
-            for x in 0..d {
-                dst[y * d + x] = w.iter().enumerate().map(|(k, wk)| wk * rows[(first + k) * d + x]).sum();
+        });
+        let rows = &rows;
+        out[c * d * d..(c + 1) * d * d].par_chunks_mut(d).zip(taps.par_iter()).for_each(|(dst, (first, w))| {
+            dst.fill(-0.0);
+            for (k, wk) in w.iter().enumerate() {
+                for (o, v) in dst.iter_mut().zip(&rows[(first + k) * d..(first + k + 1) * d]) {
+                    *o += wk * v;
+                }
             }
-        }
+        });
     }
     out
 }
@@ -93,6 +100,44 @@ pub fn lanczos_resize(chw: &[f32], channels: usize, r: usize, d: usize) -> Vec<f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The per-texel form the row-wise resize replaced: same taps, same order.
+    fn lanczos_per_texel(chw: &[f32], channels: usize, r: usize, d: usize) -> Vec<f32> {
+        let taps = lanczos_taps(r, d);
+        let mut out = vec![0.0f32; channels * d * d];
+        let mut rows = vec![0.0f32; r * d];
+        for c in 0..channels {
+            let src = &chw[c * r * r..(c + 1) * r * r];
+            for y in 0..r {
+                for (x, (first, w)) in taps.iter().enumerate() {
+                    rows[y * d + x] = w.iter().zip(&src[y * r + *first..]).map(|(a, b)| a * b).sum();
+                }
+            }
+            for (y, (first, w)) in taps.iter().enumerate() {
+                for x in 0..d {
+                    out[c * d * d + y * d + x] = w.iter().enumerate().map(|(k, wk)| wk * rows[(first + k) * d + x]).sum();
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_row_wise_lanczos_is_the_per_texel_one_bit_for_bit() {
+        let mut seed = 7u64;
+        let chw: Vec<f32> = (0..2 * 24 * 24)
+            .map(|i| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                // Zeros and negatives too: the sign of a zero sum must match.
+                if i % 7 == 0 { 0.0 } else { ((seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5 }
+            })
+            .collect();
+        for d in [12, 24, 72, 96] {
+            let a = lanczos_resize(&chw, 2, 24, d);
+            let b = lanczos_per_texel(&chw, 2, 24, d);
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{d}");
+        }
+    }
 
     #[test]
     fn box_and_lanczos_keep_constants_and_sizes() {

@@ -11,9 +11,9 @@ use facerig_core::rig::{DynamicMap, DynamicSkin, InfluenceTexture, SkinMap};
 use facerig_core::template::Template;
 use facerig_nets::resample::{box_downsample, lanczos_resize};
 use facerig_nets::texture::{generate_maps, upscale, TextureNetworks, TextureSpace};
-use facerig_textures::dynamic::set::{write_map_with, DynamicSet, MANIFEST, TILE};
-use facerig_textures::dynamic::{bake, rig_set, BakeOptions, ExpressionInput, FaceRegion};
-use facerig_textures::io::{PngCompression, Texture};
+use facerig_textures::dynamic::set::{map_file, write_map_with, DynamicSet, MANIFEST};
+use facerig_textures::dynamic::{bake_with, rig_set, BakeOptions, ExpressionScan, FaceRegion};
+use facerig_textures::io::{PngCompression, Texture, TextureError};
 use facerig_usd_writer::textures::summarize_png;
 use glam::Vec3;
 use sha2::{Digest, Sha256};
@@ -120,46 +120,52 @@ pub fn network_set(template: &Template, subject: &Subject, albedo: &mut Albedo, 
     let specular_hi: Vec<f32> = upscale(&nets, &base.specular, 1, r, d)?.into_iter().map(|x| x.clamp(0.0, 1.0)).collect();
     let displacement_hi = upscale(&nets, &base.displacement, 1, r, d)?;
 
-    // The bake reads its maps from files (the formats a baked set keeps: 16-bit PNG,
-    // half EXR), so the networks' maps go through them as a set on disk would.
+    // The neutral maps are copied into the set, so they are files. The expressions' maps
+    // are made when the bake's extraction asks for them, one expression at a time, and go
+    // to it at full precision: nothing is written, read back or held (they used to go
+    // through 16-bit PNG and half EXR files, a third of this stage's time at 1K).
     let src_dir = work.join("maps");
-    let write = |key: &str, kind: SkinMap, chw: &[f32]| -> Result<PathBuf> {
-        let p = src_dir.join(key).join(format!("{}.{TILE}.{}", kind.name(), if kind == SkinMap::Albedo { "png" } else { "exr" }));
-        std::fs::create_dir_all(p.parent().expect("parent"))?;
+    let write = |kind: SkinMap, chw: &[f32]| -> Result<PathBuf> {
+        let p = src_dir.join(map_file(kind, None));
+        std::fs::create_dir_all(&src_dir)?;
         write_map_with(&p, kind, &Texture::from_chw(chw, kind.channels(), d), PngCompression::Fast)?;
         Ok(p)
     };
     let mut neutral_maps = BTreeMap::new();
-    neutral_maps.insert(SkinMap::Albedo, if d == src { path.clone() } else { write("neutral", SkinMap::Albedo, &albedo_hi)? });
-    neutral_maps.insert(SkinMap::Specular, write("neutral", SkinMap::Specular, &specular_hi)?);
-    neutral_maps.insert(SkinMap::Displacement, write("neutral", SkinMap::Displacement, &displacement_hi)?);
+    neutral_maps.insert(SkinMap::Albedo, if d == src { path.clone() } else { write(SkinMap::Albedo, &albedo_hi)? });
+    neutral_maps.insert(SkinMap::Specular, write(SkinMap::Specular, &specular_hi)?);
+    neutral_maps.insert(SkinMap::Displacement, write(SkinMap::Displacement, &displacement_hi)?);
 
     let names: Vec<&str> = subject.rig.blendshape_names.iter().map(String::as_str).collect();
     let by_name: BTreeMap<&str, &facerig_core::template::Blendshape> = shapes.iter().map(|s| (s.name.as_str(), s)).collect();
-    let mut expressions = Vec::new();
-    for e in facerig_synth::facs::expressions(&names) {
-        let mut positions: Vec<Vec3> = neutral.clone();
-        for (name, &l) in names.iter().zip(&e.labels) {
-            if l == 0 {
-                continue;
+    let facs = facerig_synth::facs::expressions(&names);
+    let positions: Vec<Vec<Vec3>> = facs
+        .iter()
+        .map(|e| {
+            let mut p = neutral.clone();
+            for (name, _) in names.iter().zip(&e.labels).filter(|(_, &l)| l != 0) {
+                let s = by_name[name];
+                for (&i, dv) in s.indices.iter().zip(&s.deltas) {
+                    p[i as usize] += *dv;
+                }
             }
-            let s = by_name[name];
-            for (&i, dv) in s.indices.iter().zip(&s.deltas) {
-                positions[i as usize] += *dv;
-            }
-        }
-        let offset = space.offset_image(neutral, &positions);
-        let g = generate_maps(&nets, &albedo_lo, &geometry, &offset, &base, [&albedo_hi, &specular_hi, &displacement_hi], d)?;
-        let mut maps = BTreeMap::new();
-        for (kind, m) in [(SkinMap::Albedo, &g.albedo), (SkinMap::Specular, &g.specular), (SkinMap::Displacement, &g.displacement)] {
-            maps.insert(kind, write(&e.name, kind, m)?);
-        }
-        expressions.push(ExpressionInput { name: e.name.clone(), positions, maps });
-    }
+            p
+        })
+        .collect();
+    let scans: Vec<ExpressionScan> = facs.iter().zip(&positions).map(|(e, p)| ExpressionScan { name: &e.name, positions: p }).collect();
+    let network_maps = |i: usize| -> std::result::Result<Vec<Texture>, TextureError> {
+        let offset = space.offset_image(neutral, &positions[i]);
+        let g = generate_maps(&nets, &albedo_lo, &geometry, &offset, &base, [&albedo_hi, &specular_hi, &displacement_hi], d)
+            .map_err(|e| TextureError::Invalid { path: nets.dir.clone(), message: format!("texture networks, expression {}: {e}", facs[i].name) })?;
+        Ok([(SkinMap::Albedo, &g.albedo), (SkinMap::Specular, &g.specular), (SkinMap::Displacement, &g.displacement)]
+            .into_iter()
+            .map(|(kind, m)| Texture::from_chw(m, kind.channels(), d))
+            .collect())
+    };
     let region = FaceRegion::new(template, d);
     let out = work.join("set");
     std::fs::create_dir_all(&out)?;
-    let mut manifest = bake(&region, neutral, &neutral_maps, &expressions, BakeOptions::default(), &out, &facerig_core::Silent)?;
+    let mut manifest = bake_with(&region, neutral, &neutral_maps, &scans, network_maps, BakeOptions::default(), &out, &facerig_core::Silent)?;
     manifest.source = BTreeMap::from([("texture_networks".to_owned(), nets.dir.display().to_string()), ("template".to_owned(), template.digest.clone())]);
     let set = DynamicSet { dir: out, manifest };
     set.write_manifest()?;
@@ -170,7 +176,7 @@ pub fn network_set(template: &Template, subject: &Subject, albedo: &mut Albedo, 
         "network_resolution": r,
         "texture_resolution": d,
         "albedo_resolution": src,
-        "expressions": expressions.len(),
+        "expressions": facs.len(),
         "upscaler": if nets.use_super_res { "super_res" } else { "lanczos3" },
     });
     Ok((set, report))

@@ -345,3 +345,88 @@ fn bake_and_rig_set_through_files() {
     let err = DynamicSet::open(&rig_dir).unwrap_err().to_string();
     assert!(err.contains("dynamic.json"), "{err}");
 }
+
+/// The texture networks' path: maps given in memory (here the very values their files read
+/// back) bake to the same set, file for file, as the same maps read from their files; a
+/// map of the wrong size is refused, naming the expression.
+#[test]
+fn a_bake_from_maps_in_memory_equals_the_bake_from_their_files() {
+    let t = template();
+    let res = 32;
+    let r = region(res);
+    let dir = tempfile::tempdir().unwrap();
+    let neutral = t.neutral.positions.clone();
+    let mut seed = 21;
+    let mut made = |ch: usize, bias: f32| Texture::from_data(res, res, ch, (0..res * res * ch).map(|_| bias + 0.2 * lcg(&mut seed)).collect());
+    let src = dir.path().join("src");
+    std::fs::create_dir_all(&src).unwrap();
+    let mut neutral_maps = BTreeMap::new();
+    for kind in SkinMap::ALL {
+        let p = src.join(dynamic::set::map_file(kind, None));
+        write_map(&p, kind, &made(kind.channels(), 0.3)).unwrap();
+        neutral_maps.insert(kind, p);
+    }
+    let mut expressions = Vec::new();
+    let mut in_memory = Vec::new();
+    for (i, name) in ["jawOpen", "mouthSmile_R"].iter().enumerate() {
+        let mut p = neutral.clone();
+        t.blendshapes.iter().find(|b| b.name == *name).unwrap().add_to(&mut p, 1.0);
+        let mut maps = BTreeMap::new();
+        let mut textures = Vec::new();
+        for kind in SkinMap::ALL {
+            // Values a file cannot hold exactly (sRGB 16-bit, half): the quantization matters.
+            let tex = made(kind.channels(), 0.4 + 0.0001234 * i as f32);
+            let path = src.join(format!("e{i}_{}", dynamic::set::map_file(kind, None)));
+            write_map(&path, kind, &tex).unwrap();
+            textures.push(dynamic::set::read_map(&path, kind, res).unwrap());
+            maps.insert(kind, path);
+        }
+        expressions.push(ExpressionInput { name: name.to_string(), positions: p, maps });
+        in_memory.push(textures);
+    }
+    let from_files = dir.path().join("files");
+    let from_memory = dir.path().join("memory");
+    for d in [&from_files, &from_memory] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    dynamic::bake(&r, &neutral, &neutral_maps, &expressions, BakeOptions::default(), &from_files, &Silent).unwrap();
+    let scans: Vec<_> = expressions.iter().map(ExpressionInput::scan).collect();
+    let mut asked = Vec::new();
+    dynamic::bake_with(&r, &neutral, &neutral_maps, &scans, |i| {
+        asked.push(i);
+        Ok(in_memory[i].clone())
+    }, BakeOptions::default(), &from_memory, &Silent)
+    .unwrap();
+    assert_eq!(asked, [0, 1], "each expression's maps are asked for once, in order");
+    let mut files: Vec<_> = walk(&from_files);
+    files.sort();
+    assert!(files.len() >= 3 * 3 + 1 + 2, "{files:?}");
+    for f in &files {
+        let a = std::fs::read(from_files.join(f)).unwrap();
+        let b = std::fs::read(from_memory.join(f)).unwrap_or_else(|e| panic!("{f:?} missing from the in-memory bake: {e}"));
+        assert!(a == b, "{f:?} differs between the two bakes");
+    }
+
+    let small = dir.path().join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let err = dynamic::bake_with(&r, &neutral, &neutral_maps, &scans, |_| Ok(vec![Texture::filled(res / 2, res / 2, 3, 0.5); 3]), BakeOptions::default(), &small, &Silent)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("jawOpen") && err.contains("albedo"), "{err}");
+}
+
+fn walk(root: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![root.to_owned()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+            } else {
+                out.push(p.strip_prefix(root).unwrap().to_owned());
+            }
+        }
+    }
+    out
+}

@@ -77,6 +77,26 @@ pub struct ExpressionInput {
     pub maps: BTreeMap<SkinMap, PathBuf>,
 }
 
+impl ExpressionInput {
+    pub fn scan(&self) -> ExpressionScan<'_> {
+        ExpressionScan { name: &self.name, positions: &self.positions }
+    }
+
+    /// Its maps in [`SkinMap::ALL`] order, read and checked against the set's resolution.
+    pub fn read_maps(&self, resolution: usize) -> Result<Vec<Texture>, TextureError> {
+        SkinMap::ALL.iter().map(|&kind| read_map(&self.maps[&kind], kind, resolution)).collect()
+    }
+}
+
+/// What the extraction needs of an expression besides its maps: its name and its scan.
+/// The maps come from a separate source ([`bake_maps_with`], [`bake_with`]), so that maps
+/// made in memory (the texture networks') need not go through files.
+#[derive(Clone, Copy)]
+pub struct ExpressionScan<'a> {
+    pub name: &'a str,
+    pub positions: &'a [Vec3],
+}
+
 fn check_options(o: &BakeOptions) -> Result<(), String> {
     for (name, v) in [("temperature", o.temperature), ("reference floor", o.reference_floor), ("strained threshold", o.strained_threshold), ("influence exponent", o.exponent)] {
         if !(v.is_finite() && v > 0.0) {
@@ -100,10 +120,27 @@ pub fn bake_maps(
     options: BakeOptions,
     progress: &dyn Progress,
 ) -> Result<Baked, TextureError> {
+    let scans: Vec<ExpressionScan> = expressions.iter().map(ExpressionInput::scan).collect();
+    let r = region.resolution();
+    bake_maps_with(region, neutral, &scans, |i| expressions[i].read_maps(r), options, progress)
+}
+
+/// [`bake_maps`] with expression `i`'s maps (in [`SkinMap::ALL`] order, at the region's
+/// resolution) made by `maps(i)`. The extraction asks for each expression's maps once, in
+/// order, and drops them before the next, so a source that makes them on demand holds
+/// one expression's maps at a time.
+pub fn bake_maps_with(
+    region: &FaceRegion,
+    neutral: &[Vec3],
+    expressions: &[ExpressionScan],
+    mut maps: impl FnMut(usize) -> Result<Vec<Texture>, TextureError>,
+    options: BakeOptions,
+    progress: &dyn Progress,
+) -> Result<Baked, TextureError> {
     let r = region.resolution();
     let neutral_lengths = region.rings.mean_lengths(neutral);
     let vertex: Vec<Vec<[f32; 2]>> =
-        expressions.iter().map(|e| vertex_influence(&neutral_lengths, &region.rings.mean_lengths(&e.positions), options.units)).collect();
+        expressions.iter().map(|e| vertex_influence(&neutral_lengths, &region.rings.mean_lengths(e.positions), options.units)).collect();
     let raster = region.rasterizer();
     let covered = raster.covered();
     let k = expressions.len();
@@ -117,7 +154,17 @@ pub fn bake_maps(
             progress.advance(1);
             Ok::<_, TextureError>(raster.rasterize(&vertex[i]))
         },
-        |i| SkinMap::ALL.iter().map(|&kind| read_map(&expressions[i].maps[&kind], kind, r)).collect(),
+        |i| {
+            let m = maps(i)?;
+            if let Some(bad) = m.iter().zip(SkinMap::ALL).find(|(t, kind)| (t.width, t.height, t.channels) != (r, r, kind.channels())) {
+                let (t, kind) = bad;
+                return Err(TextureError::Invalid {
+                    path: PathBuf::from(expressions[i].name),
+                    message: format!("its {} map is {}×{} with {} channel(s), the set is {r}×{r} with {}", kind.name(), t.width, t.height, t.channels, kind.channels()),
+                });
+            }
+            Ok(m)
+        },
     );
     progress.finish();
     Ok(Baked { extracted: extracted?, vertex_influence: vertex })
@@ -134,6 +181,23 @@ pub fn bake(
     out: &Path,
     progress: &dyn Progress,
 ) -> Result<Manifest, TextureError> {
+    let scans: Vec<ExpressionScan> = expressions.iter().map(ExpressionInput::scan).collect();
+    let r = region.resolution();
+    bake_with(region, neutral, neutral_maps, &scans, |i| expressions[i].read_maps(r), options, out, progress)
+}
+
+/// [`bake`] with the expressions' maps made by `maps(i)` (see [`bake_maps_with`]).
+#[allow(clippy::too_many_arguments)]
+pub fn bake_with(
+    region: &FaceRegion,
+    neutral: &[Vec3],
+    neutral_maps: &BTreeMap<SkinMap, PathBuf>,
+    expressions: &[ExpressionScan],
+    maps: impl FnMut(usize) -> Result<Vec<Texture>, TextureError>,
+    options: BakeOptions,
+    out: &Path,
+    progress: &dyn Progress,
+) -> Result<Manifest, TextureError> {
     check_options(&options).map_err(|m| TextureError::Invalid { path: out.to_owned(), message: m })?;
     if expressions.is_empty() {
         return Err(TextureError::Invalid { path: out.to_owned(), message: "no expressions to bake".into() });
@@ -142,7 +206,7 @@ pub fn bake(
     for kind in SkinMap::ALL {
         read_map(&neutral_maps[&kind], kind, r)?; // a neutral of the wrong size or kind is an error before the work
     }
-    let Baked { extracted, vertex_influence: vertex } = bake_maps(region, neutral, expressions, options, progress)?;
+    let Baked { extracted, vertex_influence: vertex } = bake_maps_with(region, neutral, expressions, maps, options, progress)?;
     let raster = region.rasterizer();
     let mut maps = BTreeMap::new();
     for (kind, (tc, ts)) in SkinMap::ALL.into_iter().zip(&extracted.maps) {
@@ -161,7 +225,7 @@ pub fn bake(
     for (e, v) in expressions.iter().zip(&vertex) {
         let file = format!("influence/{}.{TILE}.exr", e.name);
         write_exr(&out.join(&file), &to_rgb(&raster.rasterize(v)), ExrOptions::HALF)?;
-        entries.push(ExpressionInfluence { name: e.name.clone(), influence: file });
+        entries.push(ExpressionInfluence { name: e.name.to_owned(), influence: file });
     }
     let manifest = Manifest {
         format: FORMAT.into(),
