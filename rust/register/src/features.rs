@@ -265,3 +265,49 @@ pub(crate) fn mouth_opening(frame: &ScanFrame, face_rotation: &DMat3, registered
     runs.sort_by(f32::total_cmp);
     Some(runs[1])
 }
+
+/// The iBUG eye landmarks per eye, in the order [`eye_openness`] reads them: a corner, the
+/// two upper lid points, the other corner, the two lower lid points (right eye 36–41, left
+/// eye 42–47).
+pub(crate) const EYES: [[usize; 6]; 2] = [[36, 37, 38, 39, 40, 41], [42, 43, 44, 45, 46, 47]];
+
+/// How open an eye is: the mean distance of the upper lid points from the line between the
+/// corners plus that of the lower lid points, over the corners' distance (a height to
+/// width ratio: the template's identities 0.48 ± 0.04).
+pub(crate) fn eye_openness(p: &[Vec3; 6]) -> f32 {
+    let (a, chord) = (p[0], p[3] - p[0]);
+    let width2 = chord.length_squared().max(f32::MIN_POSITIVE);
+    let off = |q: Vec3| {
+        let d = q - a;
+        (d - chord * (d.dot(chord) / width2)).length()
+    };
+    ((off(p[1]) + off(p[2])) * 0.5 + (off(p[4]) + off(p[5])) * 0.5) / width2.sqrt()
+}
+
+/// Identities sampled for [`population_openness`]: the sd of 400 samples is within ±7 % of
+/// the population's (95 %).
+const POPULATION_SAMPLES: usize = 400;
+
+/// Mean and standard deviation of [`eye_openness`] over the template's identity model
+/// (coefficients N(0, 1), both eyes of each sampled identity; a fixed seed, so the same
+/// template gives the same figures).
+pub(crate) fn population_openness(template: &facerig_core::Template, landmark_vertices: &[u32]) -> (f32, f32) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xE7E5);
+    let neutral = &template.neutral.positions;
+    let mut values = Vec::with_capacity(2 * POPULATION_SAMPLES);
+    for _ in 0..POPULATION_SAMPLES {
+        let c: Vec<f32> = (0..template.identity_count).map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal)).collect();
+        let at = |i: usize| {
+            let v = landmark_vertices[i] as usize;
+            c.iter().enumerate().fold(neutral[v], |p, (k, &ck)| p + ck * template.identity_mode(k)[v])
+        };
+        for eye in EYES {
+            values.push(eye_openness(&eye.map(at)));
+        }
+    }
+    let n = values.len() as f32;
+    let mean = values.iter().sum::<f32>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / (n - 1.0);
+    (mean, var.sqrt())
+}

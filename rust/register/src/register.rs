@@ -109,6 +109,11 @@ pub struct DetectionReport {
     /// The nose line (iBUG 27–30) from the scan's shape (`features::nose_line`): "profile
     /// (…)" when it was fitted, else why not; empty with the user's landmarks.
     pub nose: String,
+    /// The eyes (iBUG 36–47): "registered" with each eye's openness against the template
+    /// population's, or which eye was less open than any face the model knows and took the
+    /// population's eye placed by the rest of the face (`features::eye_openness`); empty
+    /// with the user's landmarks.
+    pub eyes: String,
     /// The detected iBUG 68 landmarks in the scan's own coordinates (null where not
     /// found: the jaw line always).
     pub landmarks: Vec<Option<[f32; 3]>>,
@@ -556,7 +561,17 @@ pub fn register(
     // onto where the scan defines them: dlib's brows and, without the user's landmarks,
     // the nose line from the scan's profile.
     let mut pulled = brow_pairs.clone();
+    let mut held_eyes: Vec<usize> = (36..48).collect();
     if !user_landmarks {
+        let closed = closed_eyes(template, &lm_vertices, &y, &mut detection);
+        if !closed.is_empty() {
+            let placed = population_eye(template, &lm_vertices, &y)?;
+            for k in closed {
+                let eye = crate::features::EYES[k];
+                held_eyes.retain(|i| !eye.contains(i));
+                pulled.extend(eye.iter().map(|&i| (lm_vertices[i] as usize, placed[i - 36])));
+            }
+        }
         match crate::features::nose_line(&frame, &sim.rotation, &y, &lm_vertices) {
             Ok(nose) => {
                 detection.nose = "profile (pronasale, nasion, bridge in thirds)".into();
@@ -566,7 +581,7 @@ pub fn register(
         }
     }
     if !pulled.is_empty() {
-        y = landmark_pass(&region, &frame, &y, &pulled, &lid_vertices(template, &region), options.stiffness[0], cos_max)?;
+        y = landmark_pass(&region, &frame, &y, &pulled, &lid_vertices(template, &region, &held_eyes), options.stiffness[0], cos_max)?;
     }
     stages.push(stage_report("non-rigid ICP", t3, &frame, &y, &region, cos_max));
 
@@ -708,6 +723,7 @@ fn run_detector(frame: &ScanFrame, options: &Options) -> (Option<crate::detect::
                 seconds,
                 brows: String::new(),
                 nose: String::new(),
+                eyes: String::new(),
                 landmarks: Vec::new(),
             };
             (Some(d), report)
@@ -1063,11 +1079,52 @@ const LID_RADIUS_CM: f32 = 0.5;
 /// Closest-point rounds of [`landmark_pass`].
 const BROW_PASS_ITERATIONS: usize = 2;
 
-/// The lid vertices [`landmark_pass`] holds in place ([`LID_RADIUS_CM`]).
-fn lid_vertices(template: &Template, region: &Region) -> Vec<usize> {
+/// The lid vertices [`landmark_pass`] holds in place ([`LID_RADIUS_CM`]) around the eye
+/// landmarks `eye_landmarks` (iBUG indices).
+fn lid_vertices(template: &Template, region: &Region, eye_landmarks: &[usize]) -> Vec<usize> {
     let neutral = &template.neutral.positions;
-    let eye: Vec<Vec3> = template.landmarks()[36..48].iter().map(|&v| neutral[v as usize]).collect();
+    let eye: Vec<Vec3> = eye_landmarks.iter().map(|&i| neutral[template.landmarks()[i] as usize]).collect();
     (0..region.count).filter(|&i| eye.iter().any(|e| e.distance(neutral[i]) <= LID_RADIUS_CM)).collect()
+}
+
+/// An eye less open than this many standard deviations below the template population's
+/// mean carries no evidence of its lids (3 sd: one identity in 740 of the model's).
+const CLOSED_EYE_SD: f32 = 3.0;
+
+/// The eyes (0 right, 1 left) whose registered lids are less open than any face the model
+/// knows ([`CLOSED_EYE_SD`]). A scan whose eyes are one smooth membrane (flame-fitting's:
+/// no lid edge in the geometry) has nothing to hold the template's open fissure, and the
+/// levels narrow and close it (flame: 0.27 / 0.29 against the population's 0.48 ± 0.04,
+/// 4.6–5.1 sd below; every other real scan here within 2.6 sd, docs/real-scans.md). A scan
+/// whose eyes are closed keeps the template's open fissure (its closed lids are a surface
+/// the open lids match without moving), so this is not an eye-closure test.
+fn closed_eyes(template: &Template, lm_vertices: &[u32], y: &[Vec3], report: &mut DetectionReport) -> Vec<usize> {
+    let (mean, sd) = crate::features::population_openness(template, lm_vertices);
+    let open: Vec<f32> = crate::features::EYES.iter().map(|eye| crate::features::eye_openness(&eye.map(|i| y[lm_vertices[i] as usize]))).collect();
+    let closed: Vec<usize> = (0..2).filter(|&k| open[k] < mean - CLOSED_EYE_SD * sd).collect();
+    let figures = format!("openness right {:.2}, left {:.2}; the template's identities {mean:.2} ± {sd:.2}", open[0], open[1]);
+    report.eyes = match closed.as_slice() {
+        [] => format!("registered ({figures})"),
+        k => format!(
+            "{} less open than {CLOSED_EYE_SD} sd below the population ({figures}): no lid evidence, the population's eye placed by the rest of the face",
+            k.iter().map(|&k| ["right", "left"][k]).collect::<Vec<_>>().join(" and ")
+        ),
+    };
+    closed
+}
+
+/// The population's eye landmarks (iBUG 36–47) placed by the rest of the face: the mean
+/// face's landmark vertices moved by the similarity that fits its brows, nose and mouth
+/// landmarks onto the registered ones. The mean face, not the identity fit: the fit has
+/// followed the membrane that closed the eye (its eyes 4.19 mm from flame's annotation
+/// placed this way, the mean face's 3.21).
+fn population_eye(template: &Template, lm_vertices: &[u32], y: &[Vec3]) -> Result<Vec<Vec3>, RegisterError> {
+    let neutral = &template.neutral.positions;
+    let rest: Vec<usize> = (17..36).chain(48..68).collect();
+    let x: Vec<DVec3> = rest.iter().map(|&i| neutral[lm_vertices[i] as usize].as_dvec3()).collect();
+    let t: Vec<DVec3> = rest.iter().map(|&i| y[lm_vertices[i] as usize].as_dvec3()).collect();
+    let s = umeyama(&x, &t, &vec![1.0; x.len()], true).ok_or_else(|| RegisterError::Failed("the registered brow, nose and mouth landmarks are degenerate".into()))?;
+    Ok((36..48).map(|i| s.apply(neutral[lm_vertices[i] as usize])).collect())
 }
 
 /// After the non-rigid levels: landmark vertices (`targets`: dlib's brows, the nose line
@@ -1321,6 +1378,35 @@ mod tests {
 
     /// The brow pass on the template itself: brow targets 3 mm below each brow landmark
     /// vertex, on the surface. The brows reach them, the lids stay, no triangle folds.
+    /// The template's own eyes are as open as its population's; an eye whose lids the fit
+    /// closed (its lid points pulled halfway to the corner line, as on a membrane scan) is
+    /// found, the other is not; and the population's eye placed on the template is its own.
+    #[test]
+    fn a_closed_registered_eye_is_found_and_replaced() {
+        let template = Template::load(&LoadOptions::default(), &Silent).unwrap();
+        let lm = template.landmarks().to_vec();
+        let mut y: Vec<Vec3> = template.neutral.positions.clone();
+        let (mean, sd) = crate::features::population_openness(&template, &lm);
+        assert!((0.40..0.56).contains(&mean) && (0.02..0.08).contains(&sd), "population openness {mean} ± {sd}");
+        let mut report = DetectionReport::default();
+        assert!(closed_eyes(&template, &lm, &y, &mut report).is_empty(), "{}", report.eyes);
+        // Close the right eye: its lid points halfway to the line between its corners.
+        let [c0, _, _, c1, _, _] = crate::features::EYES[0].map(|i| y[lm[i] as usize]);
+        for i in [37, 38, 40, 41] {
+            let p = y[lm[i] as usize];
+            let chord = c1 - c0;
+            let on_line = c0 + chord * ((p - c0).dot(chord) / chord.length_squared());
+            y[lm[i] as usize] = on_line + (p - on_line) * 0.5;
+        }
+        assert_eq!(closed_eyes(&template, &lm, &y, &mut report), vec![0], "{}", report.eyes);
+        assert!(report.eyes.starts_with("right less open"), "{}", report.eyes);
+        let placed = population_eye(&template, &lm, &template.neutral.positions).unwrap();
+        for (k, p) in placed.iter().enumerate() {
+            let e = p.distance(template.neutral.positions[lm[36 + k] as usize]) * 10.0;
+            assert!(e < 1e-3, "landmark {}: {e} mm from the template's own", 36 + k);
+        }
+    }
+
     #[test]
     fn brow_pass_moves_the_brows_not_the_lids() {
         let template = Template::load(&LoadOptions::default(), &Silent).unwrap();
@@ -1331,7 +1417,7 @@ mod tests {
             .iter()
             .map(|&v| (v as usize, frame.closest(y[v as usize] - Vec3::Y * 0.3, 1.0).expect("surface below the brow").target))
             .collect();
-        let lids = lid_vertices(&template, &region);
+        let lids = lid_vertices(&template, &region, &(36..48).collect::<Vec<_>>());
         assert!(lids.len() > 100, "{} lid vertices", lids.len());
         let cos_max = 60f32.to_radians().cos();
         let out = landmark_pass(&region, &frame, &y, &brows, &lids, Options::default().stiffness[0], cos_max).unwrap();
