@@ -111,6 +111,9 @@ def one(name, scan, albedo, lm, source, out, render):
         front=r["orientation"]["frontAxis"],
         margin=r["initialization"].get("runnerUpMargin"),
         detection=r["detection"]["status"],
+        # Whether the registered eyes were kept or, less open than any face the model
+        # knows (a membrane eye), replaced by the population's (docs/real-scans.md).
+        eyes=r["detection"].get("eyes", ""),
         checks={c["name"]: round(c["value"], 3) for c in q["checks"]},
     )
     if "landmarkCheck" in r:
