@@ -12,7 +12,7 @@ use facerig_core::template::Template;
 use facerig_nets::resample::{box_downsample, lanczos_resize};
 use facerig_nets::texture::{generate_maps, upscale, TextureNetworks, TextureSpace};
 use facerig_textures::dynamic::set::{map_file, write_map_with, DynamicSet, MANIFEST};
-use facerig_textures::dynamic::{bake_with, rig_set, BakeOptions, ExpressionScan, FaceRegion};
+use facerig_textures::dynamic::{bake_with, rig_set, BakeOptions, ExpressionScan, FaceRegion, InfluenceFiles};
 use facerig_textures::io::{PngCompression, Texture, TextureError};
 use facerig_usd_writer::textures::summarize_png;
 use glam::Vec3;
@@ -165,7 +165,7 @@ pub fn network_set(template: &Template, subject: &Subject, albedo: &mut Albedo, 
     let region = FaceRegion::new(template, d);
     let out = work.join("set");
     std::fs::create_dir_all(&out)?;
-    let mut manifest = bake_with(&region, neutral, &neutral_maps, &scans, network_maps, BakeOptions::default(), &out, &facerig_core::Silent)?;
+    let mut manifest = bake_with(&region, neutral, &neutral_maps, &scans, network_maps, InfluenceFiles::ReferenceOnly, BakeOptions::default(), &out, &facerig_core::Silent)?;
     manifest.source = BTreeMap::from([("texture_networks".to_owned(), nets.dir.display().to_string()), ("template".to_owned(), template.digest.clone())]);
     let set = DynamicSet { dir: out, manifest };
     set.write_manifest()?;

@@ -5,7 +5,7 @@ use facerig_core::rig::SkinMap;
 use facerig_core::template::{CachePolicy, LoadOptions, Template};
 use facerig_core::Silent;
 use facerig_textures::dynamic::pack::{pack_pairs, unpack_pair};
-use facerig_textures::dynamic::{self, extract, BakeOptions, BlendMap, Blender, ExpressionInput, FaceRegion, MapStorage, ShapeInfluence, Units};
+use facerig_textures::dynamic::{self, extract, BakeOptions, BlendMap, Blender, ExpressionInput, FaceRegion, InfluenceFiles, MapStorage, ShapeInfluence, Units};
 use facerig_textures::dynamic::set::{write_map, DynamicSet};
 use facerig_textures::Texture;
 use glam::Vec3;
@@ -395,7 +395,7 @@ fn a_bake_from_maps_in_memory_equals_the_bake_from_their_files() {
     dynamic::bake_with(&r, &neutral, &neutral_maps, &scans, |i| {
         asked.push(i);
         Ok(in_memory[i].clone())
-    }, BakeOptions::default(), &from_memory, &Silent)
+    }, InfluenceFiles::PerExpression, BakeOptions::default(), &from_memory, &Silent)
     .unwrap();
     assert_eq!(asked, [0, 1], "each expression's maps are asked for once, in order");
     let mut files: Vec<_> = walk(&from_files);
@@ -409,7 +409,17 @@ fn a_bake_from_maps_in_memory_equals_the_bake_from_their_files() {
 
     let small = dir.path().join("small");
     std::fs::create_dir_all(&small).unwrap();
-    let err = dynamic::bake_with(&r, &neutral, &neutral_maps, &scans, |_| Ok(vec![Texture::filled(res / 2, res / 2, 3, 0.5); 3]), BakeOptions::default(), &small, &Silent)
+    // Without the per-expression influence files: the same maps and reference, no
+    // influence/ folder, no expressions in the manifest.
+    let reference_only = dir.path().join("reference-only");
+    std::fs::create_dir_all(&reference_only).unwrap();
+    let m = dynamic::bake_with(&r, &neutral, &neutral_maps, &scans, |i| Ok(in_memory[i].clone()), InfluenceFiles::ReferenceOnly, BakeOptions::default(), &reference_only, &Silent).unwrap();
+    assert!(m.expressions.is_empty() && !reference_only.join("influence").exists());
+    for f in files.iter().filter(|f| !f.starts_with("influence") && !f.ends_with("dynamic.json")) {
+        assert!(std::fs::read(from_files.join(f)).unwrap() == std::fs::read(reference_only.join(f)).unwrap(), "{f:?}");
+    }
+
+    let err = dynamic::bake_with(&r, &neutral, &neutral_maps, &scans, |_| Ok(vec![Texture::filled(res / 2, res / 2, 3, 0.5); 3]), InfluenceFiles::ReferenceOnly, BakeOptions::default(), &small, &Silent)
         .unwrap_err()
         .to_string();
     assert!(err.contains("jawOpen") && err.contains("albedo"), "{err}");

@@ -183,7 +183,17 @@ pub fn bake(
 ) -> Result<Manifest, TextureError> {
     let scans: Vec<ExpressionScan> = expressions.iter().map(ExpressionInput::scan).collect();
     let r = region.resolution();
-    bake_with(region, neutral, neutral_maps, &scans, |i| expressions[i].read_maps(r), options, out, progress)
+    bake_with(region, neutral, neutral_maps, &scans, |i| expressions[i].read_maps(r), InfluenceFiles::PerExpression, options, out, progress)
+}
+
+/// Whether a bake writes each expression's influence map (`influence/<name>.1001.exr`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InfluenceFiles {
+    /// A set kept on disk records them: they show what each scan strained.
+    PerExpression,
+    /// Only the reference: for a set made to be turned into one rig's set at once (the
+    /// texture networks'), since a rig's set keeps its blendshapes' influence instead.
+    ReferenceOnly,
 }
 
 /// [`bake`] with the expressions' maps made by `maps(i)` (see [`bake_maps_with`]).
@@ -194,6 +204,7 @@ pub fn bake_with(
     neutral_maps: &BTreeMap<SkinMap, PathBuf>,
     expressions: &[ExpressionScan],
     maps: impl FnMut(usize) -> Result<Vec<Texture>, TextureError>,
+    influence_files: InfluenceFiles,
     options: BakeOptions,
     out: &Path,
     progress: &dyn Progress,
@@ -219,10 +230,12 @@ pub fn bake_with(
     }
     let reference = format!("reference.{TILE}.exr");
     write_exr(&out.join(&reference), &to_rgb(&extracted.reference), ExrOptions::HALF)?;
-    let dir = out.join("influence");
-    std::fs::create_dir_all(&dir).map_err(|e| TextureError::io(&dir, e))?;
     let mut entries = Vec::new();
-    for (e, v) in expressions.iter().zip(&vertex) {
+    if influence_files == InfluenceFiles::PerExpression {
+        let dir = out.join("influence");
+        std::fs::create_dir_all(&dir).map_err(|e| TextureError::io(&dir, e))?;
+    }
+    for (e, v) in expressions.iter().zip(&vertex).filter(|_| influence_files == InfluenceFiles::PerExpression) {
         let file = format!("influence/{}.{TILE}.exr", e.name);
         write_exr(&out.join(&file), &to_rgb(&raster.rasterize(v)), ExrOptions::HALF)?;
         entries.push(ExpressionInfluence { name: e.name.to_owned(), influence: file });

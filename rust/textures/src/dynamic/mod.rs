@@ -23,4 +23,4 @@ pub use blend::{f16_exact, f16_to_f32, influence_code, normalized_influence, Ble
 pub use edges::EdgeRings;
 pub use extract::{extract, Extracted, SoftmaxStats};
 pub use influence::{vertex_influence, Rasterizer, Units};
-pub use bake::{bake, bake_maps, bake_maps_with, bake_with, blendshape_influence, rig_set, Baked, BakeOptions, ExpressionInput, ExpressionScan, FaceRegion};
+pub use bake::{bake, bake_maps, bake_maps_with, bake_with, blendshape_influence, rig_set, Baked, BakeOptions, ExpressionInput, ExpressionScan, FaceRegion, InfluenceFiles};
