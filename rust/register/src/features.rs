@@ -284,8 +284,9 @@ pub(crate) fn eye_openness(p: &[Vec3; 6]) -> f32 {
     ((off(p[1]) + off(p[2])) * 0.5 + (off(p[4]) + off(p[5])) * 0.5) / width2.sqrt()
 }
 
-/// Identities sampled for [`population_openness`]: the sd of 400 samples is within ±7 % of
-/// the population's (95 %).
+/// Identities sampled for [`population_openness`]: the standard error of an sd from 400
+/// samples is about 1/√800 ≈ 3.5 % of it (the two eyes of an identity are not independent,
+/// so 400 counts, not 800).
 const POPULATION_SAMPLES: usize = 400;
 
 /// Mean and standard deviation of [`eye_openness`] over the template's identity model
