@@ -1088,7 +1088,7 @@ fn lid_vertices(template: &Template, region: &Region, eye_landmarks: &[usize]) -
 }
 
 /// An eye less open than this many standard deviations below the template population's
-/// mean carries no evidence of its lids (3 sd: one identity in 740 of the model's).
+/// mean carries no evidence of its lids (3 sd: under a normal law, one identity in 740).
 const CLOSED_EYE_SD: f32 = 3.0;
 
 /// The eyes (0 right, 1 left) whose registered lids are less open than any face the model
