@@ -43,21 +43,46 @@ fn raw_landmarks(reg: &Registration) -> Vec<Vec3> {
     reg.landmarks(template()).iter().map(|&p| inv.apply(p)).collect()
 }
 
-/// james (menpo3d, mm, with its own 68 annotated landmarks): without landmarks the
-/// registration finds mm and the face, within the measured landmark error.
+/// james (menpo3d, mm) and its own 68 annotated landmarks on it (james.ljson), read once
+/// for the tests that register it.
+fn james() -> &'static (Mesh, Vec<(usize, Vec3)>) {
+    static J: OnceLock<(Mesh, Vec<(usize, Vec3)>)> = OnceLock::new();
+    J.get_or_init(|| {
+        let mesh = read("james/james.obj");
+        let lm = landmarks::read(&real("james/james.ljson")).unwrap();
+        let annotation = landmarks::resolve(&lm, &mesh.positions, Path::new("james.ljson")).unwrap();
+        (mesh, annotation)
+    })
+}
+
+/// A james registration's landmark error against its annotation, set-matched within each
+/// iBUG group (what `register --check-landmarks` reports): the mean without the jaw line
+/// and the groups, printed under `what`.
+fn james_errors(reg: &Registration, what: &str) -> (f64, Vec<landmarks::GroupError>) {
+    let groups = reg.landmark_errors(template(), &james().1);
+    let mean = mean_without_jaw(&groups);
+    eprintln!("james {what} (set-matched, no jaw): {mean:.2} mm {groups:?}");
+    (mean, groups)
+}
+
+/// `register`'s options with the detector, which these tests need (`bash
+/// scripts/landmarks-env.sh`): without it they fail rather than skip.
+fn with_detector() -> Options {
+    let detector = facerig_register::detect::Detector::find().unwrap_or_else(|| panic!("{}", facerig_register::detect::MISSING_DETECTOR));
+    Options { detector: Some(detector), ..Options::default() }
+}
+
+/// james without landmarks: the registration finds mm and the face, within the measured
+/// landmark error.
 #[test]
 fn james_registers_without_landmarks() {
-    let mesh = read("james/james.obj");
-    let reg = register_mesh(&mesh, "james.obj", &Options::default()).unwrap();
+    let mesh = &james().0;
+    let reg = register_mesh(mesh, "james.obj", &Options::default()).unwrap();
     assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
     assert_eq!(reg.scale.unit, Some(Units::Mm), "{:?}", reg.scale);
     assert!((0.85..1.2).contains(&reg.scale.size_vs_template), "{:?}", reg.scale);
     assert_eq!((reg.up_axis.as_str(), reg.front_axis.as_str()), ("+y", "+z"));
-    let lm = landmarks::read(&real("james/james.ljson")).unwrap();
-    let reference = landmarks::resolve(&lm, &mesh.positions, Path::new("james.ljson")).unwrap();
-    let groups = reg.landmark_errors(template(), &reference);
-    let mean = mean_without_jaw(&groups);
-    eprintln!("james landmark error (set-matched, no jaw): {mean:.2} mm {groups:?}");
+    let (mean, groups) = james_errors(&reg, "landmark error");
     // Measured 2.96 mm with the nose line from the profile (3.27 before it; geometry only:
     // no detector here, docs/real-scans.md); a wrong registration is 40+ mm.
     assert!(mean < 3.2, "{mean:.2} mm: {groups:?}");
@@ -72,24 +97,16 @@ fn james_registers_without_landmarks() {
 
 /// james as `register` runs by default (the detector on renders with the albedo, no
 /// landmarks): the landmark error the target is stated for, set-matched within each iBUG
-/// group without the jaw line, < 2.5 mm (docs/real-scans.md). Needs the detector
-/// (`bash scripts/landmarks-env.sh`): without it this fails rather than skips.
+/// group without the jaw line, < 2.5 mm (docs/real-scans.md).
 #[test]
 fn james_with_the_detector_is_within_the_landmark_target() {
-    let detector = facerig_register::detect::Detector::find().unwrap_or_else(|| panic!("{}", facerig_register::detect::MISSING_DETECTOR));
     let albedo = facerig_textures::io::read_albedo(&real("james/james_albedo.png")).unwrap();
-    let options = Options { detector: Some(detector), albedo: Some(std::sync::Arc::new(albedo)), ..Options::default() };
-    let mesh = read("james/james.obj");
-    let scan = Scan::from_mesh(&mesh, Path::new("james.obj")).unwrap();
-    let reg = register(template(), scan, None, &options, &Silent).unwrap();
+    let options = Options { albedo: Some(std::sync::Arc::new(albedo)), ..with_detector() };
+    let reg = register_mesh(&james().0, "james.obj", &options).unwrap();
     assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
     assert_eq!(reg.detection.status, "used", "{:?}", reg.detection.status);
     assert!(reg.detection.nose.starts_with("profile"), "{}", reg.detection.nose);
-    let lm = landmarks::read(&real("james/james.ljson")).unwrap();
-    let reference = landmarks::resolve(&lm, &mesh.positions, Path::new("james.ljson")).unwrap();
-    let groups = reg.landmark_errors(template(), &reference);
-    let mean = mean_without_jaw(&groups);
-    eprintln!("james with the detector (set-matched, no jaw): {mean:.2} mm {groups:?}");
+    let (mean, groups) = james_errors(&reg, "with the detector");
     // Measured 2.22 mm (nose 1.25: the nose line from the profile; 2.94 without it).
     assert!(mean < 2.5, "{mean:.2} mm: {groups:?}");
     let nose = groups.iter().find(|g| g.group == "nose").unwrap();
@@ -99,22 +116,13 @@ fn james_with_the_detector_is_within_the_landmark_target() {
 /// james without its albedo (an untextured scan) and with the detector: the detector sees
 /// only the shading, so its points are not used as landmarks and the registration is the
 /// geometry's (docs/real-scans.md, "Untextured scans": with them james was 3.26 mm, the
-/// geometry alone 2.96). Needs the detector (`bash scripts/landmarks-env.sh`): without it
-/// this fails rather than skips.
+/// geometry alone 2.96).
 #[test]
 fn an_untextured_scan_is_registered_from_its_geometry_not_the_detectors_points() {
-    let detector = facerig_register::detect::Detector::find().unwrap_or_else(|| panic!("{}", facerig_register::detect::MISSING_DETECTOR));
-    let options = Options { detector: Some(detector), ..Options::default() };
-    let mesh = read("james/james.obj");
-    let scan = Scan::from_mesh(&mesh, Path::new("james.obj")).unwrap();
-    let reg = register(template(), scan, None, &options, &Silent).unwrap();
+    let reg = register_mesh(&james().0, "james.obj", &with_detector()).unwrap();
     assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
     assert!(reg.detection.status.starts_with("not used: an untextured scan"), "{}", reg.detection.status);
-    let lm = landmarks::read(&real("james/james.ljson")).unwrap();
-    let reference = landmarks::resolve(&lm, &mesh.positions, Path::new("james.ljson")).unwrap();
-    let groups = reg.landmark_errors(template(), &reference);
-    let mean = mean_without_jaw(&groups);
-    eprintln!("james untextured, detector found (set-matched, no jaw): {mean:.2} mm {groups:?}");
+    let (mean, groups) = james_errors(&reg, "untextured, detector found");
     // Measured 2.96 mm (the geometry's); 3.26 with the detector's points as landmarks.
     assert!(mean < 3.1, "{mean:.2} mm: {groups:?}");
 }
