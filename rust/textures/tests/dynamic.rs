@@ -440,3 +440,37 @@ fn walk(root: &std::path::Path) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+/// Shapes whose influence lies far apart along the same rows (as both brows do), blended
+/// into one kept output frame after frame: the blend applies only the active runs' spans
+/// of each row and restores the neutral over the rest of what the last frame wrote; each
+/// frame is the per-texel equation bit for bit.
+#[test]
+fn runs_far_apart_in_a_row_blend_into_a_kept_output_as_the_equation() {
+    let mut seed = 41;
+    let (w, n) = (1100usize, 4usize);
+    let (maps, mut shapes) = random_inputs(w, n, &mut seed);
+    // Shape k keeps its influence only in columns [k·250 + 20, k·250 + 120): gaps of 150
+    // columns between the shapes' runs in every row they share.
+    for (k, s) in shapes.iter_mut().enumerate() {
+        for y in 0..s.rows {
+            for x in 0..s.cols {
+                let col = s.col0 + x;
+                if !(k * 250 + 20..k * 250 + 120).contains(&col) {
+                    let i = 2 * (y * s.cols + x);
+                    s.data[i..i + 2].fill(0);
+                }
+            }
+        }
+    }
+    let b = Blender::new(maps.clone(), shapes.clone());
+    let frames: Vec<Vec<f32>> = [[1.0, 0.0, 0.7, 0.0], [0.0, 0.5, 0.0, -0.8], [0.3, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.9, 0.2, 0.4, 0.6]]
+        .iter()
+        .map(|f| f.to_vec())
+        .collect();
+    let mut kept = b.output();
+    for (f, weights) in frames.iter().enumerate() {
+        b.blend_into(weights, &mut kept);
+        assert!(same_bits(kept.maps(), &per_texel_equation(&maps, &shapes, weights)), "frame {f} differs from the per-texel equation");
+    }
+}
