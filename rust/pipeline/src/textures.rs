@@ -125,9 +125,9 @@ pub fn network_set(template: &Template, subject: &Subject, albedo: &mut Albedo, 
     // to it at full precision: nothing is written, read back or held (they used to go
     // through 16-bit PNG and half EXR files, a third of this stage's time at 1K).
     let src_dir = work.join("maps");
+    std::fs::create_dir_all(&src_dir)?;
     let write = |kind: SkinMap, chw: &[f32]| -> Result<PathBuf> {
         let p = src_dir.join(map_file(kind, None));
-        std::fs::create_dir_all(&src_dir)?;
         write_map_with(&p, kind, &Texture::from_chw(chw, kind.channels(), d), PngCompression::Fast)?;
         Ok(p)
     };

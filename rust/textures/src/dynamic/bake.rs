@@ -234,11 +234,11 @@ pub fn bake_with(
     if influence_files == InfluenceFiles::PerExpression {
         let dir = out.join("influence");
         std::fs::create_dir_all(&dir).map_err(|e| TextureError::io(&dir, e))?;
-    }
-    for (e, v) in expressions.iter().zip(&vertex).filter(|_| influence_files == InfluenceFiles::PerExpression) {
-        let file = format!("influence/{}.{TILE}.exr", e.name);
-        write_exr(&out.join(&file), &to_rgb(&raster.rasterize(v)), ExrOptions::HALF)?;
-        entries.push(ExpressionInfluence { name: e.name.to_owned(), influence: file });
+        for (e, v) in expressions.iter().zip(&vertex) {
+            let file = format!("influence/{}.{TILE}.exr", e.name);
+            write_exr(&out.join(&file), &to_rgb(&raster.rasterize(v)), ExrOptions::HALF)?;
+            entries.push(ExpressionInfluence { name: e.name.to_owned(), influence: file });
+        }
     }
     let manifest = Manifest {
         format: FORMAT.into(),

@@ -95,9 +95,6 @@ fn invalid(path: &Path, message: impl Into<String>) -> TextureError {
     TextureError::Invalid { path: path.to_owned(), message: message.into() }
 }
 
-/// How a set keeps its albedo maps: 16-bit sRGB PNG.
-const ALBEDO_PNG: PngOptions = PngOptions { depth: crate::io::BitDepth::Sixteen, ..PngOptions::SRGB8 };
-
 /// File name of a map kind's neutral / compress / stretch file.
 pub fn map_file(kind: SkinMap, variant: Option<&str>) -> String {
     let ext = if kind == SkinMap::Albedo { "png" } else { "exr" };
@@ -118,7 +115,7 @@ pub fn write_map(path: &Path, kind: SkinMap, texture: &Texture) -> Result<(), Te
 /// lossless, so the values read back are the same).
 pub fn write_map_with(path: &Path, kind: SkinMap, texture: &Texture, compression: PngCompression) -> Result<(), TextureError> {
     match kind {
-        SkinMap::Albedo => write_png(path, texture, ALBEDO_PNG.with_compression(compression)),
+        SkinMap::Albedo => write_png(path, texture, PngOptions { depth: crate::io::BitDepth::Sixteen, ..PngOptions::SRGB8 }.with_compression(compression)),
         _ => write_exr(path, texture, ExrOptions::HALF),
     }
 }

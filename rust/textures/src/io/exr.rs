@@ -46,10 +46,7 @@ pub use ::exr::prelude::f16;
 pub fn quantize_exr(texture: &Texture, options: ExrOptions) -> Texture {
     match options.precision {
         ExrPrecision::Float => texture.clone(),
-        ExrPrecision::Half => {
-            use rayon::prelude::*;
-            Texture { data: texture.data.par_iter().map(|&v| f16::from_f32(v).to_f32()).collect(), width: texture.width, height: texture.height, channels: texture.channels }
-        }
+        ExrPrecision::Half => Texture { data: texture.data.iter().map(|&v| f16::from_f32(v).to_f32()).collect(), ..texture.clone() },
     }
 }
 

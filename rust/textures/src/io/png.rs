@@ -110,21 +110,15 @@ fn decode_value(code: u16, space: ColorSpace, alpha: bool, max: f64) -> f32 {
 /// The value a PNG write then read returns for `texture` (each value rounded to its
 /// nearest code); a quantized texture round-trips bit for bit.
 pub fn quantize_png(texture: &Texture, options: PngOptions) -> Texture {
-    use rayon::prelude::*;
     let max = options.depth.max_code();
     let c = texture.channels;
-    // In parallel (the texture networks quantize 26 maps of 1K or more per rig); each value
-    // as one `encode_value` then `decode_value`, as before.
     let data = texture
         .data
-        .par_iter()
+        .iter()
         .enumerate()
-        .map(|(i, &v)| {
-            let alpha = is_alpha(c, i % c);
-            decode_value(encode_value(v, options.space, alpha, max), options.space, alpha, max)
-        })
+        .map(|(i, &v)| decode_value(encode_value(v, options.space, is_alpha(c, i % c), max), options.space, is_alpha(c, i % c), max))
         .collect();
-    Texture { data, width: texture.width, height: texture.height, channels: c }
+    Texture { data, ..texture.clone() }
 }
 
 /// Encodes a texture as PNG bytes (deterministic: no time or text chunks).
