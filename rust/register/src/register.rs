@@ -1376,8 +1376,6 @@ mod tests {
         assert!(gap as f64 > crate::quality::limits::MOUTH_OPENING_MM && gap < lips, "jawOpen's lips measured {gap:.1} mm apart (outer lips {lips:.1} mm)");
     }
 
-    /// The brow pass on the template itself: brow targets 3 mm below each brow landmark
-    /// vertex, on the surface. The brows reach them, the lids stay, no triangle folds.
     /// The template's own eyes are as open as its population's; an eye whose lids the fit
     /// closed (its lid points pulled halfway to the corner line, as on a membrane scan) is
     /// found, the other is not; and the population's eye placed on the template is its own.
@@ -1407,6 +1405,8 @@ mod tests {
         }
     }
 
+    /// The brow pass on the template itself: brow targets 3 mm below each brow landmark
+    /// vertex, on the surface. The brows reach them, the lids stay, no triangle folds.
     #[test]
     fn brow_pass_moves_the_brows_not_the_lids() {
         let template = Template::load(&LoadOptions::default(), &Silent).unwrap();
