@@ -41,14 +41,41 @@ fn prepared(template: &Template) -> Result<Preparation, AssemblyError> {
 
 /// The preparation, from the process' copy when it is this template's; `take` hands its
 /// pending how and time to this caller.
+///
+/// The copy is looked up and stored under a lock but made outside it. Making it runs on
+/// rayon, and a rayon worker that waits inside a join runs other queued work meanwhile:
+/// another subject's [`prepare`] (`generate` runs it in a join), which would then wait for
+/// a lock its own thread holds. A batch of two subjects at once hung so, about one run
+/// in fifty. Two subjects that miss at once each make it; the first stored is kept.
 fn prepared_with(template: &Template, take: bool) -> Result<Preparation, AssemblyError> {
-    static CACHE: Mutex<Option<Prepared>> = Mutex::new(None);
-    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = cache.as_mut().filter(|p| p.digest == template.digest) {
-        let (how, seconds) = if take { p.pending.take() } else { None }.unwrap_or(("kept in the process", 0.0));
-        return Ok((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), how, seconds));
+    if let Some(kept) = kept_preparation(template, take) {
+        return Ok(kept);
     }
     let t0 = Instant::now();
+    let (prepared, how) = prepare_afresh(template)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let mut cache = PREPARED.lock().unwrap_or_else(|e| e.into_inner());
+    let kept = match cache.as_mut().filter(|p| p.digest == template.digest) {
+        // Another subject stored its copy first: share that one (the same values).
+        Some(first) => first,
+        None => cache.insert(Prepared { pending: (!take).then_some((how, seconds)), ..prepared }),
+    };
+    Ok((kept.assembler.clone(), kept.checker.clone(), kept.reference.clone(), kept.tooth_depths.clone(), kept.lid_clearances.clone(), how, seconds))
+}
+
+/// The process' copy of one template's preparation.
+static PREPARED: Mutex<Option<Prepared>> = Mutex::new(None);
+
+fn kept_preparation(template: &Template, take: bool) -> Option<Preparation> {
+    let mut cache = PREPARED.lock().unwrap_or_else(|e| e.into_inner());
+    let p = cache.as_mut().filter(|p| p.digest == template.digest)?;
+    let (how, seconds) = if take { p.pending.take() } else { None }.unwrap_or(("kept in the process", 0.0));
+    Some((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), how, seconds))
+}
+
+/// Makes the preparation: the checker and assembler, and the template's own measurements
+/// (from the cache file when there is one for it); how they were had.
+fn prepare_afresh(template: &Template) -> Result<(Prepared, &'static str), AssemblyError> {
     // One Checker for the checks and the assembler's seating (each step runs on every
     // core by itself).
     let checker = Arc::new(Checker::new(template).map_err(AssemblyError::Template)?);
@@ -86,21 +113,16 @@ fn prepared_with(template: &Template, take: bool) -> Result<Preparation, Assembl
             (p, "computed")
         }
     };
-    let (reference, tooth_depths, lid_clearances) = (Arc::new(measured.reference), Arc::new(measured.tooth_depths), Arc::new(measured.lid_clearances));
-    *cache = Some(Prepared {
+    let prepared = Prepared {
         digest: template.digest.clone(),
-        assembler: assembler.clone(),
-        checker: checker.clone(),
-        reference: reference.clone(),
-        tooth_depths: tooth_depths.clone(),
-        lid_clearances: lid_clearances.clone(),
+        assembler,
+        checker,
+        reference: Arc::new(measured.reference),
+        tooth_depths: Arc::new(measured.tooth_depths),
+        lid_clearances: Arc::new(measured.lid_clearances),
         pending: None,
-    });
-    let seconds = t0.elapsed().as_secs_f64();
-    if !take {
-        cache.as_mut().expect("just set").pending = Some((how, seconds));
-    }
-    Ok((assembler, checker, reference, tooth_depths, lid_clearances, how, seconds))
+    };
+    Ok((prepared, how))
 }
 
 /// The assembled subject, the report section and one warning line per failed check.
