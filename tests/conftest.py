@@ -47,9 +47,18 @@ def binary():
     return BINARY
 
 
+# No CLI call of these tests takes a minute; one that runs ten has hung, and fails naming
+# itself instead of holding CI until its time is up.
+CLI_LIMIT_S = 600
+
+
 def run(binary, *args, check=True):
     """Runs the CLI; returns the CompletedProcess (text)."""
-    p = subprocess.run([str(binary), *map(str, args)], capture_output=True, text=True)
+    try:
+        p = subprocess.run([str(binary), *map(str, args)], capture_output=True, text=True, timeout=CLI_LIMIT_S)
+    except subprocess.TimeoutExpired as e:
+        stderr = e.stderr.decode(errors="replace") if isinstance(e.stderr, bytes) else e.stderr or ""
+        raise AssertionError(f"facerig-usd {' '.join(map(str, args))} did not finish in {CLI_LIMIT_S} s:\n{stderr}") from None
     if check and p.returncode != 0:
         raise AssertionError(f"facerig-usd {' '.join(map(str, args))} failed ({p.returncode}):\n{p.stderr}")
     return p
