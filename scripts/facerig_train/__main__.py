@@ -62,6 +62,9 @@ def blendshapes(argv):
                         "term, which the FACS term alone then shapes (default none)")
     p.add_argument("--compact-truth-batch", type=int, default=8, help="compact variant: truth subjects per step (default 8)")
     p.add_argument("--compact-lr", type=float, default=1e-3, help="compact variant: AdamW learning rate")
+    p.add_argument("--compact-lr-final", type=float, default=None,
+                   help="compact variant: the rate falls from --compact-lr to this along a half cosine over "
+                        "--compact-iterations (default: a constant rate)")
     p.add_argument("--compact-weight-decay", type=float, default=0.1, help="compact variant: AdamW decay of the identity map")
     p.add_argument("--compact-batch", type=int, default=16, help="compact variant: subjects per batch")
     p.add_argument("--bwp-warmup", type=int, default=None,
@@ -143,7 +146,7 @@ def blendshapes(argv):
             print(f"truth shapes: {len(truth.subjects)} training-split subjects of {a.compact_truth}"
                   + (f", without the shapes {a.compact_truth_skip}*" if a.compact_truth_skip else ""))
         o = T.StageOptions(iterations=a.compact_iterations, **dict(base, lr=a.compact_lr, optimizer="adamw", batch=a.compact_batch,
-                                                                    weight_decay=a.compact_weight_decay))
+                                                                    weight_decay=a.compact_weight_decay, lr_final=a.compact_lr_final))
         net, s = T.train_compact(pack, work / "compact", o, device, rank=a.compact_rank, bottleneck=a.compact_bottleneck,
                                  weights=a.compact_weights, label_share=a.compact_label_share, activation=a.compact_activation,
                                  input_noise=a.compact_input_noise, train_all=a.compact_train_all, truth=truth,

@@ -46,7 +46,19 @@ class StageOptions:
     optimizer: str = "rmsprop"
     momentum: float = 0.0
     weight_decay: float = 0.0
+    # The rate falls from `lr` to `lr_final` along a half cosine over the stage's iterations
+    # (None: `lr` throughout), so that one run within a time budget ends at a low rate
+    # instead of being resumed at a lower one by hand.
+    lr_final: float | None = None
     log: list = field(default_factory=list)
+
+
+def scheduled_lr(o: StageOptions, iteration: int) -> float:
+    """The rate of the step after `iteration` steps (see `StageOptions.lr_final`)."""
+    if o.lr_final is None:
+        return o.lr
+    done = min(iteration / max(o.iterations, 1), 1.0)
+    return o.lr_final + (o.lr - o.lr_final) * 0.5 * (1.0 + math.cos(math.pi * done))
 
 
 def pick_device(name: str) -> torch.device:
@@ -259,6 +271,9 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
             loss, stats = step_fn(subjects, it)
             optim.zero_grad(set_to_none=True)
             loss.backward()
+            if o.lr_final is not None:
+                for g in optim.param_groups:
+                    g["lr"] = scheduled_lr(o, it)
             optim.step()
             it += 1
             now = time.time()
@@ -295,7 +310,7 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
     if stopped == "interrupted":
         raise KeyboardInterrupt(f"{name} interrupted at iteration {it}")
     summary = {"stage": name, "iterations": it, "train_seconds": round(elapsed, 1), "stopped": stopped,
-               "lr": o.lr, "batch": o.batch, "seed": o.seed, "optimizer": o.optimizer, "momentum": o.momentum,
+               "lr": o.lr, **({"lr_final": o.lr_final, "lr_schedule": "cosine"} if o.lr_final is not None else {}), "batch": o.batch, "seed": o.seed, "optimizer": o.optimizer, "momentum": o.momentum,
                "final_running_loss": running}
     if val:
         summary["val_loss"] = val[0]

@@ -239,6 +239,27 @@ def test_a_resume_continues_at_the_commands_learning_rate(tmp_path):
     assert all(float(x) == 30 for x in steps), steps
 
 
+def test_a_cosine_schedule_falls_to_its_final_rate_and_a_resume_keeps_to_it(tmp_path):
+    o = T.StageOptions(iterations=40, lr=1e-2, lr_final=1e-4, batch=4, seed=0, val_every=40, checkpoint_every=20, weight_decay=0.1)
+    assert T.scheduled_lr(o, 0) == 1e-2 and T.scheduled_lr(o, 40) == pytest.approx(1e-4)
+    assert T.scheduled_lr(o, 20) == pytest.approx((1e-2 + 1e-4) / 2)
+    rates = [T.scheduled_lr(o, i) for i in range(41)]
+    assert all(a > b for a, b in zip(rates, rates[1:])), "falls at every step"
+    p = tiny_pack()
+    # One uninterrupted run, and one stopped by its time limit after the first step and
+    # resumed: the resumed steps run at the schedule's rates (not the command's
+    # --compact-lr, the resume rule for a constant rate), so both end at the same weights.
+    whole, _ = T.train_compact(p, tmp_path / "whole", o, "cpu", rank=2, bottleneck=3)
+    T.train_compact(p, tmp_path / "c", T.StageOptions(**{**o.__dict__, "max_minutes": 1e-9}), "cpu", rank=2, bottleneck=3)
+    assert torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)["iteration"] == 1
+    resumed, s = T.train_compact(p, tmp_path / "c", o, "cpu", rank=2, bottleneck=3)
+    assert s["iterations"] == 40 and s["lr_schedule"] == "cosine" and s["lr_final"] == 1e-4
+    done = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
+    assert [g["lr"] for g in done["optim"]["param_groups"]] == pytest.approx([T.scheduled_lr(o, 39)] * 2)
+    for name, t in whole.export_tensors().items():
+        assert torch.equal(t, resumed.export_tensors()[name]), name
+
+
 def truth_database(tmp_path, p: Pack, seed=1):
     """A truth pack of `p`'s template (identity coefficients, splits) and truth/<id>/blendshapes.safetensors
     for its training split only: the test split's files do not exist, so reading one would fail."""
