@@ -215,10 +215,12 @@ def run_loop(name: str, work: Path, modules: dict, opt_params, step_fn, val_fn, 
     torch.manual_seed(o.seed)
     if o.optimizer == "rmsprop":
         optim = torch.optim.RMSprop(opt_params, lr=o.lr, momentum=o.momentum)
+    # Fused: one pass over each parameter per step. The compact stage's 15 M parameters took
+    # 0.33 s a step in the per-tensor loop (a sixth of the step on one thread), 0.02–0.04 fused.
     elif o.optimizer == "adam":
-        optim = torch.optim.Adam(opt_params, lr=o.lr)
+        optim = torch.optim.Adam(opt_params, lr=o.lr, fused=True)
     elif o.optimizer == "adamw":
-        optim = torch.optim.AdamW(opt_params, lr=o.lr, weight_decay=o.weight_decay)
+        optim = torch.optim.AdamW(opt_params, lr=o.lr, weight_decay=o.weight_decay, fused=True)
     else:
         raise ValueError(f"unknown optimizer {o.optimizer}")
     batches = Batches(pack.subjects(TRAIN) if train_subjects is None else train_subjects, o.batch, o.seed)
