@@ -66,6 +66,19 @@ struct Scratch {
     reach: Vec<u8>,
 }
 
+impl Scratch {
+    /// Fresh bookkeeping for a sequence of searches over `triangles` and `cells`.
+    fn new(triangles: usize, cells: usize) -> Self {
+        Scratch { stamp: vec![0; triangles], id: 0, reach: vec![UNSEEN; cells] }
+    }
+}
+
+/// The flat index of a cell of a `dims` grid (x fastest, then y, then z): the layout of
+/// both grids here.
+fn cell_index(dims: [i32; 3], cell: [i32; 3]) -> usize {
+    ((cell[2] * dims[1] + cell[1]) * dims[0] + cell[0]) as usize
+}
+
 const UNSEEN: u8 = 0;
 const SEEN: u8 = 1;
 const MAY_REACH: u8 = 2;
@@ -208,7 +221,6 @@ impl Patch {
         let dims = [0, 1, 2].map(|k| ((size[k] / cell).ceil() as i32).max(1));
         let n_cells = (dims[0] * dims[1] * dims[2]) as usize;
         let key = |p: Vec3| -> [i32; 3] { [0, 1, 2].map(|k| (((p[k] - origin[k]) / cell).floor() as i32).clamp(0, dims[k] - 1)) };
-        let flat = |c: [i32; 3]| ((c[2] * dims[1] + c[1]) * dims[0] + c[0]) as usize;
         // Two passes: count, then fill (a CSR layout).
         let mut counts = vec![0u32; n_cells + 1];
         let ranges: Vec<([i32; 3], [i32; 3])> = self
@@ -223,7 +235,7 @@ impl Patch {
             for z in l[2]..=h[2] {
                 for y in l[1]..=h[1] {
                     for x in l[0]..=h[0] {
-                        counts[flat([x, y, z]) + 1] += 1;
+                        counts[cell_index(dims, [x, y, z]) + 1] += 1;
                     }
                 }
             }
@@ -237,7 +249,7 @@ impl Patch {
             for z in l[2]..=h[2] {
                 for y in l[1]..=h[1] {
                     for x in l[0]..=h[0] {
-                        let c = flat([x, y, z]);
+                        let c = cell_index(dims, [x, y, z]);
                         items[fill[c] as usize] = t as u32;
                         fill[c] += 1;
                     }
@@ -254,9 +266,8 @@ impl Patch {
             .collect();
         let item_spheres = items.iter().map(|&t| spheres[t as usize]).collect();
         let near = near_cells((radius / cell).floor() as i32 + 1, cell);
-        let mut at = PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, scratch: Mutex::new(Scratch { stamp: Vec::new(), id: 0, reach: Vec::new() }), near, radius };
-        at.scratch = Mutex::new(at.scratch());
-        at
+        let scratch = Mutex::new(Scratch::new(corners.len(), counts.len() - 1));
+        PatchAt { patch: self, corners, spheres, ranges, item_spheres, normals, origin, cell, dims, starts: counts, items, scratch, near, radius }
     }
 }
 
@@ -277,7 +288,7 @@ pub(crate) fn for_each_cell_on_ring(home: [i32; 3], r: i32, dims: [i32; 3], mut 
                 if (0..3).any(|k| c[k] < 0 || c[k] >= dims[k]) {
                     continue;
                 }
-                visit(((c[2] * dims[1] + c[1]) * dims[0] + c[0]) as usize, c);
+                visit(cell_index(dims, c), c);
             }
         }
     }
@@ -306,7 +317,7 @@ impl PointGrid {
         let (lo, hi) = if pts.is_empty() { (Vec3::ZERO, Vec3::ZERO) } else { (lo, hi) };
         let dims = [0, 1, 2].map(|k| (((hi[k] - lo[k]) / cell).floor() as i32 + 1).max(1));
         let mut grid = PointGrid { origin: lo, cell, dims, starts: vec![0; (dims[0] * dims[1] * dims[2]) as usize + 1], items: vec![0; pts.len()] };
-        let cells: Vec<usize> = pts.iter().map(|p| grid.flat(grid.home(*p))).collect();
+        let cells: Vec<usize> = pts.iter().map(|p| cell_index(grid.dims, grid.home(*p))).collect();
         for &c in &cells {
             grid.starts[c + 1] += 1;
         }
@@ -325,9 +336,6 @@ impl PointGrid {
         [0, 1, 2].map(|k| (((p[k] - self.origin[k]) / self.cell).floor() as i32).clamp(0, self.dims[k] - 1))
     }
 
-    fn flat(&self, c: [i32; 3]) -> usize {
-        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
-    }
 
     /// The `k` points nearest `p` as (squared distance, index), nearest first, ties to
     /// the lower index: exactly what one pass over all points in order keeps (the same
@@ -372,11 +380,11 @@ impl PointGrid {
     /// [`PointGrid::for_each_within`]): `p`'s own cell first, then the box around it.
     pub(crate) fn any_within(&self, pts: &[Vec3], p: Vec3, r: f32) -> bool {
         let within = |f: usize| self.items[self.starts[f] as usize..self.starts[f + 1] as usize].iter().any(|&i| p.distance_squared(pts[i as usize]) <= r * r);
-        if within(self.flat(self.home(p))) {
+        if within(cell_index(self.dims, self.home(p))) {
             return true;
         }
         let (lo, hi) = (self.home(p - Vec3::splat(r)), self.home(p + Vec3::splat(r)));
-        (lo[2]..=hi[2]).any(|z| (lo[1]..=hi[1]).any(|y| (lo[0]..=hi[0]).any(|x| within(self.flat([x, y, z])))))
+        (lo[2]..=hi[2]).any(|z| (lo[1]..=hi[1]).any(|y| (lo[0]..=hi[0]).any(|x| within(cell_index(self.dims, [x, y, z])))))
     }
 
     /// Calls `visit` with the index of every point within `r` of `p` (squared distances
@@ -387,7 +395,7 @@ impl PointGrid {
         for z in lo[2]..=hi[2] {
             for y in lo[1]..=hi[1] {
                 for x in lo[0]..=hi[0] {
-                    let f = self.flat([x, y, z]);
+                    let f = cell_index(self.dims, [x, y, z]);
                     for &i in &self.items[self.starts[f] as usize..self.starts[f + 1] as usize] {
                         if p.distance_squared(pts[i as usize]) <= r * r {
                             visit(i as usize);
@@ -408,7 +416,7 @@ impl PatchAt<'_> {
 
     /// Fresh bookkeeping for a sequence of searches.
     fn scratch(&self) -> Scratch {
-        Scratch { stamp: vec![0; self.corners.len()], id: 0, reach: vec![UNSEEN; self.starts.len() - 1] }
+        Scratch::new(self.corners.len(), self.starts.len() - 1)
     }
 
     /// The items (indices into `items` and `item_spheres`) of the cell `offset` from cell
@@ -418,7 +426,7 @@ impl PatchAt<'_> {
         if (0..3).any(|k| cell[k] < 0 || cell[k] >= self.dims[k]) {
             return None;
         }
-        let f = ((cell[2] * self.dims[1] + cell[1]) * self.dims[0] + cell[0]) as usize;
+        let f = cell_index(self.dims, cell);
         Some((self.starts[f] as usize..self.starts[f + 1] as usize, cell))
     }
 
@@ -454,7 +462,7 @@ impl PatchAt<'_> {
         // A cell every query of which has been answered `None`, or will be: decided on
         // its second query (a cell met once costs no more than before).
         if radius == self.radius && (0..3).all(|k| (0..self.dims[k]).contains(&home[k])) {
-            let f = ((home[2] * self.dims[1] + home[1]) * self.dims[0] + home[0]) as usize;
+            let f = cell_index(self.dims, home);
             let reach = &mut scratch.reach;
             match reach[f] {
                 UNSEEN => reach[f] = SEEN,
