@@ -60,7 +60,7 @@ fn prepared_with(template: &Template, take: bool) -> Result<Preparation, Assembl
         Some(first) => first,
         None => cache.insert(Prepared { pending: (!take).then_some((how, seconds)), ..prepared }),
     };
-    Ok((kept.assembler.clone(), kept.checker.clone(), kept.reference.clone(), kept.tooth_depths.clone(), kept.lid_clearances.clone(), how, seconds))
+    Ok(kept.shared(how, seconds))
 }
 
 /// The process' copy of one template's preparation.
@@ -70,7 +70,14 @@ fn kept_preparation(template: &Template, take: bool) -> Option<Preparation> {
     let mut cache = PREPARED.lock().unwrap_or_else(|e| e.into_inner());
     let p = cache.as_mut().filter(|p| p.digest == template.digest)?;
     let (how, seconds) = if take { p.pending.take() } else { None }.unwrap_or(("kept in the process", 0.0));
-    Some((p.assembler.clone(), p.checker.clone(), p.reference.clone(), p.tooth_depths.clone(), p.lid_clearances.clone(), how, seconds))
+    Some(p.shared(how, seconds))
+}
+
+impl Prepared {
+    /// This copy's parts for one subject, told how it was had and how long that took.
+    fn shared(&self, how: &'static str, seconds: f64) -> Preparation {
+        (self.assembler.clone(), self.checker.clone(), self.reference.clone(), self.tooth_depths.clone(), self.lid_clearances.clone(), how, seconds)
+    }
 }
 
 /// Makes the preparation: the checker and assembler, and the template's own measurements

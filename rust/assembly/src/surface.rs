@@ -336,7 +336,6 @@ impl PointGrid {
         [0, 1, 2].map(|k| (((p[k] - self.origin[k]) / self.cell).floor() as i32).clamp(0, self.dims[k] - 1))
     }
 
-
     /// The `k` points nearest `p` as (squared distance, index), nearest first, ties to
     /// the lower index: exactly what one pass over all points in order keeps (the same
     /// squared distances, compared the same way). Rings of cells around `p`'s cell are
