@@ -186,14 +186,14 @@ fn same_bits(a: &[Texture], b: &[Texture]) -> bool {
 }
 
 /// The blend against the per-texel equation: equal bit for bit, at a size that is no
-/// multiple of the tiling (1024 columns), with influence that has holes inside its boxes
+/// multiple of the tiling (`blend::TILE` columns), with influence that has holes inside its boxes
 /// (whole zero tiles, gaps longer than a run's and shorter ones, texels where only one
 /// channel is strained), negative and zero weights, and a map held as half floats.
 #[test]
 fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
     let mut seed = 23;
     // Two tile columns, the last a partial one.
-    let (w, n) = (1100usize, 12usize);
+    let (w, n) = (dynamic::blend::TILE + 76, 12usize);
     let (maps, mut shapes) = random_inputs(w, n, &mut seed);
     for (k, s) in shapes.iter_mut().enumerate() {
         for y in 0..s.rows {
@@ -227,7 +227,7 @@ fn tiled_blend_equals_the_per_texel_equation_bit_for_bit() {
 #[test]
 fn blending_into_a_kept_output_equals_a_fresh_blend_bit_for_bit() {
     let mut seed = 31;
-    let (w, n) = (1100usize, 12usize);
+    let (w, n) = (dynamic::blend::TILE + 76, 12usize);
     let b = random_blender(w, n, &mut seed);
     let other = random_blender(w, n, &mut seed);
     let sparse = |on: &[usize], seed: &mut u64| -> Vec<f32> { (0..n).map(|i| if on.contains(&i) { 2.0 * lcg(seed) - 1.0 } else { 0.0 }).collect() };
@@ -448,7 +448,7 @@ fn walk(root: &std::path::Path) -> Vec<std::path::PathBuf> {
 #[test]
 fn runs_far_apart_in_a_row_blend_into_a_kept_output_as_the_equation() {
     let mut seed = 41;
-    let (w, n) = (1100usize, 4usize);
+    let (w, n) = (dynamic::blend::TILE + 76, 4usize);
     let (maps, mut shapes) = random_inputs(w, n, &mut seed);
     // Shape k keeps its influence only in columns [k·250 + 20, k·250 + 120): gaps of 150
     // columns between the shapes' runs in every row they share.

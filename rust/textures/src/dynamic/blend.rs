@@ -289,14 +289,15 @@ fn zeroed_huge<T: Copy + Default>(n: usize) -> Vec<T> {
 }
 
 /// Rows per band (one parallel task) and columns per tile of the blend. A tile's
-/// accumulators (`2 × BAND × TILE` f32, 16 KiB) stay in L1 while every shape reaching it
-/// is added, and are applied to the maps right away, so the accumulated influence never
+/// accumulators (`2 × BAND × TILE` f32, 32 KiB) stay in L1–L2 while every shape reaching
+/// it is added, and are applied to the maps right away, so the accumulated influence never
 /// goes through memory. Wide and short rather than square: the blend streams the maps
 /// and outputs, and long runs of each row keep the prefetchers ahead (at 4K, side by
-/// side: 2 × 1024 1.12× faster than 4 × 512 with all weights on, which was 1.19× faster
-/// than 16 × 128 with few; docs/performance.md).
-const BAND: usize = 2;
-const TILE: usize = 1024;
+/// side: 2 × 2048 1.08× faster than 2 × 1024 with all weights on and with few, which was
+/// 1.12× faster than 4 × 512 with all on, which was 1.19× faster than 16 × 128 with few;
+/// docs/performance.md).
+pub const BAND: usize = 2;
+pub const TILE: usize = 2048;
 
 /// Full-map rows `y0..y1`, columns `x0..x1` (empty when either range is).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -354,6 +355,30 @@ impl Patch {
     }
 }
 
+/// One shape's patches in one tile: `patches[start..end]`, within `rect`.
+#[derive(Clone, Copy, Debug)]
+struct ShapeSpan {
+    shape: u32,
+    start: u32,
+    end: u32,
+    rect: Rect,
+}
+
+/// The [`ShapeSpan`]s of one tile's patches (in shape order, as the patches are).
+fn shape_spans(patches: &[Patch]) -> Vec<ShapeSpan> {
+    let mut spans: Vec<ShapeSpan> = Vec::new();
+    for (i, p) in patches.iter().enumerate() {
+        match spans.last_mut() {
+            Some(g) if g.shape as usize == p.shape() => {
+                g.end = i as u32 + 1;
+                g.rect = g.rect.union(p.rect());
+            }
+            _ => spans.push(ShapeSpan { shape: p.shape() as u32, start: i as u32, end: i as u32 + 1, rect: p.rect() }),
+        }
+    }
+    spans
+}
+
 /// Zero codes inside a row's influence that end a run (a new run costs about what reading
 /// this many codes does: a loop set-up against 2 B each from memory).
 const GAP: usize = 32;
@@ -398,6 +423,10 @@ pub struct Blender {
     /// strain is a few patches of the face), and where one channel is strained the other
     /// mostly is not: the blend reads only these.
     patches: Vec<Vec<Vec<Patch>>>,
+    /// Per band, per tile: the shapes that reach it, each with its patches' range there and
+    /// their rectangle, so a blend finds the active shapes' patches without reading the
+    /// others' (a frame of an animation has a few shapes on).
+    shape_spans: Vec<Vec<Vec<ShapeSpan>>>,
     /// Where each band's codes start in `codes`.
     band_start: Vec<usize>,
     /// Every patch's codes, in the order the blend reads them (band by band, tile by tile,
@@ -526,7 +555,8 @@ impl Blender {
         let names = shapes.into_iter().map(|s| s.name).collect();
         let maps = maps.into_iter().map(StoredMap::new).collect();
         let id = NEXT_BLENDER_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        Blender { width, height, names, boxes, maps, patches, band_start, codes, id }
+        let shape_spans = patches.par_iter().map(|band| band.iter().map(|tile| shape_spans(tile)).collect()).collect();
+        Blender { width, height, names, boxes, maps, patches, shape_spans, band_start, codes, id }
     }
 
     /// The shapes' names, in the order of the weights.
@@ -682,22 +712,22 @@ impl Blender {
         // Compress and stretch accumulators, one per channel as the patches are.
         let codes = &self.codes[self.band_start[b]..];
         let mut acc = [[0.0f32; BAND * TILE]; 2];
-        for (patches, old) in self.patches[b].iter().zip(written.iter_mut()) {
+        for ((patches, spans), old) in self.patches[b].iter().zip(&self.shape_spans[b]).zip(written.iter_mut()) {
+            let active = || spans.iter().filter(|g| scaled[g.shape as usize] != 0.0);
             // The active shapes' rectangle: the only texels that can differ from the neutral.
-            let u = patches.iter().filter(|p| scaled[p.shape()] != 0.0).fold(Rect::EMPTY, |u, p| u.union(p.rect()));
+            let u = active().fold(Rect::EMPTY, |u, g| u.union(g.rect));
             if !u.is_empty() {
                 let uw = u.x1 - u.x0;
                 let len = (u.y1 - u.y0) * uw;
                 acc[0][..len].fill(0.0);
                 acc[1][..len].fill(0.0);
-                for p in patches {
-                    let a = scaled[p.shape()];
-                    if a == 0.0 {
-                        continue;
+                for g in active() {
+                    let a = scaled[g.shape as usize];
+                    for p in &patches[g.start as usize..g.end as usize] {
+                        let (r, n) = (p.rect(), (p.x1 - p.x0) as usize);
+                        let to = (r.y0 - u.y0) * uw + r.x0 - u.x0;
+                        accumulate(&mut acc[p.channel()][to..to + n], &codes[p.offset as usize..p.offset as usize + n], a);
                     }
-                    let (r, n) = (p.rect(), (p.x1 - p.x0) as usize);
-                    let to = (r.y0 - u.y0) * uw + r.x0 - u.x0;
-                    accumulate(&mut acc[p.channel()][to..to + n], &codes[p.offset as usize..p.offset as usize + n], a);
                 }
                 for (m, d) in self.maps.iter().zip(dst.iter_mut()) {
                     let ch = m.channels;
@@ -745,17 +775,58 @@ fn accumulate(acc: &mut [f32], codes: &[u16], a: f32) {
 /// `[n, dc, ds]` the neutral and differences `values` makes of the stored ones, `o = n`
 /// where both accumulated influences are 0 (so a neutral `-0.0` stays `-0.0`), as a
 /// select rather than a branch so the loop vectorizes. Inlined where `ch` is a constant.
+///
+/// A map of several channels is interleaved (RGB texel by texel) while the influences are
+/// one per texel, and LLVM leaves that loop scalar (measured: the albedo's scalar loop was
+/// ~45 % of a 4K blend). So the influences are first spread to one per value over a chunk
+/// of texels, in L1, and the chunk is blended as one flat run of values: the same
+/// operations on the same operands in the same order, so the same bits.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn apply<T: Copy>(o: &mut [f32], n: &[T], c: &[T], s: &[T], ac: &[f32], asx: &[f32], ch: usize, values: impl Fn(T, T, T) -> [f32; 3]) {
-    let texels = o.chunks_exact_mut(ch).zip(n.chunks_exact(ch)).zip(c.chunks_exact(ch).zip(s.chunks_exact(ch))).zip(ac.iter().zip(asx));
-    for (((o, n), (c, s)), (&ac, &asx)) in texels {
-        let keep = ac == 0.0 && asx == 0.0;
-        for q in 0..ch {
-            let [n, dc, ds] = values(n[q], c[q], s[q]);
-            let v = n + (ac * dc + asx * ds);
-            o[q] = if keep { n } else { v };
+    if ch == 1 {
+        return apply_flat(o, n, c, s, ac, asx, &values);
+    }
+    /// Texels per chunk: its spread influences (2 × 4 KiB at 4 channels) stay in L1.
+    const CHUNK: usize = 256;
+    const MAX_CHANNELS: usize = 4;
+    if ch > MAX_CHANNELS {
+        // No map of the rig has more; texel by texel.
+        let texels = o.chunks_exact_mut(ch).zip(n.chunks_exact(ch)).zip(c.chunks_exact(ch).zip(s.chunks_exact(ch))).zip(ac.iter().zip(asx));
+        for (((o, n), (c, s)), (&ac, &asx)) in texels {
+            for q in 0..ch {
+                let [n, dc, ds] = values(n[q], c[q], s[q]);
+                o[q] = if ac == 0.0 && asx == 0.0 { n } else { n + (ac * dc + asx * ds) };
+            }
         }
+        return;
+    }
+    let mut spread = [[0.0f32; CHUNK * MAX_CHANNELS]; 2];
+    let values_per_chunk = CHUNK * ch;
+    let chunks = o.chunks_mut(values_per_chunk).zip(n.chunks(values_per_chunk)).zip(c.chunks(values_per_chunk).zip(s.chunks(values_per_chunk)));
+    for ((((o, n), (c, s)), ac), asx) in chunks.zip(ac.chunks(CHUNK)).zip(asx.chunks(CHUNK)) {
+        let len = o.len();
+        let [sc, ss] = &mut spread;
+        let (sc, ss) = (&mut sc[..len], &mut ss[..len]);
+        for ((sc, ss), (&a, &b)) in sc.chunks_exact_mut(ch).zip(ss.chunks_exact_mut(ch)).zip(ac.iter().zip(asx)) {
+            sc.fill(a);
+            ss.fill(b);
+        }
+        apply_flat(o, n, c, s, sc, ss, &values);
+    }
+}
+
+/// `o = n + (a_c dc + a_s ds)` value by value, `o = n` where both influences are 0: all
+/// slices of one length, so the loop has no bounds checks and vectorizes.
+#[inline(always)]
+fn apply_flat<T: Copy>(o: &mut [f32], n: &[T], c: &[T], s: &[T], ac: &[f32], asx: &[f32], values: &impl Fn(T, T, T) -> [f32; 3]) {
+    let len = o.len();
+    let (n, c, s, ac, asx) = (&n[..len], &c[..len], &s[..len], &ac[..len], &asx[..len]);
+    for i in 0..len {
+        let [n, dc, ds] = values(n[i], c[i], s[i]);
+        let (ac, asx) = (ac[i], asx[i]);
+        let v = n + (ac * dc + asx * ds);
+        o[i] = if ac == 0.0 && asx == 0.0 { n } else { v };
     }
 }
 
