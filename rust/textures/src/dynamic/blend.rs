@@ -296,7 +296,7 @@ fn zeroed_huge<T: Copy + Default>(n: usize) -> Vec<T> {
 /// side: 2 × 2048 1.08× faster than 2 × 1024 with all weights on and with few, which was
 /// 1.12× faster than 4 × 512 with all on, which was 1.19× faster than 16 × 128 with few;
 /// docs/performance.md).
-pub const BAND: usize = 2;
+const BAND: usize = 2;
 pub const TILE: usize = 2048;
 
 /// Full-map rows `y0..y1`, columns `x0..x1` (empty when either range is).
@@ -489,6 +489,7 @@ impl Blender {
         let (width, height) = maps.first().map(|m| (m.neutral.width, m.neutral.height)).expect("at least one map");
         for m in &maps {
             assert_eq!((m.neutral.width, m.neutral.height), (width, height), "every map has one size");
+            assert!((1..=SPREAD).contains(&m.neutral.channels), "a map of 1 to {SPREAD} channels");
         }
         for s in &shapes {
             let fits = s.row0 + s.rows <= height && s.col0 + s.cols <= width && s.data.len() == 2 * s.rows * s.cols;
@@ -787,27 +788,14 @@ fn apply<T: Copy>(o: &mut [f32], n: &[T], c: &[T], s: &[T], ac: &[f32], asx: &[f
     if ch == 1 {
         return apply_flat(o, n, c, s, ac, asx, &values);
     }
-    /// Texels per chunk: its spread influences (2 × 4 KiB at 4 channels) stay in L1.
-    const CHUNK: usize = 256;
-    const MAX_CHANNELS: usize = 4;
-    if ch > MAX_CHANNELS {
-        // No map of the rig has more; texel by texel.
-        let texels = o.chunks_exact_mut(ch).zip(n.chunks_exact(ch)).zip(c.chunks_exact(ch).zip(s.chunks_exact(ch))).zip(ac.iter().zip(asx));
-        for (((o, n), (c, s)), (&ac, &asx)) in texels {
-            for q in 0..ch {
-                let [n, dc, ds] = values(n[q], c[q], s[q]);
-                o[q] = if ac == 0.0 && asx == 0.0 { n } else { n + (ac * dc + asx * ds) };
-            }
-        }
-        return;
-    }
-    let mut spread = [[0.0f32; CHUNK * MAX_CHANNELS]; 2];
-    let values_per_chunk = CHUNK * ch;
+    let texels_per_chunk = SPREAD / ch;
+    let mut spread = [[0.0f32; SPREAD]; 2];
+    let [spread_c, spread_s] = &mut spread;
+    let values_per_chunk = texels_per_chunk * ch;
     let chunks = o.chunks_mut(values_per_chunk).zip(n.chunks(values_per_chunk)).zip(c.chunks(values_per_chunk).zip(s.chunks(values_per_chunk)));
-    for ((((o, n), (c, s)), ac), asx) in chunks.zip(ac.chunks(CHUNK)).zip(asx.chunks(CHUNK)) {
+    for ((((o, n), (c, s)), ac), asx) in chunks.zip(ac.chunks(texels_per_chunk)).zip(asx.chunks(texels_per_chunk)) {
         let len = o.len();
-        let [sc, ss] = &mut spread;
-        let (sc, ss) = (&mut sc[..len], &mut ss[..len]);
+        let (sc, ss) = (&mut spread_c[..len], &mut spread_s[..len]);
         for ((sc, ss), (&a, &b)) in sc.chunks_exact_mut(ch).zip(ss.chunks_exact_mut(ch)).zip(ac.iter().zip(asx)) {
             sc.fill(a);
             ss.fill(b);
@@ -815,6 +803,10 @@ fn apply<T: Copy>(o: &mut [f32], n: &[T], c: &[T], s: &[T], ac: &[f32], asx: &[f
         apply_flat(o, n, c, s, sc, ss, &values);
     }
 }
+
+/// Values per chunk of [`apply`]: its spread influences (2 × 4 KiB) stay in L1. Also the
+/// most channels a map may have.
+const SPREAD: usize = 1024;
 
 /// `o = n + (a_c dc + a_s ds)` value by value, `o = n` where both influences are 0: all
 /// slices of one length, so the loop has no bounds checks and vectorizes.
