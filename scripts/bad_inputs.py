@@ -167,7 +167,10 @@ def main():
         ("PLY without end_header", f("nohead.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n")),
         ("PLY unknown format", f("fmt.ply", "ply\nformat binary_middle_endian 1.0\nend_header\n")),
         ("PLY face index out of range", f("fidx.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n")),
-        ("not a mesh extension (.stl)", f("mesh.stl", "solid x\n")),
+        ("STL without a facet", f("mesh.stl", "solid x\nendsolid x\n")),
+        ("binary STL header: 4e9 triangles", f("claim.stl", bytes(80) + struct.pack("<I", 4_000_000_000) + bytes(50))),
+        ("ASCII STL vertex 1e30", f("big.stl", "solid x\nfacet normal 0 0 1\nouter loop\nvertex 1e30 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid\n")),
+        ("not a mesh extension (.off)", f("mesh.off", "OFF\n3 1 0\n")),
         ("a missing file", w / "missing.obj"),
     ]
     for name, path in mesh_cases:
@@ -209,6 +212,9 @@ def main():
     s.run("register", "--landmarks not JSON", ["register", "--scan", scan, "--landmarks", f("lm.json", "{ nope"), "--out", r / "out"], out=r / "out")
     s.run("register", "--landmarks with 10 points", ["register", "--scan", scan, "--landmarks", f("lm10.json", json.dumps([[0, 0, 0]] * 10)), "--out", r / "out"], out=r / "out")
     s.run("register", "--landmarks coordinate 1e300", ["register", "--scan", scan, "--landmarks", f("lm300.json", json.dumps([[1e300, 0, 0]] + [[0, 0, 0]] * 67)), "--out", r / "out"], out=r / "out")
+    s.run("register", "--landmarks .pts of 2D points", ["register", "--scan", scan, "--landmarks", f("lm2d.pts", "version: 1\nn_points: 68\n{\n" + "10 20\n" * 68 + "}\n"), "--out", r / "out"], out=r / "out")
+    s.run("register", "--landmarks .npy cut short", ["register", "--scan", scan, "--landmarks", f("lmcut.npy", b"\x93NUMPY\x01\x00v\x00{'descr': '<f8', 'fortran_order': False, 'shape': (68, 3), }" + b" " * 57 + b"\n" + bytes(64)), "--out", r / "out"], out=r / "out")
+    s.run("register", "--landmarks: a scan's OBJ by mistake", ["register", "--scan", scan, "--landmarks", scan, "--out", r / "out"], out=r / "out")
     s.run("register", "--landmarks vertex id -1", ["register", "--scan", scan, "--landmarks", f("lmneg.json", json.dumps({"vertices": [-1] * 68})), "--out", r / "out"], out=r / "out")
 
     # --- rig evaluate ---

@@ -15,11 +15,9 @@ each came from and its licence).
 """
 
 import argparse
-import ast
 import csv
 import json
 import os
-import struct
 import subprocess
 import sys
 import time
@@ -43,30 +41,9 @@ EXTRA = {
 DEMOFACE_IBUG = [39, 42, 30, 48, 54]
 
 
-def read_npy_points(path):
-    """An (N, 3) little-endian float64/float32 C-order .npy (flame-fitting's scan_lmks.npy),
-    without numpy (this script runs on the system Python)."""
-    raw = open(path, "rb").read()
-    if raw[:6] != b"\x93NUMPY":
-        raise ValueError(f"{path}: not a .npy file")
-    major = raw[6]
-    hlen, start = (struct.unpack("<H", raw[8:10])[0], 10) if major == 1 else (struct.unpack("<I", raw[8:12])[0], 12)
-    header = ast.literal_eval(raw[start:start + hlen].decode("latin1"))
-    fmt = {"<f8": "d", "<f4": "f"}.get(header["descr"])
-    shape = header["shape"]
-    if fmt is None or header["fortran_order"] or len(shape) != 2 or shape[1] != 3:
-        raise ValueError(f"{path}: expected a C-order (N, 3) <f8 or <f4 array, got {header}")
-    values = struct.unpack(f"<{shape[0] * 3}{fmt}", raw[start + hlen:start + hlen + shape[0] * 3 * struct.calcsize(fmt)])
-    return [list(values[3 * i:3 * i + 3]) for i in range(shape[0])]
-
-
 def landmarks_json(path, out_dir):
-    """A landmark file the CLI reads: .ljson/.json as they are, MeshMonk's CSV as 68 with
-    nulls, a .npy of 68 or 51 (iBUG without the jaw) points as {"points": …}."""
-    if path.endswith(".npy"):
-        out = os.path.join(out_dir, "landmarks.json")
-        json.dump({"points": read_npy_points(path)}, open(out, "w"))
-        return out
+    """A landmark file the CLI reads: .ljson, .npy (flame-fitting's 51 points) as they
+    are; MeshMonk's 5-point CSV, whose rows are not iBUG's order, as 68 with nulls."""
     if path.endswith(".csv"):
         rows = [[float(x) for x in r] for r in csv.reader(open(path)) if r]
         points = [None] * 68

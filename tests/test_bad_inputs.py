@@ -14,7 +14,7 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 # The sweep's case count: a case that silently drops out (e.g. no template cache to damage)
 # fails test_every_case_ran instead of passing unseen.
-CASES = 58
+CASES = 64
 
 
 @pytest.fixture(scope="module")

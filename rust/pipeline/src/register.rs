@@ -134,7 +134,7 @@ pub fn read_neutral(
 /// What `facerig-usd register` takes: a raw scan and what goes with it.
 #[derive(Clone, Debug)]
 pub struct RegisterRequest {
-    /// The raw scan (.obj or .ply), any topology.
+    /// The raw scan (.obj, .ply or .stl), any topology.
     pub scan: PathBuf,
     /// Its albedo (PNG or EXR) in the scan's own UV layout: transferred into the
     /// template's tiles.

@@ -23,7 +23,7 @@ pub const DEFAULT_SIGMA: f32 = 1.0;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GenerateSpec {
-    /// Neutral scan (.obj/.ply). In the template's topology it is rigged as it is; any
+    /// Neutral scan (.obj/.ply/.stl). In the template's topology it is rigged as it is; any
     /// other mesh is registered first (`register: auto`). None: a sampled identity.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scan: Option<PathBuf>,

@@ -375,7 +375,7 @@ impl Mesh {
     }
 }
 
-/// Reads an OBJ or PLY mesh (by extension), as the CLI reads scans.
+/// Reads an OBJ, PLY or STL mesh (by extension), as the CLI reads scans.
 #[pyfunction]
 fn read_mesh(py: Python<'_>, path: PathBuf) -> Result<Mesh> {
     let mesh = py.detach(|| facerig_core::mesh::read_mesh(&path)).or_py()?;

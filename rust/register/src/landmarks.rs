@@ -86,7 +86,7 @@ fn ljson_points(o: &serde_json::Map<String, Value>) -> Option<Vec<Value>> {
 }
 
 /// Parses a landmark file (`path` names it in errors): iBUG 68 (or its 51-point variant
-/// without the jaw line) as points or vertex ids, or a menpo `.ljson`.
+/// without the jaw line) as points or vertex ids, in any of the formats of [`Format`].
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Vec<Landmark>, RegisterError> {
     parse_with(bytes, path, MIN_GIVEN)
 }
@@ -94,64 +94,108 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Vec<Landmark>, RegisterError> 
 /// Reads reference landmarks (`--check-landmarks`): the same formats, any number given
 /// (an annotation may mark only the eye corners, the nose tip and the mouth corners).
 pub fn read_reference(path: &Path) -> Result<Vec<Landmark>, RegisterError> {
-    let bytes = std::fs::read(path).map_err(|e| RegisterError::Landmarks { path: path.to_owned(), message: format!("cannot read: {e}") })?;
-    parse_with(&bytes, path, 1)
+    parse_with(&read_bytes(path)?, path, 1)
+}
+
+/// Reads a landmark file.
+pub fn read(path: &Path) -> Result<Vec<Landmark>, RegisterError> {
+    parse(&read_bytes(path)?, path)
+}
+
+/// 68 points in any of the formats take a few kB; a file far larger is not landmarks
+/// (refused before it is read, so a wrong path to a scan costs nothing).
+const MAX_FILE_BYTES: u64 = 16 << 20;
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>, RegisterError> {
+    let err = |message: String| RegisterError::Landmarks { path: path.to_owned(), message };
+    let size = std::fs::metadata(path).map_err(|e| err(format!("cannot read: {e}")))?.len();
+    if size > MAX_FILE_BYTES {
+        return Err(err(format!("{size} bytes: far larger than a landmark file (68 points), not landmarks")));
+    }
+    std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))
+}
+
+/// The landmark file formats, told apart by content (not by extension, which tools
+/// spell differently):
+/// - JSON: `{"points": [[x, y, z]…]}`, `{"vertices": [id…]}`, a bare array of either, or
+///   a menpo `.ljson`;
+/// - NumPy `.npy`: an `(N, 3)` float array of points (a row of NaN: not shown) or an
+///   `(N,)` integer array of vertex ids (flame-fitting's `scan_lmks.npy`, 51 × 3);
+/// - iBUG `.pts`: `version: 1`, `n_points: N`, then `{`, one `x y z` row per point, `}`;
+/// - a text table (`.txt`, `.csv`, `.xyz`): one point per row, `x y z` separated by
+///   spaces, tabs, commas or semicolons, optionally after a label column; an optional
+///   header row; `#` comments.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Json,
+    Npy,
+    Pts,
+    Table,
+}
+
+const NPY_MAGIC: &[u8] = b"\x93NUMPY";
+
+/// Which format `bytes` are in.
+pub fn format_of(bytes: &[u8]) -> Format {
+    if bytes.starts_with(NPY_MAGIC) {
+        return Format::Npy;
+    }
+    let text = String::from_utf8_lossy(&bytes[..bytes.len().min(4096)]);
+    let body = text.trim_start_matches('\u{feff}').trim_start();
+    if body.starts_with('{') || body.starts_with('[') {
+        return Format::Json;
+    }
+    let first = body.lines().next().unwrap_or("").trim().to_ascii_lowercase();
+    if first.starts_with("version") || first.starts_with("n_points") {
+        Format::Pts
+    } else {
+        Format::Table
+    }
+}
+
+/// One entry as a file gives it, before its place in the 68 is known.
+#[derive(Clone, Copy, Debug)]
+enum Entry {
+    Point([f64; 3]),
+    Vertex(u64),
+    Missing,
 }
 
 fn parse_with(bytes: &[u8], path: &Path, min_given: usize) -> Result<Vec<Landmark>, RegisterError> {
     let err = |message: String| RegisterError::Landmarks { path: path.to_owned(), message };
-    let v: Value = serde_json::from_slice(bytes).map_err(|e| err(format!("not valid JSON: {e}")))?;
-    let ljson = match &v {
-        Value::Object(o) if o.contains_key("groups") || o.contains_key("landmarks") => {
-            Some(ljson_points(o).ok_or_else(|| err("a menpo .ljson without landmarks.points".into()))?)
-        }
-        _ => None,
-    };
-    let (list, key) = match (&v, ljson.as_ref()) {
-        (_, Some(points)) => (points, "the .ljson landmarks"),
-        (v, None) => match v {
-        Value::Array(a) => (a, "the top-level array"),
-        Value::Object(o) => match (o.get("points"), o.get("vertices")) {
-            (Some(Value::Array(a)), None) => (a, "\"points\""),
-            (None, Some(Value::Array(a))) => (a, "\"vertices\""),
-            (Some(_), Some(_)) => return Err(err("give either \"points\" or \"vertices\", not both".into())),
-            _ => return Err(err("expected an object with a \"points\" or \"vertices\" array".into())),
-        },
-        _ => return Err(err("expected an array or an object with \"points\" or \"vertices\"".into())),
-        },
+    let (entries, what) = match format_of(bytes) {
+        Format::Json => json_entries(bytes).map_err(err)?,
+        Format::Npy => (npy_entries(bytes).map_err(|m| err(format!("a .npy array: {m}")))?, "the .npy array"),
+        Format::Pts => (pts_entries(text_of(bytes).map_err(err)?).map_err(err)?, "the .pts file"),
+        Format::Table => (table_entries(text_of(bytes).map_err(err)?).map_err(err)?, "the table"),
     };
     // The 51-point variant is the 68 from the brows on.
-    let offset = match list.len() {
+    let offset = match entries.len() {
         COUNT => 0,
         WITHOUT_JAW => COUNT - WITHOUT_JAW,
-        n => return Err(err(format!("{key} has {n} landmarks; the Multi-PIE (iBUG) layout has {COUNT}, or {WITHOUT_JAW} without the jaw line"))),
+        n => return Err(err(format!("{what} has {n} landmarks; the Multi-PIE (iBUG) layout has {COUNT}, or {WITHOUT_JAW} without the jaw line"))),
     };
     let mut out = vec![Landmark::Missing; offset];
-    for (j, e) in list.iter().enumerate() {
+    for (j, e) in entries.into_iter().enumerate() {
         let i = j + offset;
-        let lm = match e {
-            Value::Null => Landmark::Missing,
-            Value::Number(n) => {
-                let id = n.as_u64().filter(|&x| x <= u32::MAX as u64).ok_or_else(|| err(format!("landmark {i}: vertex id {n} is not a non-negative integer")))?;
-                Landmark::Vertex(id as u32)
+        out.push(match e {
+            Entry::Missing => Landmark::Missing,
+            Entry::Vertex(id) => {
+                let id = u32::try_from(id).map_err(|_| err(format!("landmark {i}: vertex id {id} is larger than any mesh's")))?;
+                Landmark::Vertex(id)
             }
-            Value::Array(a) if a.len() == 3 => {
-                let mut p = [0.0f32; 3];
-                for (k, c) in a.iter().enumerate() {
-                    let x = c.as_f64().ok_or_else(|| err(format!("landmark {i}: coordinate {k} is not a number")))?;
+            Entry::Point(p) => {
+                for (k, &x) in p.iter().enumerate() {
                     if !x.is_finite() || !(x as f32).is_finite() {
                         return Err(err(format!("landmark {i}: coordinate {k} is not finite")));
                     }
                     if x.abs() > f64::from(facerig_core::mesh::COORDINATE_LIMIT) {
                         return Err(err(format!("landmark {i}: coordinate {k} ({x:e}) is outside ±{:e}", facerig_core::mesh::COORDINATE_LIMIT)));
                     }
-                    p[k] = x as f32;
                 }
-                Landmark::Point(Vec3::from(p))
+                Landmark::Point(Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
             }
-            _ => return Err(err(format!("landmark {i}: expected [x, y, z], a vertex id or null, found {e}"))),
-        };
-        out.push(lm);
+        });
     }
     let given = out.iter().filter(|l| **l != Landmark::Missing).count();
     if given < min_given {
@@ -160,10 +204,251 @@ fn parse_with(bytes: &[u8], path: &Path, min_given: usize) -> Result<Vec<Landmar
     Ok(out)
 }
 
-/// Reads a landmark file.
-pub fn read(path: &Path) -> Result<Vec<Landmark>, RegisterError> {
-    let bytes = std::fs::read(path).map_err(|e| RegisterError::Landmarks { path: path.to_owned(), message: format!("cannot read: {e}") })?;
-    parse(&bytes, path)
+fn text_of(bytes: &[u8]) -> Result<&str, String> {
+    let text = std::str::from_utf8(bytes).map_err(|e| format!("neither JSON, a .npy array, a .pts file nor a text table (not UTF-8 text at byte {})", e.valid_up_to()))?;
+    Ok(text.trim_start_matches('\u{feff}'))
+}
+
+/// JSON's entries and what the error messages call their list.
+fn json_entries(bytes: &[u8]) -> Result<(Vec<Entry>, &'static str), String> {
+    let v: Value = serde_json::from_slice(bytes).map_err(|e| format!("not valid JSON: {e}"))?;
+    let ljson = match &v {
+        Value::Object(o) if o.contains_key("groups") || o.contains_key("landmarks") => {
+            Some(ljson_points(o).ok_or_else(|| "a menpo .ljson without landmarks.points".to_string())?)
+        }
+        _ => None,
+    };
+    let (list, key) = match (&v, ljson.as_ref()) {
+        (_, Some(points)) => (points, "the .ljson landmarks"),
+        (Value::Array(a), None) => (a, "the top-level array"),
+        (Value::Object(o), None) => match (o.get("points"), o.get("vertices")) {
+            (Some(Value::Array(a)), None) => (a, "\"points\""),
+            (None, Some(Value::Array(a))) => (a, "\"vertices\""),
+            (Some(_), Some(_)) => return Err("give either \"points\" or \"vertices\", not both".into()),
+            _ => return Err("expected an object with a \"points\" or \"vertices\" array".into()),
+        },
+        _ => return Err("expected an array or an object with \"points\" or \"vertices\"".into()),
+    };
+    // Errors name the iBUG index, as the rest of the reader does.
+    let offset = if list.len() == WITHOUT_JAW { COUNT - WITHOUT_JAW } else { 0 };
+    let entries = list
+        .iter()
+        .enumerate()
+        .map(|(j, e)| match e {
+            Value::Null => Ok(Entry::Missing),
+            Value::Number(n) => n.as_u64().map(Entry::Vertex).ok_or_else(|| format!("landmark {}: vertex id {n} is not a non-negative integer", j + offset)),
+            Value::Array(a) if a.len() == 3 => {
+                let mut p = [0.0; 3];
+                for (k, c) in a.iter().enumerate() {
+                    p[k] = c.as_f64().ok_or_else(|| format!("landmark {}: coordinate {k} is not a number", j + offset))?;
+                }
+                Ok(Entry::Point(p))
+            }
+            _ => Err(format!("landmark {}: expected [x, y, z], a vertex id or null, found {e}", j + offset)),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((entries, key))
+}
+
+/// A `.npy` array (format versions 1–3): `(N, 3)` floats or `(N,)` integers, any byte
+/// order, C or Fortran order; leading axes of length 1 are dropped.
+fn npy_entries(bytes: &[u8]) -> Result<Vec<Entry>, String> {
+    let (header, data) = match bytes.get(6) {
+        Some(1) if bytes.len() >= 10 => {
+            let len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+            (bytes.get(10..10 + len), bytes.get(10 + len..))
+        }
+        Some(2 | 3) if bytes.len() >= 12 => {
+            let len = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
+            (bytes.get(12..12usize.saturating_add(len)), bytes.get(12usize.saturating_add(len)..))
+        }
+        Some(v) if bytes.len() >= 10 => return Err(format!("format version {v} is not one NumPy writes (1, 2 or 3)")),
+        _ => return Err("cut off inside its header".into()),
+    };
+    let (Some(header), Some(data)) = (header, data) else { return Err("cut off inside its header".into()) };
+    let header = std::str::from_utf8(header).map_err(|_| "its header is not text".to_string())?;
+    let field = |key: &str| -> Result<&str, String> {
+        let at = header.find(&format!("'{key}'")).ok_or_else(|| format!("its header has no '{key}'"))?;
+        let rest = header[at + key.len() + 2..].trim_start();
+        Ok(rest.strip_prefix(':').ok_or_else(|| format!("its header's '{key}' has no value"))?.trim_start())
+    };
+    let descr = field("descr")?;
+    let descr = descr.strip_prefix('\'').and_then(|d| d.split('\'').next()).ok_or_else(|| "its header's 'descr' is not a type string".to_string())?;
+    let fortran = field("fortran_order")?.starts_with("True");
+    let shape_text = field("shape")?;
+    let shape_text = shape_text.strip_prefix('(').and_then(|s| s.split(')').next()).ok_or_else(|| "its header's 'shape' is not a tuple".to_string())?;
+    let mut shape = shape_text
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>().map_err(|_| format!("shape ({shape_text}) is not a list of lengths")))
+        .collect::<Result<Vec<_>, _>>()?;
+    while shape.len() > 1 && shape[0] == 1 {
+        shape.remove(0);
+    }
+    let (order, rest) = match descr.as_bytes().first() {
+        Some(b'<' | b'|' | b'=') => (Order::Little, &descr[1..]),
+        Some(b'>') => (Order::Big, &descr[1..]),
+        _ => (Order::Little, descr),
+    };
+    let (kind, size) = rest.split_at(rest.len().min(1));
+    let size: usize = size.parse().map_err(|_| format!("type '{descr}' is not a number type"))?;
+    let kind = match (kind, size) {
+        ("f", 4 | 8) => Kind::Float,
+        ("i" | "u", 1 | 2 | 4 | 8) => Kind::Int { signed: kind == "i" },
+        _ => return Err(format!("type '{descr}': expected floats (points) or integers (vertex ids)")),
+    };
+    let count: usize = shape.iter().product();
+    if data.len() / size < count {
+        return Err(format!("shape ({shape_text}) needs {count} values, the file holds {}", data.len() / size));
+    }
+    let value = |i: usize| -> f64 { decode(&data[i * size..(i + 1) * size], kind, order) };
+    match (shape.as_slice(), kind) {
+        (&[n, 3], Kind::Float) => Ok((0..n)
+            .map(|r| {
+                let p: [f64; 3] = std::array::from_fn(|c| value(if fortran { c * n + r } else { r * 3 + c }));
+                if p.iter().all(|x| x.is_nan()) {
+                    Entry::Missing
+                } else {
+                    Entry::Point(p)
+                }
+            })
+            .collect()),
+        (&[n], Kind::Int { signed }) => (0..n)
+            .map(|r| {
+                let v = value(r);
+                if signed && v < 0.0 {
+                    Err(format!("landmark {r} (of the file's {n}): vertex id {v} is negative"))
+                } else {
+                    Ok(Entry::Vertex(v as u64))
+                }
+            })
+            .collect(),
+        (&[_, 2], _) => Err(format!("shape ({shape_text}): 2D points (image coordinates); a 3D scan's landmarks are (N, 3)")),
+        _ => Err(format!("shape ({shape_text}) of '{descr}': expected (N, 3) floats (points) or (N,) integers (vertex ids)")),
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Order {
+    Little,
+    Big,
+}
+
+#[derive(Clone, Copy)]
+enum Kind {
+    Float,
+    Int { signed: bool },
+}
+
+/// One `.npy` value as `f64` (vertex ids up to 2^53 exactly, which any mesh is under).
+fn decode(b: &[u8], kind: Kind, order: Order) -> f64 {
+    let mut buf = [0u8; 8];
+    let n = b.len();
+    match order {
+        Order::Little => buf[..n].copy_from_slice(b),
+        Order::Big => buf[..n].iter_mut().zip(b.iter().rev()).for_each(|(o, &x)| *o = x),
+    }
+    let raw = u64::from_le_bytes(buf);
+    match (kind, n) {
+        (Kind::Float, 4) => f32::from_bits(raw as u32) as f64,
+        (Kind::Float, _) => f64::from_bits(raw),
+        (Kind::Int { signed: true }, _) => ((raw << (64 - 8 * n)) as i64 >> (64 - 8 * n)) as f64,
+        (Kind::Int { signed: false }, _) => raw as f64,
+    }
+}
+
+/// The numbers of one row of a text format: `None` when a cell is not a number.
+fn numbers(cells: &[&str]) -> Option<Vec<f64>> {
+    cells.iter().map(|c| c.parse::<f64>().ok()).collect()
+}
+
+fn cells(line: &str) -> Vec<&str> {
+    line.split(|c: char| c.is_whitespace() || c == ',' || c == ';').filter(|c| !c.is_empty()).collect()
+}
+
+/// One row of points: `x y z` (or a label, then `x y z`); `nan nan nan` is a point not shown.
+fn row_entry(row: &[&str], line: usize) -> Result<Entry, String> {
+    let values = match numbers(row) {
+        Some(v) => v,
+        None if row.len() == 4 && row[0].parse::<f64>().is_err() => numbers(&row[1..]).ok_or_else(|| format!("line {line}: '{}' is not x y z numbers", row[1..].join(" ")))?,
+        None => return Err(format!("line {line}: '{}' is not x y z numbers", row.join(" "))),
+    };
+    match values.as_slice() {
+        &[x, y, z] if [x, y, z].iter().all(|v| v.is_nan()) => Ok(Entry::Missing),
+        &[x, y, z] => Ok(Entry::Point([x, y, z])),
+        &[_, _] => Err(format!("line {line}: two coordinates, a 2D point (image coordinates); a 3D scan's landmarks need x y z")),
+        v => Err(format!("line {line}: {} numbers, expected x y z", v.len())),
+    }
+}
+
+/// iBUG `.pts`: a `key: value` header (`n_points` counted against the rows), `{`, rows, `}`.
+fn pts_entries(text: &str) -> Result<Vec<Entry>, String> {
+    let mut declared = None;
+    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim()));
+    for (n, line) in lines.by_ref() {
+        if line == "{" {
+            break;
+        }
+        if let Some(v) = line.strip_prefix("n_points:") {
+            declared = Some(v.trim().parse::<usize>().map_err(|_| format!("line {n}: n_points '{}' is not a count", v.trim()))?);
+        } else if !line.is_empty() && !line.contains(':') {
+            return Err(format!("line {n}: '{line}' in the .pts header (expected 'key: value' lines, then '{{')"));
+        }
+    }
+    let mut entries = Vec::new();
+    let mut closed = false;
+    for (n, line) in lines {
+        if line == "}" {
+            closed = true;
+            break;
+        }
+        if !line.is_empty() {
+            entries.push(row_entry(&cells(line), n)?);
+            if entries.len() > 4 * COUNT {
+                return Err(format!("line {n}: more than {} points: not a landmark file ({COUNT} or {WITHOUT_JAW} points)", 4 * COUNT));
+            }
+        }
+    }
+    if !closed {
+        return Err("the point list has no closing '}' (cut off?)".into());
+    }
+    match declared {
+        Some(d) if d != entries.len() => Err(format!("n_points says {d}, the file lists {}", entries.len())),
+        _ => Ok(entries),
+    }
+}
+
+/// A text table: one point (or one vertex id) per row, an optional header row.
+fn table_entries(text: &str) -> Result<Vec<Entry>, String> {
+    let mut entries = Vec::new();
+    let mut first = true;
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        let row = cells(line);
+        if row.is_empty() {
+            continue;
+        }
+        let header = first && numbers(&row).is_none() && row.iter().filter(|c| c.parse::<f64>().is_ok()).count() == 0;
+        first = false;
+        if header {
+            continue;
+        }
+        entries.push(match row.as_slice() {
+            [id] if id.parse::<i64>().is_ok() => match id.parse::<u64>() {
+                Ok(v) => Entry::Vertex(v),
+                Err(_) => return Err(format!("line {}: vertex id {id} is negative", i + 1)),
+            },
+            _ => row_entry(&row, i + 1)?,
+        });
+        if entries.len() > 4 * COUNT {
+            return Err(format!("line {}: more than {} rows: not a landmark file ({COUNT} or {WITHOUT_JAW} points)", i + 1, 4 * COUNT));
+        }
+    }
+    if entries.is_empty() {
+        return Err("neither JSON, a .npy array, a .pts file nor a table of x y z rows (no rows of numbers)".into());
+    }
+    Ok(entries)
 }
 
 /// Resolves landmarks to raw scan positions: `(landmark index, position)` for each given
@@ -334,5 +619,96 @@ mod tests {
         let l = parse(format!("{{\"points\": [{}]}}", pts51.join(",")).as_bytes(), Path::new("x.json")).unwrap();
         assert_eq!(l[0], Landmark::Missing);
         assert_eq!(l[17], Landmark::Point(Vec3::new(0.0, 1.0, 2.0)));
+    }
+
+    /// A `.npy` file: version 1 header, `descr`, C or Fortran order, `shape`, then `data`.
+    fn npy(descr: &str, fortran: bool, shape: &str, data: &[u8]) -> Vec<u8> {
+        let mut header = format!("{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape}, }}", if fortran { "True" } else { "False" });
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend((header.len() as u16).to_le_bytes());
+        out.extend(header.as_bytes());
+        out.extend(data);
+        out
+    }
+
+    fn points68() -> Vec<[f64; 3]> {
+        (0..68).map(|i| [i as f64 * 1.5 - 20.0, 0.25 * i as f64, 100.0 - i as f64]).collect()
+    }
+
+    fn err(bytes: &[u8], name: &str) -> String {
+        parse(bytes, Path::new(name)).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn every_format_reads_the_same_points() {
+        let pts = points68();
+        let json = format!("{{\"points\": {:?}}}", pts);
+        let expected = parse(json.as_bytes(), Path::new("lm.json")).unwrap();
+        let rows: Vec<String> = pts.iter().map(|p| format!("{} {} {}", p[0], p[1], p[2])).collect();
+        let pts_file = format!("version: 1\nn_points:  68\n{{\n{}\n}}\n", rows.join("\n"));
+        let csv = format!("x,y,z\n{}\n", pts.iter().map(|p| format!("{},{},{}", p[0], p[1], p[2])).collect::<Vec<_>>().join("\n"));
+        let labelled = pts.iter().enumerate().map(|(i, p)| format!("lm{i}\t{}\t{}\t{} # iBUG {i}", p[0], p[1], p[2])).collect::<Vec<_>>().join("\r\n");
+        let c_f8: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        let fortran_f4: Vec<u8> = (0..3).flat_map(|c| pts.iter().map(move |p| p[c] as f32)).flat_map(|v| v.to_le_bytes()).collect();
+        let big_f8: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_be_bytes()).collect();
+        let cases: Vec<(&str, Vec<u8>, Format)> = vec![
+            ("lm.pts", pts_file.into_bytes(), Format::Pts),
+            ("lm.csv", csv.into_bytes(), Format::Table),
+            ("lm.txt", labelled.into_bytes(), Format::Table),
+            ("lm.npy", npy("<f8", false, "(68, 3)", &c_f8), Format::Npy),
+            ("lm_f.npy", npy("<f4", true, "(68, 3)", &fortran_f4), Format::Npy),
+            ("lm_be.npy", npy(">f8", false, "(1, 68, 3)", &big_f8), Format::Npy),
+        ];
+        for (name, bytes, format) in cases {
+            assert_eq!(format_of(&bytes), format, "{name}");
+            assert_eq!(parse(&bytes, Path::new(name)).unwrap(), expected, "{name}");
+        }
+    }
+
+    #[test]
+    fn npy_of_51_points_ids_and_rows_not_shown() {
+        // flame-fitting's scan_lmks.npy: 51 × 3 float64, the 68 without the jaw line.
+        let mut pts: Vec<[f64; 3]> = points68()[17..].to_vec();
+        pts[3] = [f64::NAN; 3];
+        let data: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        let l = parse(&npy("<f8", false, "(51, 3)", &data), Path::new("scan_lmks.npy")).unwrap();
+        assert_eq!(l[..17], [Landmark::Missing; 17]);
+        assert_eq!(l[17], Landmark::Point(Vec3::new(pts[0][0] as f32, pts[0][1] as f32, pts[0][2] as f32)));
+        assert_eq!(l[20], Landmark::Missing);
+        let ids: Vec<u8> = (0..68i64).flat_map(|i| (i * 10).to_le_bytes()).collect();
+        let l = parse(&npy("<i8", false, "(68,)", &ids), Path::new("ids.npy")).unwrap();
+        assert_eq!(l[67], Landmark::Vertex(670));
+        let l = parse("# ids\n".bytes().chain((0..68).flat_map(|i| format!("{}\n", i * 3).into_bytes())).collect::<Vec<u8>>().as_slice(), Path::new("ids.txt")).unwrap();
+        assert_eq!(l[5], Landmark::Vertex(15));
+    }
+
+    #[test]
+    fn damaged_files_say_what_is_wrong() {
+        let data: Vec<u8> = points68().iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+            ("t.npy", npy("<f8", false, "(3, 68)", &data), "expected (N, 3) floats"),
+            ("t.npy", npy("<f8", false, "(68, 2)", &data), "2D points"),
+            ("t.npy", npy("<f8", false, "(68, 3)", &data[..100]), "needs 204 values, the file holds 12"),
+            ("t.npy", npy("<f8", false, "(4000000000, 3)", &data), "needs 12000000000 values"),
+            ("t.npy", npy("<U8", false, "(68, 3)", &data), "type '<U8'"),
+            ("t.npy", b"\x93NUMPY\x01\x00\xff\xff{'descr'".to_vec(), "cut off inside its header"),
+            ("t.pts", b"version: 1\nn_points: 68\n{\n1 2\n}\n".to_vec(), "2D point"),
+            ("t.pts", b"version: 1\nn_points: 3\n{\n1 2 3\n4 5 6\n".to_vec(), "no closing '}'"),
+            ("t.pts", format!("version: 1\nn_points: 60\n{{\n{}}}\n", "1 2 3\n".repeat(68)).into_bytes(), "n_points says 60, the file lists 68"),
+            ("t.csv", format!("{}1,2\n", "1,2,3\n".repeat(10)).into_bytes(), "line 11: two coordinates"),
+            ("t.csv", "1,2,3\n".repeat(5).into_bytes(), "the table has 5 landmarks"),
+            ("t.txt", b"1 2 x\n".to_vec(), "line 1: '1 2 x' is not x y z numbers"),
+            ("t.txt", b"7\n-3\n".to_vec(), "line 2: vertex id -3 is negative"),
+            ("t.txt", "1e999 0 0\n".repeat(68).into_bytes(), "landmark 0: coordinate 0 is not finite"),
+            ("t.bin", vec![0xff, 0xfe, 0x00, 0x81, 0x02], "not UTF-8"),
+        ];
+        for (name, bytes, expected) in cases {
+            let e = err(&bytes, name);
+            assert!(e.contains(name) && e.contains(expected), "{name}: {e:?} lacks {expected:?}");
+        }
     }
 }

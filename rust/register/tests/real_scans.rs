@@ -204,3 +204,21 @@ fn fran_patch_in_metres() {
     assert_eq!(reg.front_axis, "+x");
     let _ = DVec3::ZERO;
 }
+
+/// A scanner's STL export (a triangle soup, welded on reading) registers as the same scan
+/// as OBJ does: fran_cut written as binary STL and read back, its UVs gone.
+#[test]
+fn a_real_scan_as_stl_registers_as_its_obj_does() {
+    let obj = read("fran/fran_cut.obj");
+    let mut bytes = Vec::new();
+    facerig_core::mesh::stl::write(&obj, &mut bytes).unwrap();
+    let stl = facerig_core::mesh::parse_mesh(&bytes, Path::new("fran_cut.stl")).unwrap();
+    assert_eq!((stl.positions.len(), stl.faces.len()), (obj.positions.len(), obj.faces.len()), "welding gives back the scan's vertices");
+    let (a, b) = (register_mesh(&obj, "fran.obj", &Options::default()).unwrap(), register_mesh(&stl, "fran.stl", &Options::default()).unwrap());
+    assert!(b.quality.plausible, "{:?}", b.quality.reasons);
+    assert_eq!((b.scale.unit, b.up_axis.as_str(), b.front_axis.as_str()), (a.scale.unit, a.up_axis.as_str(), a.front_axis.as_str()));
+    let apart: Vec<f32> = raw_landmarks(&a).iter().zip(raw_landmarks(&b)).map(|(p, q)| p.distance(q) * 1000.0).collect();
+    let mean = apart.iter().sum::<f32>() / apart.len() as f32;
+    eprintln!("fran OBJ vs STL: registered landmarks {mean:.3} mm apart (mean), {:.3} max", apart.iter().fold(0.0f32, |m, &d| m.max(d)));
+    assert!(mean < 0.5, "{mean:.3} mm");
+}

@@ -28,7 +28,7 @@ fn register_parser() -> impl TypedValueParser<Value = RegisterMode> {
 /// Where the subject's neutral comes from and how its blendshapes are made.
 #[derive(Args, Clone, Debug)]
 pub struct SubjectArgs {
-    /// Neutral scan (.obj or .ply). In the template's topology it is rigged as it is; any
+    /// Neutral scan (.obj, .ply or .stl). In the template's topology it is rigged as it is; any
     /// other mesh (a raw scan) is registered into it first (see --register and the
     /// registration options). Without it, a sampled identity of the template's PCA (see
     /// --seed) is the subject.
@@ -38,9 +38,9 @@ pub struct SubjectArgs {
     /// refuse it (off).
     #[arg(long, default_value = "auto", value_parser = register_parser())]
     pub register: RegisterMode,
-    /// Landmarks on a raw --scan, in its own units (iBUG 68 JSON or menpo .ljson; see
-    /// `register --help`), for its registration.
-    #[arg(long, value_name = "LM.json|LM.ljson", requires = "scan")]
+    /// Landmarks on a raw --scan, in its own units (iBUG 68 or 51 as JSON, menpo .ljson,
+    /// .npy, .pts or an x y z table; see `register --help`), for its registration.
+    #[arg(long, value_name = "LM.json|.ljson|.npy|.pts|.csv", requires = "scan")]
     pub landmarks: Option<PathBuf>,
     #[command(flatten)]
     pub registration: RegistrationArgs,

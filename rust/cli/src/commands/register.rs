@@ -16,20 +16,21 @@ use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub struct RegisterArgs {
-    /// The raw scan (.obj or .ply), any topology.
-    #[arg(long, value_name = "RAW.obj|.ply")]
+    /// The raw scan (.obj, .ply or .stl), any topology.
+    #[arg(long, value_name = "RAW.obj|.ply|.stl")]
     pub scan: PathBuf,
     /// The scan's albedo (PNG or EXR) in the scan's own UV layout.
     #[arg(long, value_name = "TEX.png")]
     pub albedo: Option<PathBuf>,
-    /// Landmarks on the scan, in its own units: iBUG 68 ({"points": [[x,y,z]…]} or
-    /// {"vertices": [id…]}), the 51-point variant without the jaw line, or a menpo .ljson.
-    #[arg(long, value_name = "LM.json|LM.ljson")]
+    /// Landmarks on the scan, in its own units: the iBUG 68 points (or the 51 without the
+    /// jaw line) as JSON ({"points": [[x,y,z]…]} or {"vertices": [id…]}), a menpo .ljson,
+    /// an (N, 3) NumPy .npy, an iBUG .pts, or a text table of x y z rows (.txt, .csv).
+    #[arg(long, value_name = "LM.json|.ljson|.npy|.pts|.csv")]
     pub landmarks: Option<PathBuf>,
     /// Reference landmarks to measure the registration against (same formats as
     /// --landmarks; not used by the fit): report.json gets the set-matched error per
     /// iBUG group in mm.
-    #[arg(long, value_name = "REF.ljson")]
+    #[arg(long, value_name = "REF.ljson|.npy|.pts|.csv")]
     pub check_landmarks: Option<PathBuf>,
     /// Output folder: neutral.obj, albedo.png (+ albedo.<UDIM>.png, albedo_mask.<UDIM>.png),
     /// residual.png, report.json.

@@ -34,7 +34,7 @@ pub enum MeshError {
     #[error("{}{}{location}: {message}", path.display(), if matches!(location, Location::File) { "" } else { ": " })]
     Malformed { path: PathBuf, location: Location, message: String },
 
-    #[error("{}: unsupported mesh format (expected .obj or .ply)", path.display())]
+    #[error("{}: unsupported mesh format (expected .obj, .ply or .stl)", path.display())]
     UnknownFormat { path: PathBuf },
 }
 

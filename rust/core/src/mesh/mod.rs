@@ -1,4 +1,4 @@
-//! Polygon meshes and their file formats (OBJ, PLY).
+//! Polygon meshes and their file formats (OBJ, PLY, STL).
 //!
 //! A [`Mesh`] keeps polygons of any size in a compressed layout (one offset per face
 //! into flat corner arrays), with optional per-corner texture-coordinate and normal
@@ -7,6 +7,7 @@
 mod error;
 pub mod obj;
 pub mod ply;
+pub mod stl;
 
 pub use error::{Location, MeshError};
 
@@ -198,6 +199,7 @@ fn one_based(idx: &[u32]) -> Vec<u64> {
 pub enum Format {
     Obj,
     Ply,
+    Stl,
 }
 
 impl Format {
@@ -205,34 +207,38 @@ impl Format {
         match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
             Some("obj") => Ok(Format::Obj),
             Some("ply") => Ok(Format::Ply),
+            Some("stl") => Ok(Format::Stl),
             _ => Err(MeshError::UnknownFormat { path: path.to_owned() }),
         }
     }
 }
 
-/// Reads an OBJ or PLY file, chosen by extension.
+/// Reads an OBJ, PLY or STL file, chosen by extension.
 pub fn read_mesh(path: &Path) -> Result<Mesh, MeshError> {
     Format::from_path(path)?;
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, "read", e))?;
     parse_mesh(&bytes, path)
 }
 
-/// Parses a file's bytes already read (OBJ or PLY by `path`'s extension; `path` names it
+/// Parses a file's bytes already read (OBJ, PLY or STL by `path`'s extension; `path` names it
 /// in errors), for callers that also hash them, so a scan is read once.
 pub fn parse_mesh(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
     match Format::from_path(path)? {
         Format::Obj => obj::parse(bytes, path),
         Format::Ply => ply::parse(bytes, path),
+        Format::Stl => stl::parse(bytes, path),
     }
 }
 
-/// Writes an OBJ, or a binary little-endian PLY with faces, chosen by extension. The
+/// Writes an OBJ, a binary little-endian PLY with faces, or a binary STL (triangles, no
+/// UVs), chosen by extension. The
 /// file is written beside its destination and renamed, so a failure leaves nothing.
 pub fn write_mesh(mesh: &Mesh, path: &Path) -> Result<(), MeshError> {
     let format = Format::from_path(path)?;
     crate::fsutil::write_atomically(path, |w| match format {
         Format::Obj => obj::write(mesh, w),
         Format::Ply => ply::write(mesh, w, ply::PlyOptions::default()),
+        Format::Stl => stl::write(mesh, w),
     })
     .map_err(|e| MeshError::io(path, "write", e))
 }

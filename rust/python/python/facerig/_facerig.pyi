@@ -106,7 +106,7 @@ class Rig:
         rig file of the same name)."""
 
 def read_mesh(path: PathLike) -> Mesh:
-    """Reads an OBJ or PLY mesh (by extension)."""
+    """Reads an OBJ, PLY or STL mesh (by extension)."""
 
 def generate(
     neutral: Union[None, PathLike, Mesh, Points] = None,
