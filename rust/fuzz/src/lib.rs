@@ -42,7 +42,7 @@ const PLY_DICT: &[&str] = &[
     "property list uchar int vertex_indices\n", "property list uint uint vertex_indices\n", "property uchar red\n",
     "end_header\n", "comment x\n", "\n", " ",
 ];
-const JSON_DICT: &[&str] = &["[", "]", "{", "}", ",", ":", "null", "true", "\"", "[0,0,0]", "\"points\":", "\"vertices\":", "\"landmarks\":", "\"groups\":", "1e999"];
+const JSON_DICT: &[&str] = &["[", "]", "{", "}", ",", ":", "null", "true", "\"", "[0,0,0]", "\"points\":", "\"vertices\":", "\"landmarks\":", "\"groups\":", "1e999", "n_points:", "version: 1\n", "'shape': (", "'descr': '>f4'", "True", " nan nan nan\n", ";"];
 const BIN_DICT: &[&str] = &["\0\0\0\0", "\u{ff}\u{ff}\u{ff}\u{ff}", "IHDR", "IDAT", "IEND", "PLTE", "tRNS", "gAMA", "\x76\x2f\x31\x01", "channels", "compression", "dataWindow", "displayWindow", "lineOrder", "half", "float"];
 const TAR_DICT: &[&str] = &["ustar", "ustar  \0", "00000000000", "77777777777", "FaceXModel/", ".obj", "vertex_indices.json", "././@LongLink", "\0"];
 
@@ -70,6 +70,21 @@ fn ply_seeds() -> Vec<Vec<u8>> {
         }
     }
     out
+}
+
+const STL_DICT: &[&str] = &["solid ", "facet normal 0 0 1\n", "outer loop\n", "vertex ", "endloop\n", "endfacet\n", "endsolid\n", "\n", " ", "\0\0\0\0", "\u{ff}\u{ff}\u{ff}\u{ff}"];
+
+fn stl_seeds() -> Vec<Vec<u8>> {
+    let mesh = facerig_core::mesh::obj::parse(&obj_seeds()[0], Path::new("seed.obj")).expect("seed parses");
+    let mut binary = Vec::new();
+    facerig_core::mesh::stl::write(&mesh, &mut binary).expect("in memory");
+    let mut solid_header = binary.clone();
+    solid_header[..6].copy_from_slice(b"solid ");
+    vec![
+        binary,
+        solid_header,
+        b"solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nfacet normal 0 0 1\nouter loop\nvertex 1 0 0\nvertex 1 1 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n".to_vec(),
+    ]
 }
 
 fn texture(w: usize, h: usize, c: usize) -> facerig_textures::Texture {
@@ -112,6 +127,18 @@ fn landmark_seeds() -> Vec<Vec<u8>> {
         serde_json::to_vec(&serde_json::json!({ "points": points[17..].to_vec() })).unwrap(),
         serde_json::to_vec(&serde_json::json!({ "vertices": ids })).unwrap(),
         include_bytes!("../../../tests/data/real/james/james.ljson").to_vec(),
+        // The other formats: iBUG .pts, a CSV table with a header, a .npy of 51 points.
+        format!("version: 1\nn_points: 68\n{{\n{}}}\n", points.iter().map(|p| format!("{} {} {}\n", p[0], p[1], p[2])).collect::<String>()).into_bytes(),
+        format!("x,y,z\n{}", points.iter().map(|p| format!("{},{},{}\n", p[0], p[1], p[2])).collect::<String>()).into_bytes(),
+        {
+            let header = "{'descr': '<f8', 'fortran_order': False, 'shape': (51, 3), }";
+            let mut b = b"\x93NUMPY\x01\x00".to_vec();
+            let padded = format!("{header:<117}\n");
+            b.extend((padded.len() as u16).to_le_bytes());
+            b.extend(padded.as_bytes());
+            b.extend(points[17..].iter().flatten().flat_map(|v| v.to_le_bytes()));
+            b
+        },
     ]
 }
 
@@ -147,6 +174,12 @@ pub fn targets() -> Vec<Target> {
             run: |b| facerig_core::mesh::ply::parse(b, Path::new("fuzz.ply")).is_ok(),
             seeds: ply_seeds,
             dictionary: PLY_DICT,
+        },
+        Target {
+            name: "stl",
+            run: |b| facerig_core::mesh::stl::parse(b, Path::new("fuzz.stl")).is_ok(),
+            seeds: stl_seeds,
+            dictionary: STL_DICT,
         },
         Target {
             name: "png",
