@@ -471,6 +471,63 @@ pub fn resolve(landmarks: &[Landmark], scan_positions: &[Vec3], path: &Path) -> 
     Ok(out)
 }
 
+/// Where iBUG's inner-lip landmarks 61–63 and 65–67 lie across the mouth: their lateral
+/// position as a fraction of the way from the mouth corner 48 to 54, in the 300-W mean
+/// shape (the 68-point mean face dlib's predictor was trained to, as published in
+/// OpenFace's `align_dlib.py`): 61, 62, 63 straight below 50, 51, 52 of the outer lip,
+/// 65, 66, 67 above 56, 57, 58. ICT's inner-lip landmark vertices sit wider (on james and
+/// flame-fitting's scan 63 and 65 lay 3–4 mm lateral of the annotation) and inside the
+/// lips' seam. The inner corners 60 and 64 keep their place across the mouth (the mean
+/// shape puts them 7.8 % of the mouth's width inside the outer corners, medial of ICT's:
+/// better on james and flame-fitting's scan, worse on demoFace, whose annotated corner
+/// lies beyond the lips and is matched to them; docs/real-scans.md) and only go onto the
+/// surface.
+const INNER_LIP_ACROSS: [(usize, f32); 6] = [(61, 0.3603), (62, 0.4915), (63, 0.6291), (65, 0.6334), (66, 0.4933), (67, 0.3592)];
+const INNER_LIP_CORNERS: [usize; 2] = [60, 64];
+const UPPER_INNER_LIP: [usize; 5] = [60, 61, 62, 63, 64];
+const LOWER_INNER_LIP: [usize; 5] = [60, 67, 66, 65, 64];
+/// How far in front of (and behind) the inner lips' line the scan's surface is looked
+/// for, output frame (cm): a closed mouth's visible contact line lay 1–4 mm in front of
+/// ICT's seam vertices on the annotated scans; parted lips leave nothing in the window
+/// (the teeth are further back), and the points stay where they are.
+const SURFACE_IN_FRONT: f32 = 0.8;
+const SURFACE_BEHIND: f32 = 0.3;
+
+/// The inner-lip landmarks of a registered face moved to where iBUG's convention puts
+/// them: across the mouth at [`INNER_LIP_ACROSS`] along the registered inner-lip line
+/// (the landmark vertices' own polyline), and with the corners onto the scan's surface in
+/// front of that line, which is where an annotator clicks on a 3D scan of a closed mouth. `points`: the
+/// 68 (output frame, cm); `front`: the face's front direction; `surface(a, b)`: the first
+/// point of the scan's surface on the segment from `a` to `b`.
+pub fn inner_lips_by_convention(points: &mut [Vec3], front: Vec3, surface: impl Fn(Vec3, Vec3) -> Option<Vec3>) {
+    let (left, right) = (points[48], points[54]);
+    let across = (right - left) - front * (right - left).dot(front);
+    let width = across.length();
+    if !(width > 0.0) {
+        return;
+    }
+    let axis = across / width;
+    let at = |p: Vec3| (p - left).dot(axis) / width;
+    let original: Vec<Vec3> = points.to_vec();
+    let along = |chain: &[usize], t: f32| -> Vec3 {
+        let mut knots: Vec<(f32, Vec3)> = chain.iter().map(|&i| (at(original[i]), original[i])).collect();
+        knots.sort_by(|a, b| a.0.total_cmp(&b.0));
+        match knots.iter().position(|k| k.0 >= t) {
+            Some(0) => knots[0].1,
+            Some(j) => {
+                let ((t0, p0), (t1, p1)) = (knots[j - 1], knots[j]);
+                p0.lerp(p1, if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 })
+            }
+            None => knots[knots.len() - 1].1,
+        }
+    };
+    let placed = INNER_LIP_ACROSS.iter().map(|&(i, t)| (i, along(if i <= 63 { &UPPER_INNER_LIP } else { &LOWER_INNER_LIP }, t)));
+    let corners = INNER_LIP_CORNERS.iter().map(|&i| (i, original[i]));
+    for (i, on_line) in placed.chain(corners).collect::<Vec<_>>() {
+        points[i] = surface(on_line + front * SURFACE_IN_FRONT, on_line - front * SURFACE_BEHIND).unwrap_or(on_line);
+    }
+}
+
 /// The landmark error of a registration against reference landmarks, set-matched within
 /// each iBUG group (the order inside a group is the annotator's convention): per group
 /// the mean distance under the best one-to-one assignment, in the units of the points.
@@ -710,5 +767,45 @@ mod tests {
             let e = err(&bytes, name);
             assert!(e.contains(name) && e.contains(expected), "{name}: {e:?} lacks {expected:?}");
         }
+    }
+
+    /// A closed mouth 5 cm wide: outer corners at x = ±2.5, the inner lips' line 0.2 cm
+    /// behind a flat lip surface at z = 10, its landmark vertices spread wider than iBUG's.
+    fn mouth() -> Vec<Vec3> {
+        let mut p = vec![Vec3::ZERO; 68];
+        p[48] = Vec3::new(-2.5, 0.0, 9.0);
+        p[54] = Vec3::new(2.5, 0.0, 9.0);
+        for (i, x) in [(60, -2.3), (61, -1.3), (62, 0.0), (63, 1.3), (64, 2.3), (65, 1.3), (66, 0.0), (67, -1.3)] {
+            let y = match i {
+                60 | 64 => 0.0,
+                65..=67 => -0.05,
+                _ => 0.05,
+            };
+            p[i] = Vec3::new(x, y, 9.8);
+        }
+        p
+    }
+
+    #[test]
+    fn inner_lips_move_to_ibugs_places_on_the_surface() {
+        let plane = |z: f32| move |a: Vec3, b: Vec3| -> Option<Vec3> {
+            let t = (a.z - z) / (a.z - b.z);
+            (0.0..=1.0).contains(&t).then(|| a.lerp(b, t))
+        };
+        let mut p = mouth();
+        inner_lips_by_convention(&mut p, Vec3::Z, plane(10.0));
+        for (i, t) in INNER_LIP_ACROSS {
+            assert!((p[i].x - (-2.5 + 5.0 * t)).abs() < 1e-5, "{i}: x {}", p[i].x);
+        }
+        assert!(p[60..68].iter().all(|p| (p.z - 10.0).abs() < 1e-5), "on the surface");
+        // 61 is on the upper line (y 0.05), 67 on the lower; the corners stay across.
+        assert!((p[61].y - 0.05).abs() < 1e-6 && (p[67].y + 0.05).abs() < 1e-6, "{:?}", (p[61], p[67]));
+        assert_eq!((p[60].x, p[64].x), (-2.3, 2.3));
+        // Parted lips: the surface behind the window (teeth 5 mm back) is not taken.
+        let mut q = mouth();
+        inner_lips_by_convention(&mut q, Vec3::Z, plane(9.3));
+        assert!(q[60..68].iter().all(|p| (p.z - 9.8).abs() < 1e-5));
+        // Other landmarks never move.
+        assert!(q.iter().zip(mouth()).enumerate().all(|(i, (a, b))| (60..68).contains(&i) || *a == b));
     }
 }

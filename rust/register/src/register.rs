@@ -674,9 +674,18 @@ impl Registration {
         &self.frame.scan.raw_positions
     }
 
-    /// The registered face's 68 landmarks (the template's landmark vertices), output frame.
+    /// The registered face's 68 iBUG landmarks, output frame: the template's landmark
+    /// vertices, the inner lips placed by iBUG's convention on the scan's surface
+    /// ([`landmarks::inner_lips_by_convention`]).
     pub fn landmarks(&self, template: &Template) -> Vec<Vec3> {
-        template.landmarks().iter().map(|&v| self.positions[v as usize]).collect()
+        let mut points: Vec<Vec3> = template.landmarks().iter().map(|&v| self.positions[v as usize]).collect();
+        let scan_frame_from_output = self.frame.from_raw.then_after(&self.output_from_scan.inverse());
+        landmarks::inner_lips_by_convention(&mut points, Vec3::Z, |a, b| {
+            // The hit's parameter on the segment is the same in both frames (a similarity is affine).
+            let (sa, sb) = (scan_frame_from_output.apply(a), scan_frame_from_output.apply(b));
+            self.frame.bvh.ray_cast(sa, sb - sa, 1.0).map(|hit| a.lerp(b, hit.t))
+        });
+        points
     }
 
     /// The landmark error against reference landmarks on the raw scan ((iBUG index, raw

@@ -107,10 +107,11 @@ fn james_with_the_detector_is_within_the_landmark_target() {
     assert_eq!(reg.detection.status, "used", "{:?}", reg.detection.status);
     assert!(reg.detection.nose.starts_with("profile"), "{}", reg.detection.nose);
     let (mean, groups) = james_errors(&reg, "with the detector");
-    // Measured 2.22 mm (nose 1.25: the nose line from the profile; 2.94 without it).
-    assert!(mean < 2.5, "{mean:.2} mm: {groups:?}");
-    let nose = groups.iter().find(|g| g.group == "nose").unwrap();
-    assert!(nose.mean < 2.0, "{nose:?}");
+    // Measured 1.93 mm (nose 1.25: the nose line from the profile, 2.94 without it;
+    // mouth 2.10: the inner lips by iBUG's convention, 2.85 as ICT's vertices).
+    assert!(mean < 2.2, "{mean:.2} mm: {groups:?}");
+    let group = |name: &str| groups.iter().find(|g| g.group == name).unwrap().mean;
+    assert!(group("nose") < 2.0 && group("mouth") < 2.4, "{groups:?}");
 }
 
 /// james without its albedo (an untextured scan) and with the detector: the detector sees
