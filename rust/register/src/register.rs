@@ -367,6 +367,8 @@ pub fn register(
     // Landmarks as (template vertex, scan-frame point) pairs: the user's, or below the
     // detector's correspondences.
     let mut lm_scan: Vec<(u32, Vec3)> = lm_raw.iter().flatten().map(|&(i, p)| (lm_vertices[i], from_raw.apply(p))).collect();
+    // The iBUG index of each of the user's landmarks (in `lm_scan`'s order).
+    let user_ibug: Vec<usize> = lm_raw.iter().flatten().map(|&(i, _)| i).collect();
     // Detected brow landmarks held at full weight through the non-rigid stage.
     let mut brow_scan: Vec<(u32, Vec3)> = Vec::new();
     let user_landmarks = lm_scan.len() >= landmarks::MIN_GIVEN;
@@ -579,9 +581,23 @@ pub fn register(
             }
             Err(why) => detection.nose = format!("not fitted: {why}"),
         }
+    } else {
+        // The user's landmarks say where the features are: pulled onto their points as the
+        // detector's brows are, but for the jaw line (3D annotations place it least
+        // consistently) and the inner lips (ICT's inner-lip vertices lie inside the lips'
+        // seam, iBUG's points on the visible contact line; the reported landmarks follow
+        // iBUG there, `landmarks::inner_lips_by_convention`). The levels alone left james's
+        // own 68 at 2.66 mm from the registered landmarks (docs/real-scans.md).
+        for (&i, &(v, p)) in user_ibug.iter().zip(&lm_scan) {
+            if (17..60).contains(&i) {
+                pulled.push((v as usize, p));
+            }
+        }
+        held_eyes.retain(|i| !user_ibug.contains(i));
     }
-    if !pulled.is_empty() {
-        y = landmark_pass(&region, &frame, &y, &pulled, &lid_vertices(template, &region, &held_eyes), options.stiffness[0], cos_max)?;
+    // (No non-rigid levels, no pass: an identity fit alone stays one.)
+    if let (false, Some(&coarsest)) = (pulled.is_empty(), options.stiffness.first()) {
+        y = landmark_pass(&region, &frame, &y, &pulled, &lid_vertices(template, &region, &held_eyes), coarsest, cos_max)?;
     }
     stages.push(stage_report("non-rigid ICP", t3, &frame, &y, &region, cos_max));
 

@@ -114,6 +114,22 @@ fn james_with_the_detector_is_within_the_landmark_target() {
     assert!(group("nose") < 2.0 && group("mouth") < 2.4, "{groups:?}");
 }
 
+/// james with its own 68 annotated landmarks given (`--landmarks james.ljson`): the
+/// registered landmarks land on them (the jaw line and the inner lips aside: neither is
+/// pulled, docs/registration.md), where the non-rigid levels alone left them 2.66 mm off.
+#[test]
+fn given_landmarks_are_where_the_registered_face_puts_them() {
+    let mesh = &james().0;
+    let lm = landmarks::read(&real("james/james.ljson")).unwrap();
+    let scan = Scan::from_mesh(mesh, Path::new("james.obj")).unwrap();
+    let reg = register(template(), scan, Some((&lm, &real("james/james.ljson"))), &Options::default(), &Silent).unwrap();
+    assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
+    let (mean, groups) = james_errors(&reg, "its own landmarks given");
+    // Measured 0.30 mm (brows 0.05, nose 0.08, eyes 0.09, mouth 0.66: its inner lips).
+    assert!(mean < 0.5, "{mean:.2} mm: {groups:?}");
+    assert!(groups.iter().filter(|g| ["brows", "nose", "eyes"].contains(&g.group)).all(|g| g.mean < 0.3), "{groups:?}");
+}
+
 /// james without its albedo (an untextured scan) and with the detector: the detector sees
 /// only the shading, so its points are not used as landmarks and the registration is the
 /// geometry's (docs/real-scans.md, "Untextured scans": with them james was 3.26 mm, the
