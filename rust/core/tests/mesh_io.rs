@@ -38,6 +38,7 @@ fn fixture() -> Mesh {
         positions,
         uvs,
         normals,
+        colors: Vec::new(),
         faces,
         material_library: Some("look.mtl".into()),
         materials: vec![FaceRun { name: "M_A".into(), first_face: 0 }, FaceRun { name: "M_B".into(), first_face: 2 }],
@@ -181,7 +182,7 @@ fn malformed_files_give_specific_errors() {
     let missing = read_mesh(&dir.path().join("absent.obj")).unwrap_err();
     assert!(matches!(missing, MeshError::Io { .. }), "{missing}");
     assert!(missing.to_string().contains("absent.obj"));
-    let unknown = read_mesh(&dir.path().join("mesh.stl")).unwrap_err();
+    let unknown = read_mesh(&dir.path().join("mesh.off")).unwrap_err();
     assert!(unknown.to_string().contains("unsupported mesh format"), "{unknown}");
 }
 
@@ -204,4 +205,38 @@ fn coordinates_beyond_the_limit_are_refused_by_both_readers() {
     ply::write(&m, &mut buf, PlyOptions { encoding: Encoding::BinaryLittleEndian, faces: true }).unwrap();
     let e = ply::parse(&buf, Path::new("big.ply")).unwrap_err().to_string();
     assert!(e.contains("vertex 3 has a coordinate outside ±1e6"), "{e}");
+}
+
+/// Vertex colours, as scanners write them: PLY `red green blue` as uchar (0–255),
+/// ushort or float, OBJ `v x y z r g b` as 0–1 or 0–255; put in [0, 1], and written back.
+#[test]
+fn vertex_colours_are_read_in_every_layout_and_written_back() {
+    let head = |ty: &str| format!("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nproperty {ty} red\nproperty {ty} green\nproperty {ty} blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n");
+    let expected = vec![Vec3::new(1.0, 0.0, 0.6), Vec3::new(0.2, 0.4, 0.6), Vec3::ZERO];
+    let cases: Vec<(&str, String)> = vec![
+        ("uchar", format!("{}0 0 0 255 0 153\n1 0 0 51 102 153\n0 1 0 0 0 0\n3 0 1 2\n", head("uchar"))),
+        ("ushort", format!("{}0 0 0 65535 0 39321\n1 0 0 13107 26214 39321\n0 1 0 0 0 0\n3 0 1 2\n", head("ushort"))),
+        ("float", format!("{}0 0 0 1 0 0.6\n1 0 0 0.2 0.4 0.6\n0 1 0 0 0 0\n3 0 1 2\n", head("float"))),
+    ];
+    for (ty, text) in cases {
+        let m = ply::parse(text.as_bytes(), Path::new("c.ply")).unwrap();
+        assert!(m.colors.iter().zip(&expected).all(|(a, b)| a.distance(*b) < 1e-6), "{ty}: {:?}", m.colors);
+    }
+    let obj01 = obj::parse(b"v 0 0 0 1 0 0.6\nv 1 0 0 0.2 0.4 0.6\nv 0 1 0 0 0 0\nf 1 2 3\n", Path::new("c.obj")).unwrap();
+    let obj255 = obj::parse(b"v 0 0 0 255 0 153\nv 1 0 0 51 102 153\nv 0 1 0 0 0 0\nf 1 2 3\n", Path::new("c.obj")).unwrap();
+    for m in [&obj01, &obj255] {
+        assert!(m.colors.iter().zip(&expected).all(|(a, b)| a.distance(*b) < 1e-6), "{:?}", m.colors);
+    }
+    // Colours on only some vertices are not kept (a vertex's `w`, or a partial export).
+    let partial = obj::parse(b"v 0 0 0 1 0 0\nv 1 0 0\nv 0 1 0 1\nf 1 2 3\n", Path::new("p.obj")).unwrap();
+    assert!(partial.colors.is_empty());
+    // Written back: OBJ as given, PLY as uchar (so within half a step of 1/255).
+    let back = obj::parse(&obj_text(&obj01), Path::new("b.obj")).unwrap();
+    assert_eq!(back.colors, obj01.colors);
+    for encoding in [Encoding::Ascii, Encoding::BinaryLittleEndian, Encoding::BinaryBigEndian] {
+        let mut bytes = Vec::new();
+        ply::write(&obj01, &mut bytes, PlyOptions { encoding, faces: true }).unwrap();
+        let m = ply::parse(&bytes, Path::new("b.ply")).unwrap();
+        assert!(m.colors.iter().zip(&expected).all(|(a, b)| a.distance(*b) < 0.5 / 255.0 * 1.8), "{encoding:?}: {:?}", m.colors);
+    }
 }

@@ -77,6 +77,19 @@ pub fn register_scan(
     Ok(Registered { registration: reg, report })
 }
 
+/// A coloured scan without an albedo map: its vertex colours as an albedo in a UV layout
+/// of its own (`albedo::vertex_color_atlas`), so the detector sees the face's colours and
+/// the transfer brings them into the template's tiles. Otherwise the scan as it is.
+pub fn vertex_colors_as_albedo(mesh: Mesh, albedo: Option<Arc<Texture>>) -> (Mesh, Option<Arc<Texture>>, bool) {
+    if albedo.is_some() {
+        return (mesh, albedo, false);
+    }
+    match facerig_register::albedo::vertex_color_atlas(&mesh) {
+        Some((atlas, texture)) => (atlas, Some(Arc::new(texture)), true),
+        None => (mesh, None, false),
+    }
+}
+
 /// Reads a scan file once (bytes → SHA-256 and mesh).
 pub fn read_scan(path: &Path) -> Result<(Mesh, String)> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read the scan", path.display()))?;
@@ -113,7 +126,8 @@ pub fn read_neutral(
                 path.display()
             );
         }
-        let r = register_scan(template, &mesh, path, landmarks, None, options, progress)
+        let (mesh, colors, _) = vertex_colors_as_albedo(mesh, None);
+        let r = register_scan(template, &mesh, path, landmarks, colors, options, progress)
             .with_context(|| format!("{}: automatic registration ({why})", path.display()))?;
         inputs.insert("registered".to_owned(), "auto".to_owned());
         let report = serde_json::json!({ "scan": { "file": path, "sha256": sha, "registration": r.report } });
@@ -187,8 +201,9 @@ pub fn register_to_folder<T: Borrow<Template>>(
         };
         (albedo.join().expect("albedo reader thread"), inputs())
     });
-    let albedo = albedo?.map(Arc::new);
     let (reference, template, mesh) = inputs?;
+    let (mesh, albedo, from_colors) = vertex_colors_as_albedo(mesh, albedo?.map(Arc::new));
+    let albedo_source = if from_colors { Some(r.scan.clone()) } else { r.albedo.clone() };
     let template = template.borrow();
     let Registered { registration: reg, mut report } = register_scan(template, &mesh, &r.scan, r.landmarks.as_deref(), albedo.clone(), &r.options, progress)?;
     if let (Some(reference), Some(path)) = (&reference, &r.check_landmarks) {
@@ -199,7 +214,7 @@ pub fn register_to_folder<T: Borrow<Template>>(
     neutral.positions = reg.positions.clone();
     write_mesh(&neutral, &dir.join("neutral.obj"))?;
     let mut files = vec!["neutral.obj".to_owned()];
-    if let (Some(tex), Some(path)) = (&albedo, &r.albedo) {
+    if let (Some(tex), Some(path)) = (&albedo, &albedo_source) {
         let (tiles, albedo_report) = transfer_albedo(template, &reg, tex, r.texture_size, progress)
             .with_context(|| format!("{}: albedo transfer", path.display()))?;
         let mask = PngOptions::LINEAR16.with_compression(PngCompression::Fast);
@@ -213,7 +228,7 @@ pub fn register_to_folder<T: Borrow<Template>>(
         // Encoded side by side (each file is one deflate stream on one core).
         pngs.par_iter().try_for_each(|(name, texture, options)| write_png(&dir.join(name), texture, *options))?;
         files.extend(pngs.into_iter().map(|p| p.0));
-        report["albedo"] = serde_json::json!({ "file": path, "transfer": albedo_report });
+        report["albedo"] = serde_json::json!({ "file": path, "source": if from_colors { "the scan's vertex colours" } else { "texture" }, "transfer": albedo_report });
     }
     let heat = residual_heatmap(template, &reg.vertex_residual_mm, 512);
     write_png(&dir.join("residual.png"), &heat, PngOptions::SRGB8)?;

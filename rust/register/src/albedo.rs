@@ -651,3 +651,96 @@ mod tests {
         assert!(!known[52 * 80 + 72], "an island with no known texel stays unknown");
     }
 }
+
+/// Texels a [`vertex_color_atlas`] may use (4096²): cells shrink with the triangle count.
+const ATLAS_TEXELS: usize = 4096 * 4096;
+
+/// A scan's vertex colours as an albedo texture with a UV layout of its own, so that the
+/// detector's renders and the albedo transfer read a coloured scan as they read a scanned
+/// texture. Each triangle (polygons fanned) gets a square cell of texels, 3 to 8 on a side
+/// (within [`ATLAS_TEXELS`]), its corners at the centres of three of the cell's corner
+/// texels: a bilinear read anywhere on the triangle stays inside its cell. Every texel of
+/// the cell holds the triangle's colour interpolated at its centre (barycentrics clamped
+/// to the triangle), decoded from the colours' sRGB to the linear values textures hold.
+/// Returns the triangulated mesh with those UVs and the texture; `None` without colours.
+pub fn vertex_color_atlas(mesh: &facerig_core::Mesh) -> Option<(facerig_core::Mesh, Texture)> {
+    if mesh.colors.is_empty() || mesh.colors.len() != mesh.positions.len() {
+        return None;
+    }
+    let triangles: Vec<[u32; 3]> = (0..mesh.faces.len())
+        .flat_map(|f| {
+            let c = mesh.faces.face(f);
+            (1..c.len().saturating_sub(1)).map(move |k| [c[0], c[k], c[k + 1]])
+        })
+        .collect();
+    if triangles.is_empty() {
+        return None;
+    }
+    let cell = ((ATLAS_TEXELS / triangles.len()) as f64).sqrt().floor().clamp(3.0, 8.0) as usize;
+    let columns = (triangles.len() as f64).sqrt().ceil() as usize;
+    let rows = triangles.len().div_ceil(columns);
+    let (width, height) = (columns * cell, rows * cell);
+    let linear: Vec<[f32; 3]> = mesh.colors.iter().map(|c| c.to_array().map(|v| facerig_textures::io::png::srgb_to_linear(v as f64) as f32)).collect();
+    let span = (cell - 1) as f32;
+    let mut data = vec![0.0f32; width * height * 3];
+    data.par_chunks_mut(width * 3 * cell).enumerate().for_each(|(row, band)| {
+        for col in 0..columns {
+            let Some(t) = triangles.get(row * columns + col) else { break };
+            let [a, b, c] = t.map(|v| linear[v as usize]);
+            for y in 0..cell {
+                for x in 0..cell {
+                    // Barycentrics of the texel centre: corner b along x, c along y.
+                    let (wb, wc) = (x as f32 / span, y as f32 / span);
+                    let (wb, wc) = if wb + wc > 1.0 { (wb / (wb + wc), wc / (wb + wc)) } else { (wb, wc) };
+                    let wa = 1.0 - wb - wc;
+                    let texel = &mut band[(y * width + col * cell + x) * 3..][..3];
+                    for k in 0..3 {
+                        texel[k] = wa * a[k] + wb * b[k] + wc * c[k];
+                    }
+                }
+            }
+        }
+    });
+    let mut out = facerig_core::Mesh { positions: mesh.positions.clone(), colors: mesh.colors.clone(), ..Default::default() };
+    for (i, t) in triangles.iter().enumerate() {
+        let (x0, y0) = ((i % columns * cell) as f32, (i / columns * cell) as f32);
+        for (dx, dy) in [(0.5, 0.5), (cell as f32 - 0.5, 0.5), (0.5, cell as f32 - 0.5)] {
+            out.uvs.push(Vec2::new((x0 + dx) / width as f32, 1.0 - (y0 + dy) / height as f32));
+        }
+        out.faces.vertices.extend_from_slice(t);
+        out.faces.uvs.extend([3 * i as u32, 3 * i as u32 + 1, 3 * i as u32 + 2]);
+        out.faces.offsets.push(out.faces.vertices.len() as u32);
+    }
+    Some((out, Texture::from_data(width, height, 3, data)))
+}
+
+#[cfg(test)]
+mod atlas_tests {
+    use super::*;
+    use facerig_textures::io::png::srgb_to_linear;
+
+    #[test]
+    fn the_atlas_gives_back_the_interpolated_vertex_colours() {
+        // A quad (fanned into two triangles) and a triangle, four different colours.
+        let mut mesh = facerig_core::Mesh {
+            positions: vec![Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y, Vec3::new(2.0, 0.0, 0.0)],
+            colors: vec![Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0), Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.8, 0.6, 0.2), Vec3::splat(0.5)],
+            ..Default::default()
+        };
+        mesh.faces.vertices = vec![0, 1, 2, 3, 1, 4, 2];
+        mesh.faces.offsets = vec![0, 4, 7];
+        let (atlas, texture) = vertex_color_atlas(&mesh).unwrap();
+        assert_eq!(atlas.faces.len(), 3);
+        let lin = |c: Vec3| c.to_array().map(|v| srgb_to_linear(v as f64) as f32);
+        for f in 0..atlas.faces.len() {
+            let (v, t) = (atlas.faces.face(f), atlas.faces.face_uvs(f));
+            for bary in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0 / 3.0; 3], [0.6, 0.3, 0.1]] {
+                let uv: Vec2 = (0..3).map(|k| atlas.uvs[t[k] as usize] * bary[k]).sum();
+                let want: Vec<f32> = (0..3).map(|ch| (0..3).map(|k| bary[k] * lin(mesh.colors[v[k] as usize])[ch]).sum()).collect();
+                let got = bilinear_wrap(&texture, uv);
+                assert!(got.iter().zip(&want).all(|(a, b)| (a - b).abs() < 0.02), "face {f} at {bary:?}: {got:?} vs {want:?}");
+            }
+        }
+        assert!(vertex_color_atlas(&facerig_core::Mesh { colors: Vec::new(), ..mesh }).is_none());
+    }
+}

@@ -365,6 +365,7 @@ pub fn make_scan(template: &Template, truth: &[Vec3], options: &ScanOptions) -> 
         positions: order.iter().map(|&v| raw_from_truth.apply(positions[v as usize])).collect(),
         uvs,
         normals: Vec::new(),
+        colors: Vec::new(),
         faces: Polygons {
             offsets: (0..=tris.len() as u32).map(|f| 3 * f).collect(),
             vertices: tris.iter().flat_map(|t| t.map(|v| remap[v as usize])).collect(),

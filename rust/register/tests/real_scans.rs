@@ -130,6 +130,31 @@ fn given_landmarks_are_where_the_registered_face_puts_them() {
     assert!(groups.iter().filter(|g| ["brows", "nose", "eyes"].contains(&g.group)).all(|g| g.mean < 0.3), "{groups:?}");
 }
 
+/// james as a coloured scan without a texture (what structured-light scanners write: PLY
+/// `red green blue` per vertex): its albedo sampled at each vertex, the UVs dropped. The
+/// colours become an albedo in a layout of their own (`albedo::vertex_color_atlas`), the
+/// detector sees the face and its points are used: measured 2.09 mm (2.02 through the CLI
+/// from a PLY of nearest-texel colours), where the same scan without colours is an
+/// untextured one (2.73, brows 6.04) and with its texture 1.93.
+#[test]
+fn a_coloured_scan_without_a_texture_is_registered_from_its_colours() {
+    let mesh = &james().0;
+    let albedo = facerig_textures::io::read_albedo(&real("james/james_albedo.png")).unwrap();
+    let mut coloured = facerig_core::Mesh { positions: mesh.positions.clone(), faces: facerig_core::mesh::Polygons { uvs: Vec::new(), normals: Vec::new(), ..mesh.faces.clone() }, ..Default::default() };
+    coloured.colors = vec![Vec3::ZERO; mesh.positions.len()];
+    for (corner, &v) in mesh.faces.vertices.iter().enumerate() {
+        let rgb = facerig_register::albedo::bilinear_wrap(&albedo, mesh.uvs[mesh.faces.uvs[corner] as usize]);
+        coloured.colors[v as usize] = Vec3::from(rgb.map(|c| facerig_textures::io::png::linear_to_srgb(c as f64) as f32));
+    }
+    let (atlas, texture) = facerig_register::albedo::vertex_color_atlas(&coloured).unwrap();
+    let options = Options { albedo: Some(std::sync::Arc::new(texture)), ..with_detector() };
+    let reg = register_mesh(&atlas, "james_coloured.ply", &options).unwrap();
+    assert!(reg.quality.plausible, "{:?}", reg.quality.reasons);
+    assert_eq!(reg.detection.status, "used", "{}", reg.detection.status);
+    let (mean, groups) = james_errors(&reg, "vertex colours, no texture");
+    assert!(mean < 2.3, "{mean:.2} mm: {groups:?}");
+}
+
 /// james without its albedo (an untextured scan) and with the detector: the detector sees
 /// only the shading, so its points are not used as landmarks and the registration is the
 /// geometry's (docs/real-scans.md, "Untextured scans": with them james was 3.26 mm, the

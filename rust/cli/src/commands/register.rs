@@ -19,7 +19,8 @@ pub struct RegisterArgs {
     /// The raw scan (.obj, .ply or .stl), any topology.
     #[arg(long, value_name = "RAW.obj|.ply|.stl")]
     pub scan: PathBuf,
-    /// The scan's albedo (PNG or EXR) in the scan's own UV layout.
+    /// The scan's albedo (PNG or EXR) in the scan's own UV layout. Without it, a scan with
+    /// vertex colours (PLY red/green/blue, OBJ `v x y z r g b`) has them used instead.
     #[arg(long, value_name = "TEX.png")]
     pub albedo: Option<PathBuf>,
     /// Landmarks on the scan, in its own units: the iBUG 68 points (or the 51 without the

@@ -90,6 +90,10 @@ pub struct Mesh {
     pub positions: Vec<Vec3>,
     pub uvs: Vec<Vec2>,
     pub normals: Vec<Vec3>,
+    /// One colour per vertex (R, G, B in [0, 1], display-encoded sRGB as scanners write
+    /// them: PLY `red green blue`, OBJ `v x y z r g b`), or empty when the file has none.
+    /// What an untextured-but-coloured scan has instead of an albedo map.
+    pub colors: Vec<Vec3>,
     pub faces: Polygons,
     /// `mtllib` of an OBJ, kept so a written OBJ still finds its materials.
     pub material_library: Option<String>,

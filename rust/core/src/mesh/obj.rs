@@ -9,7 +9,7 @@ use std::path::Path;
 
 /// Parses OBJ text; `path` only names the file in errors.
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
-    let mut p = Parser { path, line: 0, mesh: Mesh::default(), corner_kind: None };
+    let mut p = Parser { path, line: 0, mesh: Mesh::default(), corner_kind: None, colors: Vec::new() };
     // Rough pre-sizing from the byte count keeps the hot loop free of re-allocations.
     p.mesh.positions.reserve(bytes.len() / 100);
     p.mesh.faces.vertices.reserve(bytes.len() / 40);
@@ -27,6 +27,9 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
     if p.mesh.positions.is_empty() {
         return Err(MeshError::malformed(path, Location::File, "no vertices (no 'v' line): not an OBJ mesh"));
     }
+    if p.colors.len() == p.mesh.positions.len() {
+        p.mesh.colors = unit_colors(std::mem::take(&mut p.colors));
+    }
     Ok(p.mesh)
 }
 
@@ -34,6 +37,15 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, MeshError> {
 pub fn read(path: &Path) -> Result<Mesh, MeshError> {
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, "read", e))?;
     parse(&bytes, path)
+}
+
+/// OBJ vertex colours put in [0, 1]: writers use 0–1 floats (MeshLab) or 0–255, told
+/// apart by the largest value; anything not finite or negative becomes 0.
+fn unit_colors(mut colors: Vec<Vec3>) -> Vec<Vec3> {
+    let max = colors.iter().map(|c| c.max_element()).fold(0.0f32, |m, v| if v.is_finite() { m.max(v) } else { m });
+    let scale = if max > 1.0 { 1.0 / 255.0 } else { 1.0 };
+    colors.iter_mut().for_each(|c| *c = (*c * scale).map(|v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }));
+    colors
 }
 
 /// Which index slots the corners of this file carry: `v`, `v/vt`, `v//vn` or `v/vt/vn`.
@@ -48,6 +60,8 @@ struct Parser<'a> {
     line: usize,
     mesh: Mesh,
     corner_kind: Option<CornerKind>,
+    /// `r g b` of the `v` lines that have them (kept only if every one does).
+    colors: Vec<Vec3>,
 }
 
 fn tokens(line: &[u8]) -> impl Iterator<Item = &[u8]> {
@@ -65,8 +79,13 @@ impl Parser<'_> {
         match keyword {
             b"v" => {
                 let [x, y, z] = self.floats::<3>(&mut it, "vertex")?;
-                // Optional w or r g b after xyz are allowed and ignored.
                 self.mesh.positions.push(Vec3::new(x, y, z));
+                // An optional w is ignored; `r g b` after xyz (MeshLab's and scanners'
+                // vertex colours) are kept when every vertex has them.
+                let rest: Vec<f32> = it.filter_map(|t| std::str::from_utf8(t).ok()?.parse().ok()).collect();
+                if let [r, g, b] = rest[..] {
+                    self.colors.push(Vec3::new(r, g, b));
+                }
             }
             b"vt" => {
                 let [u, v] = self.floats::<2>(&mut it, "texture coordinate")?;
@@ -201,8 +220,15 @@ pub fn write(mesh: &Mesh, w: &mut dyn Write) -> io::Result<()> {
     if let Some(lib) = &mesh.material_library {
         writeln!(w, "mtllib {lib}")?;
     }
-    for p in &mesh.positions {
-        writeln!(w, "v {} {} {}", p.x, p.y, p.z)?;
+    let colors = mesh.colors.len() == mesh.positions.len();
+    for (i, p) in mesh.positions.iter().enumerate() {
+        match colors {
+            true => {
+                let c = mesh.colors[i];
+                writeln!(w, "v {} {} {} {} {} {}", p.x, p.y, p.z, c.x, c.y, c.z)?
+            }
+            false => writeln!(w, "v {} {} {}", p.x, p.y, p.z)?,
+        }
     }
     for t in &mesh.uvs {
         writeln!(w, "vt {} {}", t.x, t.y)?;

@@ -1,7 +1,8 @@
 //! Stanford PLY: ASCII, binary little- and big-endian; vertex-only files (the
 //! capture database's scans) and files with faces. Vertex `x y z` (any numeric type),
-//! optional `nx ny nz`, and a face list named `vertex_indices` or `vertex_index` are
-//! read; other properties and elements are skipped.
+//! optional `nx ny nz`, optional colours `red green blue` (or `diffuse_*`), and a face
+//! list named `vertex_indices` or `vertex_index` are read; other properties and elements
+//! are skipped.
 
 use super::{Location, Mesh, MeshError};
 use glam::Vec3;
@@ -335,6 +336,21 @@ fn read_vertices(el: &Element, values: &mut dyn Values, path: &Path, mesh: &mut 
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
     };
+    // Vertex colours: integers over their type's full range (uchar 255, ushort 65535),
+    // floats as they are, each put in [0, 1].
+    let color = ["red", "green", "blue"]
+        .iter()
+        .map(|&c| slot(c).or_else(|| slot(&format!("diffuse_{c}"))))
+        .collect::<Option<Vec<usize>>>()
+        .map(|k| {
+            let full = match &el.properties[k[0]] {
+                Property::Scalar { ty: Scalar::U8 | Scalar::I8, .. } => 255.0,
+                Property::Scalar { ty: Scalar::U16 | Scalar::I16, .. } => 65535.0,
+                Property::Scalar { ty: Scalar::U32 | Scalar::I32, .. } => 4294967295.0,
+                _ => 1.0,
+            };
+            ([k[0], k[1], k[2]], full)
+        });
     mesh.positions.reserve(el.count);
     let mut record = vec![0.0f64; el.properties.len()];
     for i in 0..el.count {
@@ -363,6 +379,10 @@ fn read_vertices(el: &Element, values: &mut dyn Values, path: &Path, mesh: &mut 
             ));
         }
         mesh.positions.push(pos);
+        if let Some(([r, g, b], full)) = color {
+            let unit = |v: f64| if v.is_finite() { (v / full).clamp(0.0, 1.0) as f32 } else { 0.0 };
+            mesh.colors.push(Vec3::new(unit(record[r]), unit(record[g]), unit(record[b])));
+        }
         if let Some([a, b, c]) = normal {
             mesh.normals.push(Vec3::new(record[a] as f32, record[b] as f32, record[c] as f32));
         }
@@ -416,7 +436,8 @@ pub fn read(path: &Path) -> Result<Mesh, MeshError> {
     parse(&bytes, path)
 }
 
-/// Writes positions, normals (when every vertex has one) and, optionally, faces.
+/// Writes positions, normals and colours (when every vertex has one; colours as uchar)
+/// and, optionally, faces.
 /// Binary output is little-endian; ASCII floats are shortest-exact, so both read back
 /// bit for bit. Texture coordinates are not written: PLY has no standard for seams.
 pub fn write(mesh: &Mesh, w: &mut dyn Write, options: PlyOptions) -> io::Result<()> {
@@ -431,6 +452,10 @@ pub fn write(mesh: &Mesh, w: &mut dyn Write, options: PlyOptions) -> io::Result<
     writeln!(w, "element vertex {}\nproperty float x\nproperty float y\nproperty float z", mesh.positions.len())?;
     if normals {
         writeln!(w, "property float nx\nproperty float ny\nproperty float nz")?;
+    }
+    let colors = !mesh.colors.is_empty() && mesh.colors.len() == mesh.positions.len();
+    if colors {
+        writeln!(w, "property uchar red\nproperty uchar green\nproperty uchar blue")?;
     }
     // A uchar corner count caps polygons at 255 corners; wider ones need a wider count.
     let wide = mesh.faces.max_corners() > 255;
@@ -448,13 +473,15 @@ pub fn write(mesh: &Mesh, w: &mut dyn Write, options: PlyOptions) -> io::Result<
             let n = mesh.normals[i];
             vals.extend([n.x, n.y, n.z]);
         }
+        let rgb: Vec<u8> = if colors { mesh.colors[i].to_array().iter().map(|&c| (c.clamp(0.0, 1.0) * 255.0).round() as u8).collect() } else { Vec::new() };
         if options.encoding == Encoding::Ascii {
-            let text: Vec<String> = vals.iter().map(|v| v.to_string()).collect();
+            let text: Vec<String> = vals.iter().map(|v| v.to_string()).chain(rgb.iter().map(|c| c.to_string())).collect();
             writeln!(w, "{}", text.join(" "))?;
         } else {
             for v in vals {
                 w.write_all(&f32b(v))?;
             }
+            w.write_all(&rgb)?;
         }
     }
     if faces {

@@ -142,6 +142,7 @@ pub(crate) fn parse(bytes: &[u8], path: &Path, digest: &str) -> Result<Option<Ra
         positions: bytemuck::pod_collect_to_vec::<u8, Vec3>(tensor("neutral.positions")?),
         uvs: bytemuck::pod_collect_to_vec::<u8, Vec2>(tensor("neutral.uvs")?),
         normals: Vec::new(),
+        colors: Vec::new(),
         faces: Polygons {
             offsets: bytemuck::pod_collect_to_vec(tensor("faces.offsets")?),
             vertices: bytemuck::pod_collect_to_vec(tensor("faces.vertices")?),

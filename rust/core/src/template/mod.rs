@@ -267,6 +267,7 @@ pub mod fuzzing {
             positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::ONE],
             uvs: vec![Vec2::ZERO, Vec2::X, Vec2::Y, Vec2::ONE],
             normals: Vec::new(),
+            colors: Vec::new(),
             faces: Polygons { offsets: vec![0, 3, 6], vertices: vec![0, 1, 2, 1, 3, 2], uvs: vec![0, 1, 2, 1, 3, 2], normals: Vec::new() },
             material_library: Some("m.mtl".into()),
             materials: vec![FaceRun { name: "skin".into(), first_face: 0 }],
