@@ -39,7 +39,7 @@ const OBJ_DICT: &[&str] = &["v ", "vt ", "vn ", "f ", "/", "//", "\n", "#", "use
 const PLY_DICT: &[&str] = &[
     "ply\n", "format ascii 1.0\n", "format binary_little_endian 1.0\n", "format binary_big_endian 1.0\n",
     "element vertex 4000000000\n", "element face 4294967295\n", "property float x\n", "property double y\n",
-    "property list uchar int vertex_indices\n", "property list uint uint vertex_indices\n", "property uchar red\n",
+    "property list uchar int vertex_indices\n", "property list uint uint vertex_indices\n", "property uchar red\n", "property float green\n", "property ushort blue\n",
     "end_header\n", "comment x\n", "\n", " ",
 ];
 const JSON_DICT: &[&str] = &["[", "]", "{", "}", ",", ":", "null", "true", "\"", "[0,0,0]", "\"points\":", "\"vertices\":", "\"landmarks\":", "\"groups\":", "1e999", "n_points:", "version: 1\n", "'shape': (", "'descr': '>f4'", "True", " nan nan nan\n", ";"];
@@ -52,6 +52,7 @@ fn obj_seeds() -> Vec<Vec<u8>> {
         b"v 0 0 0 1\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n".to_vec(),
         b"v 0.5 -2.25e-3 1E2\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\no part\ns off\nl 1 2\n".to_vec(),
         b"v 0 0 0\r\nv 1 0 0\r\nv 0 1 0\r\nf 1 2 3\r\n".to_vec(),
+        b"v 0 0 0 1 0.5 0\nv 1 0 0 0 1 0.25\nv 0 1 0 0.2 0.2 1\nf 1 2 3\n".to_vec(),
     ]
 }
 
@@ -61,6 +62,7 @@ fn ply_seeds() -> Vec<Vec<u8>> {
     let mut out = vec![
         b"ply\nformat ascii 1.0\ncomment seed\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n".to_vec(),
         b"ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nelement face 1\nproperty list uchar uint vertex_indices\nend_header\n0 0 0 0 0 1 255\n1 0 0 0 0 1 0\n0 1 0 0 0 1 9\n3 0 1 2\n".to_vec(),
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty ushort blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0 255 0 65535\n1 0 0 9 99 999\n0 1 0 0 0 0\n3 0 1 2\n".to_vec(),
     ];
     for encoding in [Encoding::BinaryLittleEndian, Encoding::BinaryBigEndian, Encoding::Ascii] {
         for faces in [true, false] {

@@ -662,9 +662,15 @@ const ATLAS_TEXELS: usize = 4096 * 4096;
 /// texels: a bilinear read anywhere on the triangle stays inside its cell. Every texel of
 /// the cell holds the triangle's colour interpolated at its centre (barycentrics clamped
 /// to the triangle), decoded from the colours' sRGB to the linear values textures hold.
-/// Returns the triangulated mesh with those UVs and the texture; `None` without colours.
+/// Returns the triangulated mesh with those UVs and the texture; `None` without colours,
+/// or with colours that are all the same (some exporters write white or black for every
+/// vertex: no face to see, and no albedo to transfer).
 pub fn vertex_color_atlas(mesh: &facerig_core::Mesh) -> Option<(facerig_core::Mesh, Texture)> {
     if mesh.colors.is_empty() || mesh.colors.len() != mesh.positions.len() {
+        return None;
+    }
+    let (lo, hi) = mesh.colors.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), c| (lo.min(*c), hi.max(*c)));
+    if (hi - lo).max_element() < 1.0 / 64.0 {
         return None;
     }
     let triangles: Vec<[u32; 3]> = (0..mesh.faces.len())
@@ -741,6 +747,7 @@ mod atlas_tests {
                 assert!(got.iter().zip(&want).all(|(a, b)| (a - b).abs() < 0.02), "face {f} at {bary:?}: {got:?} vs {want:?}");
             }
         }
+        assert!(vertex_color_atlas(&facerig_core::Mesh { colors: vec![Vec3::ONE; 5], ..mesh.clone() }).is_none(), "all white");
         assert!(vertex_color_atlas(&facerig_core::Mesh { colors: Vec::new(), ..mesh }).is_none());
     }
 }
