@@ -124,6 +124,12 @@ pub struct Scan {
     pub boundary_edge: Vec<[bool; 3]>,
 }
 
+/// For each vertex, the first vertex at the same position (bit for bit, `-0.0` as `0.0`).
+fn welded_ids(positions: &[Vec3]) -> Vec<u32> {
+    let mut first: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
+    positions.iter().enumerate().map(|(i, p)| *first.entry((*p + Vec3::ZERO).to_array().map(f32::to_bits)).or_insert(i as u32)).collect()
+}
+
 impl Scan {
     /// Checks and prepares a mesh read from `path`.
     pub fn from_mesh(mesh: &Mesh, path: &Path) -> Result<Scan, RegisterError> {
@@ -174,6 +180,16 @@ impl Scan {
         }
         if triangles.is_empty() {
             return Err(err(format!("all {degenerate} triangles have zero area (degenerate faces)")));
+        }
+        // Corners at one position are one vertex of the surface: exports split vertices
+        // at UV seams and normal creases, and some write every triangle with its own
+        // three (a soup). Unwelded, every seam is a boundary and the surface falls apart
+        // into islands (james as a soup was refused: its pose ambiguous). The triangles
+        // name the first vertex at each position; `raw_positions` stays the file's, so
+        // landmark vertex ids keep their meaning.
+        let first_at = welded_ids(&mesh.positions);
+        for t in &mut triangles {
+            *t = t.map(|i| first_at[i as usize]);
         }
         // The scan should be mostly sound; a mesh of mostly slivers is not a scan.
         if degenerate * 2 > triangles.len() + degenerate {

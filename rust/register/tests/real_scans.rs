@@ -247,6 +247,31 @@ fn fran_patch_in_metres() {
     let _ = DVec3::ZERO;
 }
 
+/// An export that splits every vertex (each triangle its own three corners, as some
+/// exporters write UV seams and normal creases, here everywhere): the registration welds
+/// corners at one position into one surface vertex and lands where the welded scan does.
+/// Unwelded, james as such a soup was refused (two poses 5° apart scoring alike).
+#[test]
+fn a_scan_with_split_vertices_registers_as_the_welded_one() {
+    let obj = read("fran/fran_cut.obj");
+    let mut soup = facerig_core::Mesh { uvs: obj.uvs.clone(), ..Default::default() };
+    for f in 0..obj.faces.len() {
+        for (&v, &t) in obj.faces.face(f).iter().zip(obj.faces.face_uvs(f)) {
+            soup.faces.vertices.push(soup.positions.len() as u32);
+            soup.faces.uvs.push(t);
+            soup.positions.push(obj.positions[v as usize]);
+        }
+        soup.faces.offsets.push(soup.faces.vertices.len() as u32);
+    }
+    let (a, b) = (register_mesh(&obj, "fran.obj", &Options::default()).unwrap(), register_mesh(&soup, "fran_soup.obj", &Options::default()).unwrap());
+    assert!(b.quality.plausible, "{:?}", b.quality.reasons);
+    assert_eq!((b.scale.unit, b.up_axis.as_str(), b.front_axis.as_str()), (a.scale.unit, a.up_axis.as_str(), a.front_axis.as_str()));
+    let apart: Vec<f32> = raw_landmarks(&a).iter().zip(raw_landmarks(&b)).map(|(p, q)| p.distance(q) * 1000.0).collect();
+    let mean = apart.iter().sum::<f32>() / apart.len() as f32;
+    eprintln!("fran welded vs split: registered landmarks {mean:.3} mm apart (mean)");
+    assert!(mean < 0.5, "{mean:.3} mm");
+}
+
 /// A scanner's STL export (a triangle soup, welded on reading) registers as the same scan
 /// as OBJ does: fran_cut written as binary STL and read back, its UVs gone.
 #[test]
