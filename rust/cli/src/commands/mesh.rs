@@ -50,6 +50,7 @@ pub fn run(cmd: MeshCommand, t: &TemplateArgs) -> Result<()> {
         "faces": mesh.face_count(),
         "texture_coordinates": mesh.uvs.len(),
         "normals": mesh.normals.len(),
+        "vertex_colors": !mesh.colors.is_empty(),
         "max_corners": mesh.faces.max_corners(),
         "materials": mesh.materials.iter().map(|m| &m.name).collect::<Vec<_>>(),
         "groups": mesh.groups.iter().map(|m| &m.name).collect::<Vec<_>>(),
@@ -67,6 +68,7 @@ pub fn run(cmd: MeshCommand, t: &TemplateArgs) -> Result<()> {
     println!("faces         {} (up to {} corners)", mesh.face_count(), mesh.faces.max_corners());
     println!("uvs           {}", mesh.uvs.len());
     println!("normals       {}", mesh.normals.len());
+    println!("colours       {}", if mesh.colors.is_empty() { "none" } else { "one per vertex (register uses them when no --albedo is given)" });
     if !mesh.materials.is_empty() {
         println!("materials     {}", mesh.materials.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(" "));
     }
