@@ -111,7 +111,7 @@ pub struct DetectionReport {
     pub nose: String,
     /// The eyes (iBUG 36–47): "registered" with each eye's openness against the template
     /// population's, or which eye was less open than any face the model knows and took the
-    /// population's eye placed by the rest of the face (`features::eye_openness`); empty
+    /// population's eye placed by the skin around it (`features::eye_openness`); empty
     /// with the user's landmarks.
     pub eyes: String,
     /// The detected iBUG 68 landmarks in the scan's own coordinates (null where not
@@ -1131,25 +1131,45 @@ fn closed_eyes(template: &Template, lm_vertices: &[u32], y: &[Vec3], report: &mu
     report.eyes = match closed.as_slice() {
         [] => format!("registered ({figures})"),
         k => format!(
-            "{} less open than {CLOSED_EYE_SD} sd below the population ({figures}): no lid evidence, the population's eye placed by the rest of the face",
+            "{} less open than {CLOSED_EYE_SD} sd below the population ({figures}): no lid evidence, the population's eye placed by the skin around it",
             k.iter().map(|&k| ["right", "left"][k]).collect::<Vec<_>>().join(" and ")
         ),
     };
     closed
 }
 
-/// The population's eye landmarks (iBUG 36–47) placed by the rest of the face: the mean
-/// face's landmark vertices moved by the similarity that fits its brows, nose and mouth
-/// landmarks onto the registered ones. The mean face, not the identity fit: the fit has
-/// followed the membrane that closed the eye (its eyes 4.19 mm from flame's annotation
-/// placed this way, the mean face's 3.21).
+/// How far from an eye's landmarks (their centroid, template rest shape) the skin that
+/// places the population's eye reaches: about the orbit's rim (the orbital opening is
+/// about 4 cm wide and 3.5 cm tall), so the brow's underside, the nose's side and the
+/// upper cheek, with the lids themselves ([`LID_RADIUS_CM`]) left out.
+const ORBIT_RADIUS_CM: f32 = 2.0;
+
+/// The population's eye landmarks (iBUG 36–47) placed by the skin around each eye: the
+/// mean face's landmark vertices of each eye moved by the rigid motion that fits the mean
+/// face's skin around that eye (within [`ORBIT_RADIUS_CM`] of it, outside its lids) onto
+/// the registered skin there. The mean face, not the identity fit: the fit has followed
+/// the membrane that closed the eye (its eyes 4.19 mm from flame's annotation). Each eye
+/// by its own orbit, not both by a similarity of the brows, nose and mouth: measured where
+/// the annotated eyes are open (so the estimate can be checked against them), the orbit
+/// places the mean face's eyes 1.70 / 2.43 mm from james's annotation and 2.17 / 1.94
+/// from demoFace's, the brows, nose and mouth 4.07 / 3.45 and 5.85 / 5.58
+/// (docs/real-scans.md); rigid, because the eye's size is the population's.
 fn population_eye(template: &Template, lm_vertices: &[u32], y: &[Vec3]) -> Result<Vec<Vec3>, RegisterError> {
     let neutral = &template.neutral.positions;
-    let rest: Vec<usize> = (17..36).chain(48..68).collect();
-    let x: Vec<DVec3> = rest.iter().map(|&i| neutral[lm_vertices[i] as usize].as_dvec3()).collect();
-    let t: Vec<DVec3> = rest.iter().map(|&i| y[lm_vertices[i] as usize].as_dvec3()).collect();
-    let s = umeyama(&x, &t, &vec![1.0; x.len()], true).ok_or_else(|| RegisterError::Failed("the registered brow, nose and mouth landmarks are degenerate".into()))?;
-    Ok((36..48).map(|i| s.apply(neutral[lm_vertices[i] as usize])).collect())
+    let mut placed = Vec::with_capacity(12);
+    for (k, eye) in crate::features::EYES.iter().enumerate() {
+        let corners: Vec<Vec3> = eye.iter().map(|&i| neutral[lm_vertices[i] as usize]).collect();
+        let centre = corners.iter().copied().sum::<Vec3>() / corners.len() as f32;
+        let orbit: Vec<usize> = (0..y.len())
+            .filter(|&v| neutral[v].distance(centre) <= ORBIT_RADIUS_CM && corners.iter().all(|c| c.distance(neutral[v]) > LID_RADIUS_CM))
+            .collect();
+        let x: Vec<DVec3> = orbit.iter().map(|&v| neutral[v].as_dvec3()).collect();
+        let t: Vec<DVec3> = orbit.iter().map(|&v| y[v].as_dvec3()).collect();
+        let motion = umeyama(&x, &t, &vec![1.0; x.len()], false)
+            .ok_or_else(|| RegisterError::Failed(format!("the registered skin around the {} eye is degenerate", ["right", "left"][k])))?;
+        placed.extend(corners.iter().map(|&p| motion.apply(p)));
+    }
+    Ok(placed)
 }
 
 /// After the non-rigid levels: landmark vertices (`targets`: dlib's brows, the nose line
@@ -1423,10 +1443,24 @@ mod tests {
         }
         assert_eq!(closed_eyes(&template, &lm, &y, &mut report), vec![0], "{}", report.eyes);
         assert!(report.eyes.starts_with("right less open"), "{}", report.eyes);
-        let placed = population_eye(&template, &lm, &template.neutral.positions).unwrap();
+        let region = Region::new(&template);
+        let skin = &template.neutral.positions[..region.count];
+        let placed = population_eye(&template, &lm, skin).unwrap();
         for (k, p) in placed.iter().enumerate() {
             let e = p.distance(template.neutral.positions[lm[36 + k] as usize]) * 10.0;
             assert!(e < 1e-3, "landmark {}: {e} mm from the template's own", 36 + k);
+        }
+        // Each eye follows the skin around it, not the other eye's: the right orbit's skin
+        // moved 3 mm towards the nose takes the right eye with it and leaves the left.
+        let right = crate::features::EYES[0].map(|i| skin[lm[i] as usize]);
+        let centre = right.iter().copied().sum::<Vec3>() / 6.0;
+        let shift = Vec3::new(0.3, 0.0, 0.0);
+        let moved: Vec<Vec3> = skin.iter().map(|&p| if p.distance(centre) < 2.5 { p + shift } else { p }).collect();
+        let placed = population_eye(&template, &lm, &moved).unwrap();
+        for (k, p) in placed.iter().enumerate() {
+            let expected = skin[lm[36 + k] as usize] + if k < 6 { shift } else { Vec3::ZERO };
+            let e = p.distance(expected) * 10.0;
+            assert!(e < 1e-2, "landmark {}: {e} mm from where its orbit puts it", 36 + k);
         }
     }
 
