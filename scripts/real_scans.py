@@ -3,7 +3,8 @@ no axes) then `generate` (defaults) on every real scan, with the figures of
 docs/real-scans.md: the scale and orientation found and how sure, the quality gate,
 the landmark error against the scan's own annotations (set-matched within each iBUG
 group), the assembly checks of the default rig, and the times. Optionally renders the
-contact sheets (Blender Cycles).
+contact sheet (Blender Cycles): per scan the raw scan and its rig at the neutral,
+jawOpen, both mouthSmile and both eyeBlink, stacked into OUT/real-scans.png.
 
     python3 scripts/real_scans.py [--out out/real-scans] [--only NAME] [--render]
         [--extra DIR]   # scans fetched by scripts/fetch-real-scans.sh (demoFace, flame-fitting's)
@@ -137,6 +138,29 @@ def table(rows):
     return "\n".join(lines)
 
 
+def contact_sheet(rows, out):
+    """One row per rendered scan: its name, the raw scan, then the rig's strip."""
+    from PIL import Image, ImageDraw
+
+    strips = [(r["scan"], [Image.open(os.path.join(out, p)).convert("RGB") for p in r["pictures"]]) for r in rows if r.get("pictures")]
+    if not strips:
+        return None
+    gap, label = 8, 14
+    width = max(raw.width + gap + rig.width for _, (raw, rig) in strips)
+    height = sum(label + max(raw.height, rig.height) + gap for _, (raw, rig) in strips)
+    sheet = Image.new("RGB", (width, height), (40, 42, 46))
+    draw = ImageDraw.Draw(sheet)
+    y = 0
+    for name, (raw, rig) in strips:
+        draw.text((4, y + 1), name, fill=(230, 230, 230))
+        sheet.paste(raw, (0, y + label))
+        sheet.paste(rig, (raw.width + gap, y + label))
+        y += label + max(raw.height, rig.height) + gap
+    path = os.path.join(out, "real-scans.png")
+    sheet.save(path)
+    return path
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "real-scans"))
@@ -161,6 +185,10 @@ def main():
         rows.append(one(name, scan, albedo, lm, source, a.out, a.render))
     json.dump(rows, open(os.path.join(a.out, "summary.json"), "w"), indent=1)
     print(table(rows))
+    if a.render:
+        sheet = contact_sheet(rows, a.out)
+        if sheet:
+            print(f"contact sheet: {sheet}", file=sys.stderr)
 
 
 if __name__ == "__main__":
