@@ -1158,16 +1158,16 @@ fn population_eye(template: &Template, lm_vertices: &[u32], y: &[Vec3]) -> Resul
     let neutral = &template.neutral.positions;
     let mut placed = Vec::with_capacity(12);
     for (k, eye) in crate::features::EYES.iter().enumerate() {
-        let corners: Vec<Vec3> = eye.iter().map(|&i| neutral[lm_vertices[i] as usize]).collect();
-        let centre = corners.iter().copied().sum::<Vec3>() / corners.len() as f32;
+        let points: Vec<Vec3> = eye.iter().map(|&i| neutral[lm_vertices[i] as usize]).collect();
+        let centre = points.iter().copied().sum::<Vec3>() / points.len() as f32;
         let orbit: Vec<usize> = (0..y.len())
-            .filter(|&v| neutral[v].distance(centre) <= ORBIT_RADIUS_CM && corners.iter().all(|c| c.distance(neutral[v]) > LID_RADIUS_CM))
+            .filter(|&v| neutral[v].distance(centre) <= ORBIT_RADIUS_CM && points.iter().all(|p| p.distance(neutral[v]) > LID_RADIUS_CM))
             .collect();
         let x: Vec<DVec3> = orbit.iter().map(|&v| neutral[v].as_dvec3()).collect();
         let t: Vec<DVec3> = orbit.iter().map(|&v| y[v].as_dvec3()).collect();
         let motion = umeyama(&x, &t, &vec![1.0; x.len()], false)
             .ok_or_else(|| RegisterError::Failed(format!("the registered skin around the {} eye is degenerate", ["right", "left"][k])))?;
-        placed.extend(corners.iter().map(|&p| motion.apply(p)));
+        placed.extend(points.iter().map(|&p| motion.apply(p)));
     }
     Ok(placed)
 }

@@ -124,10 +124,10 @@ pub struct Scan {
     pub boundary_edge: Vec<[bool; 3]>,
 }
 
-/// For each vertex, the first vertex at the same position (bit for bit, `-0.0` as `0.0`).
+/// For each vertex, the first vertex at the same position ([`facerig_core::mesh::weld_key`]).
 fn welded_ids(positions: &[Vec3]) -> Vec<u32> {
     let mut first: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
-    positions.iter().enumerate().map(|(i, p)| *first.entry((*p + Vec3::ZERO).to_array().map(f32::to_bits)).or_insert(i as u32)).collect()
+    positions.iter().enumerate().map(|(i, &p)| *first.entry(facerig_core::mesh::weld_key(p)).or_insert(i as u32)).collect()
 }
 
 impl Scan {

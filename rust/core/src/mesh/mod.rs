@@ -19,6 +19,12 @@ use std::path::Path;
 /// no unit explains), refused at the reader before any work.
 pub const COORDINATE_LIMIT: f32 = 1.0e6;
 
+/// What makes two corners one vertex when a mesh is welded: the same position bit for
+/// bit, with `-0.0` taken as `0.0` (an exporter writes either for a zero).
+pub fn weld_key(p: Vec3) -> [u32; 3] {
+    (p + Vec3::ZERO).to_array().map(f32::to_bits)
+}
+
 /// Faces of a mesh: face `f` has corners `offsets[f]..offsets[f + 1]`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Polygons {

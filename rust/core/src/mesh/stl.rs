@@ -63,11 +63,9 @@ impl Welder {
     }
 
     fn vertex(&mut self, p: Vec3) -> u32 {
-        let p = p + Vec3::ZERO; // -0.0 + 0.0 = 0.0: one vertex for both zeros
-        let key = p.to_array().map(f32::to_bits);
         let next = self.mesh.positions.len() as u32;
-        *self.index.entry(key).or_insert_with(|| {
-            self.mesh.positions.push(p);
+        *self.index.entry(super::weld_key(p)).or_insert_with(|| {
+            self.mesh.positions.push(p + Vec3::ZERO); // the one zero the key stands for
             next
         })
     }
